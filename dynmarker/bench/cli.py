@@ -1,0 +1,23 @@
+"""``dynmarker-bench``: each benchmark is a module here with add_arguments/run."""
+
+from __future__ import annotations
+
+import sys
+
+from dynmarker.cli import _dispatch
+
+BENCHES = {
+    "protocol": ("dynmarker.bench.protocol", "show→displayed round trips and clock sync"),
+    "perception": ("dynmarker.bench.perception", "detector speed, range and accuracy"),
+    "timing": ("dynmarker.bench.timing", "invalidated frames and wrong-model poses per mode"),
+    "landing": ("dynmarker.bench.landing", "Monte Carlo landings in fast mode"),
+    "faults": ("dynmarker.bench.faults", "landings under injected faults"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    return _dispatch("dynmarker-bench", "dynmarker benchmarks", BENCHES, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
