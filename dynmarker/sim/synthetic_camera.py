@@ -1,0 +1,549 @@
+"""The synthetic camera: the grayscale image a camera sees of a screen lying on the ground.
+
+Geometry. The screen's framebuffer (from ``dynmarker.markers.render``) is a
+texture on the plane z = 0 of the marker frame (origin at the screen centre,
+x right, y down the screen, z into the screen, metres); framebuffer pixel
+(x, y) covers [x, x+1) × [y, y+1) and the screen centre is (W/2, H/2). The
+ground is the same plane (the simulator's screen lies on the ground), so one
+homography ``G = K [r1 r2 t]`` maps plane metres to undistorted camera pixels
+for screen, bezel and ground alike. Rays that miss the plane (above the
+horizon) see a uniform sky.
+
+Rendering, per frame (all cheap OpenCV calls on precomputed tables, no
+per-pixel Python):
+
+1. area sampling: the screen texture and the ground texture are mip pyramids
+   (``cv2.pyrDown``, a Gaussian pre-filter); the level follows the local
+   compression at the screen centre (trilinear: two levels warped and
+   blended), so a far marker blurs into a few pixels instead of aliasing;
+2. ``cv2.warpPerspective`` into an undistorted canvas, then a fixed
+   ``cv2.remap`` applies the lens distortion (the canvas is large enough for
+   the barrel-distorted image corners);
+3. optional glare (a bright Gaussian spot on the screen glass), optical blur,
+   motion blur along the image motion of the screen centre during the
+   exposure, exposure gain, shot and read noise (a pre-drawn noise bank,
+   offset at random each frame: cheap and deterministic), gamma encoding
+   to 8 bits, optional JPEG compression (the paper's WiFi video).
+
+Radiance is linear in [0, 1]: the screen's white is ``screen_white``, its
+black ``screen_black`` (backlight leak and reflections), the bezel
+``bezel_radiance``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dynmarker.geometry.camera import CameraModel
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.sim.textures import ground_texture
+
+#: Depth beyond which the ground is replaced by sky, metres (keeps the
+#: near-horizon band, where the ground texture would be compressed without
+#: limit, out of the image).
+_FAR_M = 200.0
+
+
+@dataclass(frozen=True)
+class Glare:
+    """A specular reflection on the screen glass, centred at ``center_marker_m`` (x, y).
+
+    ``radius_m`` is the Gaussian's sigma on the screen plane; ``strength`` the
+    linear radiance added at its centre (0.5 washes a black cell half-way to
+    white). Only the screen area (not the bezel or ground) gets the glare.
+    """
+
+    center_marker_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float = 0.02
+    strength: float = 0.5
+
+
+@dataclass
+class _ScreenPyramid:
+    framebuffer: np.ndarray  # the caller's array, kept to detect reuse by identity
+    checksum: int
+    levels: list[np.ndarray]  # float32 linear radiance incl. bezel
+
+
+class _CanvasMaps:
+    """Undistorted canvas size/offset and the remap tables to the distorted image."""
+
+    def __init__(self, camera: CameraModel) -> None:
+        w, h = camera.width_px, camera.height_px
+        if not camera.has_distortion:
+            self.offset = (0, 0)
+            self.size = (w, h)
+            self.map1 = self.map2 = None
+            return
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        xy = camera.undistort_pixels(np.column_stack([u.ravel(), v.ravel()]))
+        uu = camera.fx * xy[:, 0] + camera.K[0, 1] * xy[:, 1] + camera.cx
+        vu = camera.fy * xy[:, 1] + camera.cy
+        ox = math.floor(uu.min()) - 2
+        oy = math.floor(vu.min()) - 2
+        self.offset = (ox, oy)
+        self.size = (math.ceil(uu.max()) - ox + 3, math.ceil(vu.max()) - oy + 3)
+        map_x = (uu - ox).reshape(h, w).astype(np.float32)
+        map_y = (vu - oy).reshape(h, w).astype(np.float32)
+        # Fixed-point maps remap about twice as fast; 1/32 px steps are far
+        # below the optical blur.
+        self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+
+
+_CANVAS_CACHE: dict[tuple, _CanvasMaps] = {}
+
+
+def _canvas_maps(camera: CameraModel) -> _CanvasMaps:
+    key = (camera.width_px, camera.height_px, camera.K.tobytes(), camera.dist.tobytes())
+    maps = _CANVAS_CACHE.get(key)
+    if maps is None:
+        if len(_CANVAS_CACHE) > 16:
+            _CANVAS_CACHE.clear()
+        maps = _CANVAS_CACHE[key] = _CanvasMaps(camera)
+    return maps
+
+
+_GROUND_CACHE: dict[tuple, list[np.ndarray]] = {}
+
+
+def _ground_pyramid(seed: int, size_px: int, mean: float) -> list[np.ndarray]:
+    key = (seed, size_px, mean)
+    levels = _GROUND_CACHE.get(key)
+    if levels is None:
+        if len(_GROUND_CACHE) > 8:
+            _GROUND_CACHE.clear()
+        levels = [ground_texture(seed, size_px, mean=mean)]
+        while levels[-1].shape[0] > 8:
+            # Wrap-around padding keeps every level seamless.
+            pad = np.pad(levels[-1], 8, mode="wrap")
+            levels.append(np.ascontiguousarray(cv2.pyrDown(pad)[4:-4, 4:-4]))
+        _GROUND_CACHE[key] = levels
+    return levels
+
+
+def _level_matrix(scale: float, off_x: float, off_y: float) -> np.ndarray:
+    return np.array([[scale, 0.0, off_x], [0.0, scale, off_y], [0.0, 0.0, 1.0]])
+
+
+def _compression(G: np.ndarray, X: float, Y: float, units_per_m: float) -> float | None:
+    """Texture units per image pixel along the most compressed direction at plane (X, Y).
+
+    None when the point is behind the camera.
+    """
+    h = G @ np.array([X, Y, 1.0])
+    if h[2] <= 1e-9:
+        return None
+    J = (G[:2, :2] * h[2] - np.outer(h[:2], G[2, :2])) / (h[2] * h[2])  # px per metre
+    s_min = np.linalg.svd(J, compute_uv=False)[-1]
+    if s_min <= 0:
+        return None
+    return units_per_m / s_min
+
+
+def _motion_kernel(d_px: np.ndarray) -> np.ndarray | None:
+    """A normalized line kernel for a displacement (dx, dy) px, or None if below 0.5 px."""
+    length = float(np.hypot(*d_px))
+    if length < 0.5:
+        return None
+    r = math.ceil(length / 2) + 1
+    k = np.zeros((2 * r + 1, 2 * r + 1), np.float32)
+    n = math.ceil(length * 4) + 1
+    t = np.linspace(-0.5, 0.5, n)
+    x = r + t * d_px[0]
+    y = r + t * d_px[1]
+    x0 = np.floor(x).astype(int)
+    y0 = np.floor(y).astype(int)
+    fx = (x - x0).astype(np.float32)
+    fy = (y - y0).astype(np.float32)
+    np.add.at(k, (y0, x0), (1 - fx) * (1 - fy))
+    np.add.at(k, (y0, x0 + 1), fx * (1 - fy))
+    np.add.at(k, (y0 + 1, x0), (1 - fx) * fy)
+    np.add.at(k, (y0 + 1, x0 + 1), fx * fy)
+    return k / k.sum()
+
+
+class SyntheticCamera:
+    """Renders what ``camera`` sees of a ``screen`` lying on textured ground.
+
+    Parameters (linear radiance in [0, 1] unless stated):
+
+    * ``bezel_mm``: width of the dark frame around the display area;
+    * ``ground_texture_seed``, ``ground_texel_m``, ``ground_tile_px``: the
+      procedural ground (a seamless tile of ``ground_tile_px`` texels of
+      ``ground_texel_m`` each, repeated over the plane), ``ground_mean``;
+    * ``screen_black``, ``screen_white``: what the display's 0 and 255 emit,
+      with display gamma 2.2 in between; ``bezel_radiance``, ``sky_radiance``;
+    * ``blur_sigma_px``: optical blur (lens and focus), Gaussian sigma;
+    * ``read_noise``, ``shot_noise``: noise sigma = sqrt(shot_noise² · L + read_noise²)
+      for linear radiance L after exposure;
+    * ``seed``: the default per-frame generator when ``capture`` gets none.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        screen: ScreenGeometry,
+        *,
+        bezel_mm: float = 8.0,
+        ground_texture_seed: int = 0,
+        ground_texel_m: float = 0.003,
+        ground_tile_px: int = 1024,
+        ground_mean: float = 0.35,
+        screen_black: float = 0.03,
+        screen_white: float = 0.9,
+        bezel_radiance: float = 0.04,
+        sky_radiance: float = 0.7,
+        blur_sigma_px: float = 0.6,
+        read_noise: float = 0.006,
+        shot_noise: float = 0.03,
+        seed: int = 0,
+    ) -> None:
+        if bezel_mm < 0 or ground_texel_m <= 0 or blur_sigma_px < 0:
+            raise ValueError("bezel_mm and blur_sigma_px must be >= 0, ground_texel_m > 0")
+        if not 0.0 <= screen_black < screen_white:
+            raise ValueError(
+                f"need 0 <= screen_black < screen_white, got {screen_black}, {screen_white}"
+            )
+        self.camera = camera
+        self.screen = screen
+        self.bezel_mm = float(bezel_mm)
+        self.ground_texel_m = float(ground_texel_m)
+        self.screen_black = float(screen_black)
+        self.screen_white = float(screen_white)
+        self.bezel_radiance = float(bezel_radiance)
+        self.sky_radiance = float(sky_radiance)
+        self.blur_sigma_px = float(blur_sigma_px)
+        self.read_noise = float(read_noise)
+        self.shot_noise = float(shot_noise)
+        self._maps = _canvas_maps(camera)
+        self._ground = _ground_pyramid(ground_texture_seed, ground_tile_px, ground_mean)
+        self._bezel_px = int(round(bezel_mm * screen.px_per_mm))
+        self._rng = np.random.default_rng(seed)
+        # Noise bank: twice the image in each direction; a random window per frame.
+        bank_rng = np.random.default_rng([seed, 0x5EED])
+        h, w = camera.height_px, camera.width_px
+        self._noise = bank_rng.standard_normal((2 * h, 2 * w), dtype=np.float32)
+        self._pyramids: list[_ScreenPyramid] = []
+        # Display gamma: framebuffer value -> emitted linear radiance.
+        v = np.arange(256) / 255.0
+        self._display_lut = (screen_black + (screen_white - screen_black) * v**2.2).astype(
+            np.float32
+        )
+        self._gamma_luts: dict[float, np.ndarray] = {}
+
+    # ----------------------------------------------------------------- geometry
+
+    def plane_to_pixel_homography(self, T_cam_screen: np.ndarray) -> np.ndarray:
+        """G (3, 3): marker-plane (x, y, 1) in metres to undistorted pixels (homogeneous)."""
+        T = _check_T(T_cam_screen)
+        return self.camera.K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
+
+    def project_marker_points(self, T_cam_screen: np.ndarray, p_marker_m: np.ndarray) -> np.ndarray:
+        """Distorted pixel coordinates (N, 2) of marker-frame points (N, 3)."""
+        T = _check_T(T_cam_screen)
+        p = np.asarray(p_marker_m, dtype=np.float64)
+        return self.camera.project_points(p @ T[:3, :3].T + T[:3, 3])
+
+    def screen_corners_marker_m(self) -> np.ndarray:
+        """The display area's corners (4, 3) in the marker frame: TL, TR, BR, BL."""
+        w = self.screen.width_mm / 2000.0
+        h = self.screen.height_mm / 2000.0
+        return np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]])
+
+    # ----------------------------------------------------------------- textures
+
+    def _screen_levels(self, framebuffer: np.ndarray) -> list[np.ndarray]:
+        fb = framebuffer
+        if not isinstance(fb, np.ndarray) or fb.dtype != np.uint8 or fb.ndim != 2:
+            raise ValueError(
+                f"framebuffer: expected a 2-D uint8 array, got "
+                f"{getattr(fb, 'dtype', type(fb))} with shape {getattr(fb, 'shape', None)}"
+            )
+        if fb.shape != (self.screen.height_px, self.screen.width_px):
+            raise ValueError(
+                f"framebuffer shape {fb.shape} does not match the screen "
+                f"({self.screen.height_px}, {self.screen.width_px})"
+            )
+        # Identity plus a sparse checksum: cheap, and catches in-place edits
+        # of most kinds (render() always returns a new array anyway).
+        checksum = int(fb[::7, ::5].sum(dtype=np.int64)) ^ int(fb[3::11, 2::13].sum(dtype=np.int64))
+        for p in self._pyramids:
+            if p.framebuffer is fb and p.checksum == checksum:
+                return p.levels
+        b = self._bezel_px
+        rad = self._display_lut[fb]
+        if b > 0:
+            rad = cv2.copyMakeBorder(
+                rad, b, b, b, b, cv2.BORDER_CONSTANT, value=self.bezel_radiance
+            )
+        levels = [rad]
+        while min(levels[-1].shape) > 4:
+            levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_REPLICATE))
+        self._pyramids.insert(0, _ScreenPyramid(fb, checksum, levels))
+        del self._pyramids[3:]
+        return levels
+
+    def _screen_level_matrix(self, level: int) -> np.ndarray:
+        """Level pixel index -> marker-plane metres (3, 3)."""
+        k = 1000.0 * self.screen.px_per_mm
+        b = self._bezel_px
+        return _level_matrix(
+            2.0**level / k,
+            (0.5 - b - self.screen.width_px / 2) / k,
+            (0.5 - b - self.screen.height_px / 2) / k,
+        )
+
+    # ----------------------------------------------------------------- capture
+
+    def capture(
+        self,
+        framebuffer: np.ndarray,
+        T_cam_screen: np.ndarray,
+        *,
+        rng: np.random.Generator | int | None = None,
+        velocity_cam_mps: np.ndarray | None = None,
+        angular_velocity_cam_radps: np.ndarray | None = None,
+        exposure_time_s: float = 0.004,
+        motion_blur_px: tuple[float, float] | None = None,
+        exposure: float = 1.0,
+        gamma: float = 2.2,
+        glare: Glare | None = None,
+        jpeg_quality: int | None = None,
+        blur_sigma_px: float | None = None,
+        noise: bool = True,
+    ) -> np.ndarray:
+        """The camera image, uint8 shape (height_px, width_px).
+
+        ``framebuffer``: the display's uint8 (H, W) image; ``T_cam_screen``
+        (4, 4): the marker (screen) frame in the camera frame, metres. The
+        camera must be in front of the screen (on its viewing side).
+
+        ``rng``: a Generator or an int seed for this frame's noise; None uses
+        the camera's own generator (seeded at construction, so a sequence of
+        captures is reproducible). ``velocity_cam_mps`` / ``angular_velocity_cam_radps``
+        (3,): the camera's motion relative to the ground, in the camera
+        frame; the screen centre's image motion over ``exposure_time_s`` is
+        the motion blur (``motion_blur_px`` (dx, dy) sets it directly).
+        ``exposure`` scales radiance; ``gamma`` is the sensor's encoding
+        gamma; ``jpeg_quality`` (1..100) adds compression artefacts.
+        """
+        T = _check_T(T_cam_screen)
+        eye_marker = -T[:3, :3].T @ T[:3, 3]
+        if eye_marker[2] >= -1e-6:
+            raise ValueError(
+                f"camera is not in front of the screen (camera z in the marker frame is "
+                f"{eye_marker[2]:.4g} m; it must be negative: the marker z axis points into "
+                f"the screen)"
+            )
+        if exposure < 0 or gamma <= 0 or exposure_time_s < 0:
+            raise ValueError("exposure and exposure_time_s must be >= 0, gamma > 0")
+        if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
+        if rng is None:
+            gen = self._rng
+        elif isinstance(rng, np.random.Generator):
+            gen = rng
+        else:
+            gen = np.random.default_rng(rng)
+
+        levels = self._screen_levels(framebuffer)
+        cam = self.camera
+        ox, oy = self._maps.offset
+        cw, ch = self._maps.size
+        to_canvas = np.array([[1.0, 0.0, -ox], [0.0, 1.0, -oy], [0.0, 0.0, 1.0]])
+        G = to_canvas @ cam.K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
+
+        # Ground: level chosen at the plane point under the image centre.
+        Ginv = np.linalg.inv(G)
+        centre = Ginv @ np.array([cam.cx - ox, cam.cy - oy, 1.0])
+        n_g = len(self._ground)
+        lod_g = float(n_g - 1)
+        if centre[2] > 0:
+            c = _compression(
+                G, centre[0] / centre[2], centre[1] / centre[2], 1.0 / self.ground_texel_m
+            )
+            if c is not None:
+                lod_g = min(max(math.log2(c), 0.0), n_g - 1.0)
+        lg = int(math.ceil(lod_g - 0.25))  # lean to the blurrier level: ground must not alias
+        lg = min(max(lg, 0), n_g - 1)
+        A_g = _level_matrix(self.ground_texel_m * 2.0**lg, 0.0, 0.0)
+        canvas = cv2.warpPerspective(
+            self._ground[lg],
+            G @ A_g,
+            (cw, ch),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_WRAP,
+        )
+
+        self._draw_screen(canvas, levels, G)
+        self._apply_horizon(canvas, Ginv)
+        if glare is not None and glare.strength > 0:
+            self._apply_glare(canvas, G, Ginv, glare)
+
+        img = canvas
+        if self._maps.map1 is not None:
+            img = cv2.remap(canvas, self._maps.map1, self._maps.map2, cv2.INTER_LINEAR)
+        sigma = self.blur_sigma_px if blur_sigma_px is None else blur_sigma_px
+        if sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), sigma)
+        d_px = self._motion_px(
+            T, velocity_cam_mps, angular_velocity_cam_radps, exposure_time_s, motion_blur_px
+        )
+        if d_px is not None:
+            k = _motion_kernel(d_px)
+            if k is not None:
+                img = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE)
+        if exposure != 1.0:
+            img = img * np.float32(exposure)
+        if noise and (self.read_noise > 0 or self.shot_noise > 0):
+            img = self._add_noise(img, gen)
+        out = self._encode(img, gamma)
+        if jpeg_quality is not None:
+            ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            if not ok:  # pragma: no cover - OpenCV always encodes a uint8 image
+                raise RuntimeError("JPEG encoding failed")
+            out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+        return out
+
+    def _draw_screen(self, canvas: np.ndarray, levels: list[np.ndarray], G: np.ndarray) -> None:
+        """Warp the screen (with bezel) onto the canvas, trilinear between two mip levels."""
+        ch, cw = canvas.shape
+        b_m = self._bezel_px / (1000.0 * self.screen.px_per_mm)
+        w = self.screen.width_mm / 2000.0 + b_m
+        h = self.screen.height_mm / 2000.0 + b_m
+        corners = np.array([[-w, -h, 1.0], [w, -h, 1.0], [w, h, 1.0], [-w, h, 1.0]]) @ G.T
+        x0, y0, x1, y1 = 0, 0, cw, ch
+        if np.all(corners[:, 2] > 1e-9):
+            uv = corners[:, :2] / corners[:, 2:3]
+            x0 = max(0, math.floor(uv[:, 0].min()) - 2)
+            y0 = max(0, math.floor(uv[:, 1].min()) - 2)
+            x1 = min(cw, math.ceil(uv[:, 0].max()) + 3)
+            y1 = min(ch, math.ceil(uv[:, 1].max()) + 3)
+            if x1 <= x0 or y1 <= y0:
+                return  # the screen is outside the image
+        c = _compression(G, 0.0, 0.0, 1000.0 * self.screen.px_per_mm)
+        n = len(levels)
+        lod = float(n - 1) if c is None else min(max(math.log2(c), 0.0), n - 1.0)
+        l0 = int(math.floor(lod))
+        frac = lod - l0
+        roi = canvas[y0:y1, x0:x1]
+        shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+
+        def warp(level: int, dst: np.ndarray) -> np.ndarray:
+            M = shift @ G @ self._screen_level_matrix(level)
+            return cv2.warpPerspective(
+                levels[level],
+                M,
+                (x1 - x0, y1 - y0),
+                dst=dst,
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_TRANSPARENT,
+            )
+
+        if frac < 0.02 or l0 + 1 >= n:
+            base = roi.copy()
+            warp(l0, base)
+            roi[...] = base
+        else:
+            a = warp(l0, roi.copy())
+            bimg = warp(l0 + 1, roi.copy())
+            cv2.addWeighted(a, 1.0 - frac, bimg, frac, 0.0, dst=roi)
+
+    def _apply_horizon(self, canvas: np.ndarray, Ginv: np.ndarray) -> None:
+        """Sky where the ray misses the plane or meets it beyond _FAR_M."""
+        ch, cw = canvas.shape
+        # The third row of G^-1 gives 1/depth of the plane point, linear in (u, v).
+        r = Ginv[2]
+        corners = np.array([[0, 0, 1], [cw - 1, 0, 1], [0, ch - 1, 1], [cw - 1, ch - 1, 1.0]])
+        inv_depth = corners @ r
+        if np.all(inv_depth > 1.0 / _FAR_M):
+            return
+        row = (r[0] * np.arange(cw, dtype=np.float32))[None, :]
+        col = (r[1] * np.arange(ch, dtype=np.float32) + r[2])[:, None]
+        canvas[(row + col) <= 1.0 / _FAR_M] = self.sky_radiance
+
+    def _apply_glare(
+        self, canvas: np.ndarray, G: np.ndarray, Ginv: np.ndarray, glare: Glare
+    ) -> None:
+        gx, gy = glare.center_marker_m
+        h = G @ np.array([gx, gy, 1.0])
+        if h[2] <= 1e-9:
+            return
+        cu, cv_ = h[0] / h[2], h[1] / h[2]
+        J = (G[:2, :2] * h[2] - np.outer(h[:2], G[2, :2])) / (h[2] * h[2])
+        sigma_px = max(0.5, glare.radius_m * math.sqrt(abs(np.linalg.det(J))))
+        ch, cw = canvas.shape
+        r = 3.0 * sigma_px
+        x0, x1 = max(0, int(cu - r)), min(cw, int(cu + r) + 2)
+        y0, y1 = max(0, int(cv_ - r)), min(ch, int(cv_ + r) + 2)
+        if x1 <= x0 or y1 <= y0:
+            return
+        u = np.arange(x0, x1, dtype=np.float64)[None, :]
+        v = np.arange(y0, y1, dtype=np.float64)[:, None]
+        blob = glare.strength * np.exp(-((u - cu) ** 2 + (v - cv_) ** 2) / (2 * sigma_px**2))
+        # Only on the display area: map the window back to the plane.
+        pw = Ginv[2, 0] * u + Ginv[2, 1] * v + Ginv[2, 2]
+        px = (Ginv[0, 0] * u + Ginv[0, 1] * v + Ginv[0, 2]) / pw
+        py = (Ginv[1, 0] * u + Ginv[1, 1] * v + Ginv[1, 2]) / pw
+        inside = (
+            (pw > 0)
+            & (np.abs(px) <= self.screen.width_mm / 2000.0)
+            & (np.abs(py) <= self.screen.height_mm / 2000.0)
+        )
+        canvas[y0:y1, x0:x1] += (blob * inside).astype(np.float32)
+
+    def _motion_px(
+        self,
+        T: np.ndarray,
+        v_cam: np.ndarray | None,
+        w_cam: np.ndarray | None,
+        t_exp: float,
+        direct: tuple[float, float] | None,
+    ) -> np.ndarray | None:
+        if direct is not None:
+            return np.asarray(direct, dtype=np.float64).reshape(2)
+        if v_cam is None and w_cam is None:
+            return None
+        v = np.zeros(3) if v_cam is None else np.asarray(v_cam, dtype=np.float64).reshape(3)
+        w = np.zeros(3) if w_cam is None else np.asarray(w_cam, dtype=np.float64).reshape(3)
+        p = T[:3, 3]  # the screen centre in the camera frame
+        if p[2] <= 1e-6:
+            return None
+        # A point fixed on the ground moves, seen from the moving camera, at -v - w x p.
+        dp = -v - np.cross(w, p)
+        X, Y, Z = p
+        du = self.camera.fx * (dp[0] / Z - X * dp[2] / (Z * Z))
+        dv = self.camera.fy * (dp[1] / Z - Y * dp[2] / (Z * Z))
+        return np.array([du, dv]) * t_exp
+
+    def _add_noise(self, img: np.ndarray, gen: np.random.Generator) -> np.ndarray:
+        h, w = img.shape
+        oy = int(gen.integers(0, h + 1))
+        ox = int(gen.integers(0, w + 1))
+        z = self._noise[oy : oy + h, ox : ox + w]
+        sign = np.float32(1.0 if gen.random() < 0.5 else -1.0)
+        sigma = cv2.sqrt(
+            np.maximum(img, 0.0) * np.float32(self.shot_noise**2) + np.float32(self.read_noise**2)
+        )
+        return img + sigma * (z * sign)
+
+    def _encode(self, img: np.ndarray, gamma: float) -> np.ndarray:
+        lut = self._gamma_luts.get(gamma)
+        if lut is None:
+            x = np.linspace(0.0, 1.0, 4096)
+            lut = self._gamma_luts[gamma] = np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
+        idx = np.clip(img * np.float32(4095.0) + np.float32(0.5), 0, 4095).astype(np.uint16)
+        return lut[idx]
+
+
+def _check_T(T: np.ndarray) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"T_cam_screen: expected shape (4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError("T_cam_screen contains NaN or inf")
+    return T
