@@ -1,0 +1,49 @@
+"""Run the display's pure modules (protocol.js, render.js) under node's test runner.
+
+The fixtures are written here from the Python side (parse_message verdicts,
+render() images), so both languages are checked against the same inputs.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+
+sys.path.insert(0, str(HERE))
+import make_protocol_fixtures  # noqa: E402
+import make_render_fixtures  # noqa: E402
+
+
+def _node() -> str:
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (apt-get install nodejs); the JS tests need node >= 18")
+    version = subprocess.run([node, "--version"], capture_output=True, text=True).stdout
+    if int(version.lstrip("v").split(".")[0]) < 18:
+        pytest.skip(f"node {version.strip()} is too old for node --test (needs >= 18)")
+    return node
+
+
+def test_protocol_and_render_js_under_node(tmp_path: Path) -> None:
+    node = _node()
+    env = dict(os.environ)
+    env["DYNMARKER_PROTOCOL_FIXTURES"] = str(make_protocol_fixtures.build(tmp_path))
+    env["DYNMARKER_RENDER_FIXTURES"] = str(make_render_fixtures.build(tmp_path))
+    files = sorted(str(p) for p in HERE.glob("*.test.mjs"))
+    assert len(files) >= 2, files
+    proc = subprocess.run(
+        [node, "--test", *files], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
+    )
+    tail = (proc.stdout + proc.stderr)[-6000:]
+    assert proc.returncode == 0, tail
+    # node --test prints "# pass N" / "# fail 0": make sure tests really ran.
+    passed = [line for line in proc.stdout.splitlines() if line.startswith("# pass ")]
+    assert passed and int(passed[-1].split()[-1]) >= 80, tail
