@@ -155,6 +155,10 @@ class MavlinkVehicle:
         self._autopilot_heartbeat: dict | None = None
         self._warned_no_telemetry = False
         self._telemetry_requested = False
+        #: What was sent for the last frame (for the run log and replay), and the
+        #: telemetry attitude its conversion used.
+        self.last_message: lt.LandingTargetFields | lt.VelocitySetpoint | None = None
+        self.last_attitude: lt.VehicleAttitude | None = None
 
     # ----------------------------------------------------------------- life cycle
     def start(self, now_s: float | None = None) -> None:
@@ -201,6 +205,8 @@ class MavlinkVehicle:
     def on_frame(
         self, obs: TargetObservation, command: VelocityCommand | None, now_s: float
     ) -> None:
+        self.last_message = None
+        self.last_attitude = None
         if self.stats.safe_state_reason is not None or self._conn is None:
             return
         self.stats.frames += 1
@@ -220,6 +226,8 @@ class MavlinkVehicle:
                     pitch_rad=pitch,
                     max_speed_mps=self.max_speed_mps,
                 )
+                self.last_attitude = lt.VehicleAttitude(roll, pitch, 0.0)
+            self.last_message = sp
             with self._lock:
                 self._setpoint = sp
                 self._setpoint_t_s = self._clock()
@@ -279,6 +287,7 @@ class MavlinkVehicle:
                         "telemetry to convert into MAV_FRAME_LOCAL_NED"
                     )
                 return
+            self.last_attitude = att
             f = lt.px4_landing_target(
                 obs.T_cam_marker,
                 t_usec,
@@ -307,6 +316,7 @@ class MavlinkVehicle:
                 position_valid=f.position_valid,
             )
             self.stats.landing_targets_sent += 1
+            self.last_message = f
 
     def _send_setpoint_locked(self, sp: lt.VelocitySetpoint) -> None:
         now = self._clock()
