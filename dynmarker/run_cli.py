@@ -367,7 +367,9 @@ def _frame_record(index: int, frame, now_s: float, res, vehicle) -> dict:
         "omega_cam_radps": res.omega_cam_radps,
         "phase": res.phase,
         "shows": [c.config_id for c in res.shows],
-        "vehicle_message": None if msg is None else {"type": type(msg).__name__, **jsonable(msg)},
+        "vehicle_message": (
+            None if msg is None else {"message": type(msg).__name__, **jsonable(msg)}
+        ),
         "vehicle_attitude": jsonable(getattr(vehicle, "last_attitude", None)),
     }
 
