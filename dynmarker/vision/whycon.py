@@ -1,0 +1,648 @@
+"""WhyCon detector: a black ring around a white disk, its 3D position from one image.
+
+Our own implementation on numpy/OpenCV of the method of Krajník et al.
+(2014, "A practical multirobot localization system"):
+
+1. **Segmentation.** Pixels at or below a grey threshold are dark. Dark
+   connected components (8-connected, ``cv2.connectedComponentsWithStats``)
+   whose bounding box and fill could be a ring, and whose centroid falls on a
+   bright pixel (a ring's centroid lies in its hole), are candidates, largest
+   first. For each, the bright 4-connected component under the centroid is
+   the inner disk; it must be enclosed by the ring.
+2. **Tests.** Roundness of the filled ring and of the inner disk (pixel count
+   and bounding box against the ellipse of the segment's second moments),
+   concentricity (centroids of ring and disk coincide), contrast, and the
+   inner/outer area ratio against the candidate models' ratios.
+3. **Sub-pixel ellipses.** Where a ring pixel meets a bright pixel (4-
+   neighbours), the threshold crossing is interpolated linearly between the
+   two grey values. The crossings of the outer and inner boundary are
+   undistorted with the camera's distortion and fitted with direct
+   least-squares ellipses in normalised coordinates; a poor fit is rejected.
+4. **Pose.** The outer ellipse is a cone; its two circle solutions
+   (``dynmarker.geometry.circle_pose``) give two normals and centres. The
+   inner ellipse cut by the same plane gives the true diameter ratio, which
+   names the config; the chosen model's outer diameter fixes the distance.
+5. **Adaptive threshold** (as the original): after a detection the threshold
+   becomes the mean of the ring's and the inner disk's mean brightness; when
+   nothing is found the next thresholds of a bisection sequence
+   (128, 64, 192, 32, 96, ...) are tried, a few per frame, carrying on in the
+   next frame.
+
+**Which normal is primary.** Both are returned (``T_cam_marker`` and
+``T_cam_marker_alt``). The primary is chosen, in this order, by
+(a) *concentric circles*: for the true plane, the centre predicted from the
+outer ellipse and from the inner ellipse coincide; for the wrong one they
+differ by roughly the perspective shift of the centre. When one normal's
+discrepancy is clearly the smaller (by ``concentric_margin_px`` and a factor
+of three), it wins. On synthetic images the true normal's discrepancy is
+below ~0.04 px and the wrong one's ~0.1 px at 22 px and 15 degrees, growing
+with size and tilt (~1 px at 60 px and 40 degrees); so this decides from
+~20 px unless the view is nearly head-on, where both normals are close.
+(b) *continuity*: the normal closer to the previous detection's normal, if
+that is at most ``continuity_timeout_s`` old. (c) *facing*: the normal that
+points most along the line of sight (the less oblique view). The rule used is
+in ``Detection.extra["ambiguity"]``.
+
+**Yaw and the marker origin.** Yaw about the normal is unobservable
+(``yaw_observable=False``); the rotation is the smallest one taking the
+camera's z axis to the normal (``rotation_from_normal``). The translation is
+set so that ``T_cam_marker @ center_marker_m`` is the measured circle centre;
+with a model offset from the screen centre that origin is exact only when the
+true yaw is zero.
+
+**No stale results.** Every call looks at the image it is given; a frame
+without a marker returns None, never the previous detection.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dynmarker.geometry.camera import CameraModel
+from dynmarker.geometry.circle_pose import (
+    candidate_normals,
+    ellipse_axes,
+    fit_ellipse_conic,
+    plane_cut,
+    rotation_from_normal,
+    sampson_distances,
+)
+from dynmarker.geometry.transforms import make_T
+from dynmarker.markers.specs import WhyConModel
+from dynmarker.vision.results import Detection
+
+
+def bisection_thresholds() -> list[int]:
+    """Grey thresholds in bisection order: 128, 64, 192, 32, 96, 160, 224, 16, ..."""
+    out: list[int] = []
+    step = 128
+    while step >= 4:
+        out.extend(range(step, 256, 2 * step))
+        step //= 2
+    return out
+
+
+_THRESHOLDS = bisection_thresholds()
+
+_ANG = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+#: The unit circle in the marker plane, for the outline drawn from the pose.
+_OUTLINE = np.column_stack([np.cos(_ANG), np.sin(_ANG), np.zeros_like(_ANG)])
+
+
+@dataclass(frozen=True)
+class _Found:
+    """A verified ring, everything in full-image pixel / normalised coordinates."""
+
+    bbox: tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive), pixels
+    C_outer: np.ndarray  # conic, normalised coordinates
+    C_inner: np.ndarray
+    fit_rms_px: float
+    threshold_next: int
+    n_outer_points: int
+    outer_px: float  # geometric mean of the bounding box sides, pixels
+
+
+class WhyConDetector:
+    """Finds one WhyCon circle per frame and measures its 3D position.
+
+    ``camera``: the intrinsics and distortion of the images given to
+    ``detect`` (their size must match). Keyword options (all have defaults):
+
+    * ``thresholds_per_frame``: how many thresholds a whole-frame search may
+      try in one call (each costs one threshold + labelling of the frame).
+    * ``ratio_tolerance``: a measured inner/outer diameter ratio within this
+      of a model's ratio names that model (``config_id``).
+    * ``accept_ratio_tolerance``: rings further than this from every model's
+      ratio are rejected as not-a-WhyCon.
+    * ``ratio_slack_px``: both tolerances grow by this over the outer
+      diameter in pixels (blur makes a small ring's inner disk look smaller:
+      at 10 px the measured ratio is ~0.05 low).
+    * ``min_outer_px``: smallest outer diameter (bounding box) considered.
+    * ``min_contrast``: grey levels between the ring and the inner disk.
+    * ``max_fit_rms_px``: largest RMS distance of the outer boundary points
+      from their ellipse (plus 1 % of the diameter).
+    * ``track_margin``: the tracking window is the last bounding box grown
+      by this fraction of its size on each side (at least 8 px).
+    * ``continuity_timeout_s``: how old a previous normal may be to decide
+      the ambiguity.
+    * ``concentric_margin_px``: how much smaller (px) one normal's
+      concentric-centre discrepancy must be to decide the ambiguity.
+    * ``max_candidates``: dark components verified per labelling, largest
+      first (bounds the time on busy textures).
+    * ``gamma``: the encoding gamma of the 8-bit images (2.2 for ordinary
+      cameras, 1.0 for linear raw output).
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        *,
+        thresholds_per_frame: int = 3,
+        ratio_tolerance: float = 0.05,
+        accept_ratio_tolerance: float = 0.15,
+        ratio_slack_px: float = 0.7,
+        min_outer_px: float = 5.0,
+        min_contrast: float = 20.0,
+        max_fit_rms_px: float = 0.35,
+        track_margin: float = 0.5,
+        continuity_timeout_s: float = 1.0,
+        concentric_margin_px: float = 0.05,
+        max_candidates: int = 16,
+        gamma: float = 2.2,
+    ) -> None:
+        if thresholds_per_frame < 1:
+            raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
+        if not 0 < ratio_tolerance <= accept_ratio_tolerance:
+            raise ValueError(
+                f"need 0 < ratio_tolerance ({ratio_tolerance}) <= "
+                f"accept_ratio_tolerance ({accept_ratio_tolerance})"
+            )
+        if min_outer_px < 4:
+            raise ValueError(f"min_outer_px must be >= 4, got {min_outer_px}")
+        self.camera = camera
+        self.thresholds_per_frame = int(thresholds_per_frame)
+        self.ratio_tolerance = float(ratio_tolerance)
+        self.accept_ratio_tolerance = float(accept_ratio_tolerance)
+        self.ratio_slack_px = float(ratio_slack_px)
+        self.min_outer_px = float(min_outer_px)
+        self.min_contrast = float(min_contrast)
+        self.max_fit_rms_px = float(max_fit_rms_px)
+        self.track_margin = float(track_margin)
+        self.continuity_timeout_s = float(continuity_timeout_s)
+        self.concentric_margin_px = float(concentric_margin_px)
+        self.max_candidates = int(max_candidates)
+        if not 0.2 <= gamma <= 5.0:
+            raise ValueError(f"gamma must be in [0.2, 5], got {gamma}")
+        self.gamma = float(gamma)
+        # Grey value -> linear light: edges are located half-way in linear light,
+        # where blur leaves them in place (half-way in grey values would not be).
+        self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
+        #: Diagnostics: how many candidates each test rejected since construction.
+        self.rejections: Counter[str] = Counter()
+        self._K = camera.K.copy()
+        self._dist = camera.dist.copy()
+        self._has_dist = bool(np.any(self._dist != 0))
+        self._f_px = 0.5 * (camera.fx + camera.fy)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Forget the track, the previous normal and the adapted threshold."""
+        self._threshold = 128
+        self._search_index = 0
+        self._last_bbox: tuple[int, int, int, int] | None = None
+        self._prev_normal: np.ndarray | None = None
+        self._prev_t_s: float | None = None
+
+    @property
+    def threshold(self) -> int:
+        """The grey threshold the next search starts with (dark: value <= threshold)."""
+        return self._threshold
+
+    # ------------------------------------------------------------------ API
+
+    def detect(
+        self,
+        image: np.ndarray,
+        models: Mapping[int, WhyConModel],
+        t_capture_s: float,
+        *,
+        track: bool = True,
+    ) -> Detection | None:
+        """The WhyCon in ``image`` (uint8, shape (H, W) of the camera), or None.
+
+        ``models``: config id -> WhyConModel; the measured diameter ratio
+        picks one (``config_id``) and its outer diameter scales the position.
+        With ``track``, a window around the last detection is searched first.
+        """
+        img = self._check_image(image)
+        if not models:
+            raise ValueError("models is empty: need at least one WhyConModel")
+        ratios = np.array([m.diameter_ratio for m in models.values()], dtype=np.float64)
+        ids = list(models)
+
+        found: _Found | None = None
+        if track and self._last_bbox is not None:
+            found = self._search_window(img, ratios)
+        if found is None:
+            found = self._search_frame(img, ratios)
+        if found is None:
+            self._last_bbox = None
+            return None
+        det = self._make_detection(found, models, ids, ratios, t_capture_s)
+        if det is None:
+            self._last_bbox = None
+            return None
+        self._last_bbox = found.bbox
+        self._threshold = found.threshold_next
+        self._search_index = 0
+        return det
+
+    # ------------------------------------------------------------------ search
+
+    def _check_image(self, image: np.ndarray) -> np.ndarray:
+        img = np.asarray(image)
+        if img.dtype != np.uint8 or img.ndim != 2:
+            raise ValueError(f"image: expected uint8 (H, W) grey, got {img.dtype} {img.shape}")
+        expect = (self.camera.height_px, self.camera.width_px)
+        if img.shape != expect:
+            raise ValueError(f"image: expected shape {expect} (the camera's), got {img.shape}")
+        return np.ascontiguousarray(img)
+
+    def _search_window(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
+        assert self._last_bbox is not None
+        x0, y0, x1, y1 = self._last_bbox
+        m = max(8, int(math.ceil(self.track_margin * max(x1 - x0, y1 - y0))))
+        H, W = img.shape
+        wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
+        wx1, wy1 = min(W, x1 + m), min(H, y1 + m)
+        return self._search_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios)
+
+    def _search_frame(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
+        H, W = img.shape
+        tried = {self._threshold}
+        found = self._search_region(img, 0, 0, W, H, self._threshold, ratios)
+        tries = 1
+        for _ in range(len(_THRESHOLDS)):
+            if found is not None or tries >= self.thresholds_per_frame:
+                break
+            t = _THRESHOLDS[self._search_index % len(_THRESHOLDS)]
+            self._search_index += 1
+            if t in tried:
+                continue
+            tried.add(t)
+            tries += 1
+            found = self._search_region(img, 0, 0, W, H, t, ratios)
+            if found is None:
+                self._threshold = t
+        return found
+
+    def _search_region(
+        self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: np.ndarray
+    ) -> _Found | None:
+        sub = img[y0:y1, x0:x1]
+        _, dark = cv2.threshold(sub, thr, 255, cv2.THRESH_BINARY_INV)
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(dark, connectivity=8)
+        if n <= 1:
+            return None
+        st = stats[1:]
+        bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
+        hh, ww = sub.shape
+        lo = self.min_outer_px
+        ok = (bw >= lo) & (bh >= lo) & (area >= 8)
+        # A ring never touches the region's border: it is closed and has a quiet zone.
+        ok &= (bx > 0) & (by > 0) & (bx + bw < ww) & (by + bh < hh)
+        # Fill of the bounding box: a ring leaves its corners and its hole empty.
+        fill = area / np.maximum(bw * bh, 1)
+        ok &= (fill > 0.12) & (fill < 0.80)
+        aspect = bw / np.maximum(bh, 1)
+        ok &= (aspect > 0.25) & (aspect < 4.0)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return None
+        c = cents[1:][idx]
+        cxi = np.clip(np.rint(c[:, 0]).astype(np.intp), 0, ww - 1)
+        cyi = np.clip(np.rint(c[:, 1]).astype(np.intp), 0, hh - 1)
+        # The centroid of a ring lies in its hole: a bright pixel.
+        idx = idx[dark[cyi, cxi] == 0]
+        if idx.size == 0:
+            return None
+        idx = idx[np.argsort(-area[idx], kind="stable")][: self.max_candidates]
+        for i in idx:
+            f = self._verify(sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios)
+            if f is not None:
+                return f
+        return None
+
+    # ------------------------------------------------------------------ verify
+
+    def _verify(
+        self,
+        sub: np.ndarray,
+        labels: np.ndarray,
+        label: int,
+        st: np.ndarray,
+        cent: np.ndarray,
+        thr: int,
+        ox: int,
+        oy: int,
+        ratios: np.ndarray,
+    ) -> _Found | None:
+        bx, by, bw, bh, ring_area = (int(v) for v in st)
+        # Stage 1, at the search threshold: is it a ring? ROI: the bounding box
+        # and one pixel around it (the boundary's outside neighbours).
+        rx0, ry0, rx1, ry1 = bx - 1, by - 1, bx + bw + 1, by + bh + 1
+        G = sub[ry0:ry1, rx0:rx1]
+        ring = labels[ry0:ry1, rx0:rx1] == label
+        cx, cy = float(cent[0]) - rx0, float(cent[1]) - ry0
+        seg = _inner_disk(G, thr, cx, cy)
+        if seg is None:
+            return self._reject("inner")
+        inner, (ix, iy, iw, ih, inner_area), (icx, icy) = seg
+        diam = math.sqrt(bw * bh)
+        # Concentricity of the ring's and the disk's centroids.
+        if math.hypot(icx - cx, icy - cy) > 0.5 + 0.06 * diam:
+            return self._reject("concentric")
+        # Area ratio, coarse: must be near some model's ratio.
+        rho_bin = math.sqrt(inner_area / (inner_area + ring_area))
+        slack = self.accept_ratio_tolerance + 1.5 / max(diam, 1.0)
+        if np.min(np.abs(ratios - rho_bin)) > slack:
+            return self._reject("area_ratio")
+        filled = ring | inner
+        if not _round_enough(filled, bw, bh, diam):
+            return self._reject("round_outer")
+        if not _round_enough(inner, iw, ih, math.sqrt(iw * ih)):
+            return self._reject("round_inner")
+        # Black and white levels in linear light, robust to noise and to blur
+        # of small rings: a low percentile of the ring, a high one of the disk
+        # and of the surround.
+        lin = self._lin
+        black = float(lin[_percentile_u8(G[ring], 0.1)])
+        white = 0.5 * float(
+            lin[_percentile_u8(G[inner], 0.9)] + lin[_percentile_u8(G[~filled], 0.9)]
+        )
+        if self._enc(white) - self._enc(black) < self.min_contrast:
+            return self._reject("contrast")
+
+        # Stage 2: re-segment where the edges are unbiased (half-way in linear
+        # light between black and white) and take sub-pixel crossings there.
+        t2 = min(max(int(math.floor(self._enc(0.5 * (black + white)))), 1), 253)
+        if t2 != thr:
+            m = 2
+            hh, ww = sub.shape
+            qx0, qy0 = max(0, bx - m), max(0, by - m)
+            qx1, qy1 = min(ww, bx + bw + m), min(hh, by + bh + m)
+            G2 = sub[qy0:qy1, qx0:qx1]
+            _, dark2 = cv2.threshold(G2, t2, 255, cv2.THRESH_BINARY_INV)
+            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(dark2, connectivity=8)
+            # The ring at the new threshold: the component holding most stage-1 ring pixels.
+            old = lab2[ry0 - qy0 : ry1 - qy0, rx0 - qx0 : rx1 - qx0][ring]
+            counts = np.bincount(old, minlength=n2)
+            counts[0] = 0
+            k2 = int(np.argmax(counts))
+            if counts[k2] == 0:
+                return self._reject("stage2_ring")
+            x2, y2, w2, h2, _a2 = (int(v) for v in st2[k2])
+            H2, W2 = G2.shape
+            if (x2 == 0 and qx0 > 0) or (y2 == 0 and qy0 > 0):
+                return self._reject("stage2_grew")
+            if (x2 + w2 == W2 and qx1 < ww) or (y2 + h2 == H2 and qy1 < hh):
+                return self._reject("stage2_grew")
+            if x2 == 0 or y2 == 0 or x2 + w2 == W2 or y2 + h2 == H2:
+                return self._reject("stage2_border")
+            seg2 = _inner_disk(G2, t2, cx + rx0 - qx0, cy + ry0 - qy0)
+            if seg2 is None:
+                return self._reject("stage2_inner")
+            ring = lab2 == k2
+            inner = seg2[0]
+            G = G2
+            rx0, ry0 = qx0, qy0
+            bx, by, bw, bh = qx0 + x2, qy0 + y2, w2, h2
+            filled = ring | inner
+        level = 0.5 * (float(lin[t2]) + float(lin[t2 + 1]))
+        L = lin[G]
+        po = _crossings(L, ring, ~filled, level)
+        pi = _crossings(L, ring, inner, level)
+        if len(po) < 10 or len(pi) < 6:
+            return self._reject("few_points")
+        po += (rx0 + ox, ry0 + oy)
+        pi += (rx0 + ox, ry0 + oy)
+        no = self._normalise(po)
+        ni = self._normalise(pi)
+        try:
+            Co = fit_ellipse_conic(no)
+            Ci = fit_ellipse_conic(ni)
+        except ValueError:
+            return self._reject("fit")
+        rms = float(np.sqrt(np.mean(sampson_distances(Co, no) ** 2))) * self._f_px
+        if rms > self.max_fit_rms_px + 0.01 * diam:
+            return self._reject("fit_rms")
+        bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
+        return _Found(bbox, Co, Ci, rms, t2, len(po), math.sqrt(bw * bh))
+
+    def _reject(self, why: str) -> None:
+        self.rejections[why] += 1
+        return None
+
+    def _enc(self, lin: float) -> float:
+        """Linear light in [0, 1] -> 8-bit grey value (float), the camera's encoding."""
+        return 255.0 * max(0.0, min(1.0, lin)) ** (1.0 / self.gamma)
+
+    def _normalise(self, pts_px: np.ndarray) -> np.ndarray:
+        """Pixel points (N, 2) -> undistorted normalised coordinates (N, 2)."""
+        if not self._has_dist:
+            return (pts_px - (self.camera.cx, self.camera.cy)) / (self.camera.fx, self.camera.fy)
+        out = cv2.undistortPoints(
+            pts_px.reshape(-1, 1, 2).astype(np.float64),
+            self._K,
+            self._dist,
+            R=np.eye(3),
+            P=np.eye(3),
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10),
+        )
+        return out.reshape(-1, 2)
+
+    def _to_px(self, rays: np.ndarray) -> np.ndarray:
+        """Rays (N, 3) -> distorted pixel coordinates (N, 2)."""
+        rays = np.asarray(rays, dtype=np.float64).reshape(-1, 3)
+        if not self._has_dist:
+            xy = rays[:, :2] / rays[:, 2:3]
+            return xy * (self.camera.fx, self.camera.fy) + (self.camera.cx, self.camera.cy)
+        px, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self._K, self._dist)
+        return px.reshape(-1, 2)
+
+    # ------------------------------------------------------------------ pose
+
+    def _make_detection(
+        self,
+        f: _Found,
+        models: Mapping[int, WhyConModel],
+        ids: list[int],
+        ratios: np.ndarray,
+        t_capture_s: float,
+    ) -> Detection | None:
+        try:
+            sols = []
+            for n in candidate_normals(f.C_outer):
+                n, c1o, r1o = plane_cut(f.C_outer, n)
+                _, c1i, r1i = plane_cut(f.C_inner, n)
+                sols.append((n, c1o / c1o[2], r1o, c1i / c1i[2], r1i))
+        except (ValueError, np.linalg.LinAlgError):
+            return self._reject("pose")
+        (na, ca, roa, cia, ria), (nb, cb, rob, cib, rib) = sols
+        ratio = ria / roa
+        err = np.abs(ratios - ratio)
+        order = np.argsort(err)
+        best = int(order[0])
+        # Blur shrinks a small inner disk more than the ring: widen by size.
+        slack = self.ratio_slack_px / max(f.outer_px, 1.0)
+        if err[best] > self.accept_ratio_tolerance + slack:
+            return self._reject("ratio")
+        tol = self.ratio_tolerance + slack
+        config_id: int | None = None
+        if err[best] <= tol:
+            runner_up = err[order[1]] if len(order) > 1 else math.inf
+            # Two models both close and about equally close: do not guess.
+            if not (runner_up <= tol and runner_up < 2.0 * err[best]):
+                config_id = ids[best]
+        model = models[ids[best]]
+        radius_m = model.outer_diameter_m / 2.0
+
+        # Concentric-circle evidence: for the true plane the inner circle's
+        # centre coincides with the outer's.
+        disc_a = math.hypot(cia[0] - ca[0], cia[1] - ca[1]) * self._f_px
+        disc_b = math.hypot(cib[0] - cb[0], cib[1] - cb[1]) * self._f_px
+        cos_ab = float(na @ nb)
+        if cos_ab > math.cos(math.radians(0.05)):
+            primary_a, rule = True, "none"
+        elif (
+            abs(disc_a - disc_b) > self.concentric_margin_px
+            and 3.0 * min(disc_a, disc_b) < max(disc_a, disc_b)
+        ):
+            primary_a, rule = disc_a < disc_b, "concentric"
+        elif (
+            self._prev_normal is not None
+            and self._prev_t_s is not None
+            and abs(t_capture_s - self._prev_t_s) <= self.continuity_timeout_s
+        ):
+            primary_a = float(na @ self._prev_normal) >= float(nb @ self._prev_normal)
+            rule = "continuity"
+        else:
+            # The normal closer to the line of sight: the less oblique view.
+            fa = float(na @ ca) / math.sqrt(float(ca @ ca))
+            fb = float(nb @ cb) / math.sqrt(float(cb @ cb))
+            primary_a, rule = fa >= fb, "facing"
+        if primary_a:
+            n_p, ray_p, r_p, n_q, ray_q, r_q = na, ca, roa, nb, cb, rob
+        else:
+            n_p, ray_p, r_p, n_q, ray_q, r_q = nb, cb, rob, na, ca, roa
+        # The cut at unit plane distance has radius r: scale to the model's radius.
+        c = ray_p / float(n_p @ ray_p) * (radius_m / r_p)
+        c_alt = ray_q / float(n_q @ ray_q) * (radius_m / r_q)
+
+        off = np.asarray(model.center_marker_m, dtype=np.float64)
+        R = rotation_from_normal(n_p)
+        R_alt = rotation_from_normal(n_q)
+        T = make_T(R, c - R @ off)
+        T_alt = make_T(R_alt, c_alt - R_alt @ off)
+
+        _, semi_major, semi_minor = ellipse_axes(f.C_outer)
+        e_c = np.append(_conic_center(f.C_outer), 1.0)
+        # With a drawing aid: the circle's outline, 24 points.
+        pts = np.concatenate([np.stack([ray_p, ray_q, e_c]), _OUTLINE @ R.T * radius_m + c])
+        px = self._to_px(pts)
+        quality = max(0.0, 1.0 - f.fit_rms_px / (self.max_fit_rms_px + 1e-9))
+        quality *= min(1.0, semi_major * self._f_px / 10.0)
+
+        self._prev_normal = n_p.copy()
+        self._prev_t_s = float(t_capture_s)
+        return Detection(
+            t_capture_s=float(t_capture_s),
+            family="whycon",
+            T_cam_marker=T,
+            config_id=config_id,
+            yaw_observable=False,
+            quality=float(min(1.0, quality)),
+            reprojection_error_px=f.fit_rms_px,
+            markers_used=(),
+            image_points_px=px[3:],
+            T_cam_marker_alt=T_alt,
+            diameter_ratio=ratio,
+            outer_diameter_px=2.0 * semi_major * self._f_px,
+            extra={
+                "center_px": px[0],
+                "center_px_alt": px[1],
+                "ellipse_center_px": px[2],
+                "normal_cam": n_p,
+                "normal_cam_alt": n_q,
+                "center_cam_m": c,
+                "ambiguity": rule,
+                "concentric_discrepancy_px": (disc_a, disc_b) if primary_a else (disc_b, disc_a),
+                "threshold": f.threshold_next,
+                "bbox_px": f.bbox,
+                "model_id": ids[best],
+                "minor_diameter_px": 2.0 * semi_minor * self._f_px,
+                "n_edge_points": f.n_outer_points,
+            },
+        )
+
+
+def _conic_center(C: np.ndarray) -> np.ndarray:
+    return np.linalg.solve(C[:2, :2], -C[:2, 2])
+
+
+def _inner_disk(
+    G: np.ndarray, thr: int, cx: float, cy: float
+) -> tuple[np.ndarray, tuple[int, int, int, int, int], tuple[float, float]] | None:
+    """The bright 4-connected component under (cx, cy), if enclosed: mask, stats, centroid."""
+    bright = (G > thr).astype(np.uint8)
+    _, blab, bst, bcent = cv2.connectedComponentsWithStats(bright, connectivity=4)
+    h, w = G.shape
+    xi, yi = int(round(cx)), int(round(cy))
+    if not (0 <= xi < w and 0 <= yi < h):
+        return None
+    li = int(blab[yi, xi])
+    if li == 0:
+        return None
+    ix, iy, iw, ih, area = (int(v) for v in bst[li])
+    if ix == 0 or iy == 0 or ix + iw >= w or iy + ih >= h:
+        return None  # the "hole" leaks to the outside: not a closed ring
+    if area < 3:
+        return None
+    return blab == li, (ix, iy, iw, ih, area), (float(bcent[li][0]), float(bcent[li][1]))
+
+
+def _round_enough(mask: np.ndarray, bw: int, bh: int, diam: float) -> bool:
+    """Is the filled segment an ellipse? Its pixel count and bounding box vs its moments."""
+    m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    m00 = m["m00"]
+    if m00 <= 0:
+        return False
+    cxx, cyy, cxy = m["mu20"] / m00, m["mu02"] / m00, m["mu11"] / m00
+    det = cxx * cyy - cxy * cxy
+    if det <= 0:
+        return False
+    # A filled ellipse of semi-axes a, b: covariance eigenvalues a^2/4, b^2/4.
+    area_pred = 4.0 * math.pi * math.sqrt(det)
+    tol = 0.12 + 2.0 / max(diam, 1.0)
+    if abs(area_pred / m00 - 1.0) > tol:
+        return False
+    # Its bounding box is 4 sqrt(cov_xx) wide (a pixel adds ~1 to a digital width).
+    w_pred, h_pred = 4.0 * math.sqrt(cxx), 4.0 * math.sqrt(cyy)
+    return abs(w_pred + 0.5 - bw) <= tol * bw + 1.0 and abs(h_pred + 0.5 - bh) <= tol * bh + 1.0
+
+
+def _crossings(G: np.ndarray, a: np.ndarray, b: np.ndarray, level: float) -> np.ndarray:
+    """Sub-pixel points (N, 2) where ``level`` is crossed between 4-neighbours in a and b.
+
+    ``G`` float grey (h, w); ``a`` dark side mask, ``b`` bright side mask.
+    Coordinates are pixel centres (x, y) of the ROI. The crossing is
+    interpolated linearly between the two pixel values, in either order.
+    """
+    hm = (a[:, :-1] & b[:, 1:]) | (b[:, :-1] & a[:, 1:])
+    vm = (a[:-1, :] & b[1:, :]) | (b[:-1, :] & a[1:, :])
+    hy, hx = np.nonzero(hm)
+    vy, vx = np.nonzero(vm)
+    g0 = G[hy, hx]
+    th = (level - g0) / (G[hy, hx + 1] - g0)
+    g0 = G[vy, vx]
+    tv = (level - g0) / (G[vy + 1, vx] - g0)
+    out = np.empty((hy.size + vy.size, 2))
+    out[: hy.size, 0] = hx + th
+    out[: hy.size, 1] = hy
+    out[hy.size :, 0] = vx
+    out[hy.size :, 1] = vy + tv
+    return out
+
+
+def _percentile_u8(values: np.ndarray, q: float) -> int:
+    """The q-quantile (0..1) of uint8 values, by histogram (much cheaper than np.percentile)."""
+    cum = np.cumsum(np.bincount(values, minlength=256))
+    return int(np.searchsorted(cum, q * cum[-1]))

@@ -1,0 +1,230 @@
+"""WhyCon detector on synthetic camera images with known ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dynmarker.geometry.camera import CameraModel, preset
+from dynmarker.geometry.transforms import make_T, rot_x, rot_y
+from dynmarker.markers.render import render
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.markers.specs import Blank, WhyCon
+from dynmarker.sim.synthetic_camera import SyntheticCamera
+from dynmarker.vision.whycon import WhyConDetector, bisection_thresholds
+
+CAM = preset("640x480")  # with the preset's barrel distortion
+# A 13.3" full-HD laptop panel, 294 x 166 mm.
+SCREEN = ScreenGeometry(
+    width_px=1920, height_px=1080, px_per_mm=math.hypot(1920, 1080) / (13.3 * 25.4)
+)
+SPEC_A = WhyCon(outer_diameter_mm=100, inner_diameter_mm=50)  # config 1, ratio 0.5
+SPEC_B = WhyCon(outer_diameter_mm=100, inner_diameter_mm=70)  # config 2, ratio 0.7
+MODELS = {1: SPEC_A.model_3d(), 2: SPEC_B.model_3d()}
+
+
+@pytest.fixture(scope="module")
+def sc() -> SyntheticCamera:
+    return SyntheticCamera(CAM, SCREEN)
+
+
+@pytest.fixture(scope="module")
+def fb_a() -> np.ndarray:
+    return render(SPEC_A, SCREEN)
+
+
+@pytest.fixture(scope="module")
+def fb_b() -> np.ndarray:
+    return render(SPEC_B, SCREEN)
+
+
+@pytest.fixture(scope="module")
+def fb_blank() -> np.ndarray:
+    return render(Blank(), SCREEN)
+
+
+def dist_for_diameter(d_px: float, outer_m: float = 0.1) -> float:
+    return CAM.fx * outer_m / d_px
+
+
+def pose(dist_m: float, tilt_deg: float = 0.0, axis: str = "x", off=(0.0, 0.0)) -> np.ndarray:
+    """T_cam_marker: the marker at ``dist_m`` along the ray (off_x, off_y, 1), tilted."""
+    R = (rot_x if axis == "x" else rot_y)(math.radians(tilt_deg))
+    ray = np.array([off[0], off[1], 1.0])
+    return make_T(R, ray / np.linalg.norm(ray) * dist_m)
+
+
+def circle_centre_cam(T: np.ndarray, spec: WhyCon = SPEC_A) -> np.ndarray:
+    c = spec.model_3d().center_marker_m
+    return T[:3, :3] @ c + T[:3, 3]
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(a @ b) / float(np.linalg.norm(a) * np.linalg.norm(b))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def test_threshold_search_order_bisects():
+    t = bisection_thresholds()
+    assert t[:7] == [128, 64, 192, 32, 96, 160, 224]
+    assert len(t) == len(set(t)) and all(0 < v < 256 for v in t)
+
+
+@pytest.mark.parametrize("d_px, max_rel_err", [(60, 0.005), (30, 0.005), (20, 0.005), (14, 0.01)])
+def test_position_error_across_distance(sc, fb_a, d_px, max_rel_err):
+    T = pose(dist_for_diameter(d_px), off=(0.1, -0.05))
+    truth = circle_centre_cam(T)
+    det = WhyConDetector(CAM)
+    for seed in range(4):
+        d = det.detect(sc.capture(fb_a, T, rng=seed), MODELS, t_capture_s=float(seed))
+        assert d is not None
+        assert d.family == "whycon" and d.yaw_observable is False
+        assert d.config_id == 1
+        assert d.t_capture_s == float(seed)
+        err = np.linalg.norm(d.extra["center_cam_m"] - truth) / np.linalg.norm(truth)
+        assert err < max_rel_err
+        assert d.outer_diameter_px == pytest.approx(d_px, rel=0.05)
+        assert d.diameter_ratio == pytest.approx(0.5, abs=0.05)
+        # Facing the camera: the marker origin is the circle centre, yaw zero.
+        assert np.allclose(d.t_cam_marker_m, truth, rtol=0, atol=max_rel_err * T[2, 3] * 2)
+
+
+@pytest.mark.parametrize("axis, off", [("x", (0.15, 0.1)), ("y", (-0.2, 0.05))])
+def test_tilt_40_normal_and_perspective_corrected_centre(sc, fb_a, axis, off):
+    T = pose(dist_for_diameter(60), tilt_deg=40, axis=axis, off=off)
+    truth = circle_centre_cam(T)
+    centre_px = CAM.project_points(truth[None])[0]
+    det = WhyConDetector(CAM)
+    for seed in range(3):
+        d = det.detect(sc.capture(fb_a, T, rng=seed), MODELS, 0.0, track=False)
+        assert d is not None and d.config_id == 1
+        # Two concentric circles decide the two-fold ambiguity at this size and tilt.
+        assert d.extra["ambiguity"] == "concentric"
+        assert angle_deg(d.extra["normal_cam"], T[:3, 2]) < 2.0
+        assert angle_deg(d.T_cam_marker[:3, 2], T[:3, 2]) < 2.0
+        assert angle_deg(d.extra["normal_cam_alt"], T[:3, 2]) > 30.0
+        err_c = np.linalg.norm(d.extra["center_px"] - centre_px)
+        err_e = np.linalg.norm(d.extra["ellipse_center_px"] - centre_px)
+        assert err_c < 0.1
+        # The raw ellipse centre is measurably off: the correction matters here.
+        assert err_e > 0.25
+        assert np.linalg.norm(d.extra["center_cam_m"] - truth) < 0.005 * T[2, 3]
+
+
+def test_blur_and_noise(fb_a):
+    noisy = SyntheticCamera(CAM, SCREEN, blur_sigma_px=1.5, read_noise=0.02, seed=3)
+    T = pose(dist_for_diameter(25), tilt_deg=25, off=(-0.1, 0.1))
+    truth = circle_centre_cam(T)
+    det = WhyConDetector(CAM)
+    errs = []
+    for seed in range(4):
+        d = det.detect(noisy.capture(fb_a, T, rng=seed, motion_blur_px=(1.5, 0.5)), MODELS, 0.0)
+        assert d is not None and d.config_id == 1
+        errs.append(np.linalg.norm(d.extra["center_cam_m"] - truth) / np.linalg.norm(truth))
+    assert max(errs) < 0.01
+
+
+@pytest.mark.parametrize("d_px, tilt_deg", [(10, 0.0), (12, 40.0)])
+def test_small_rings_are_detected(sc, fb_a, d_px, tilt_deg):
+    T = pose(dist_for_diameter(d_px), tilt_deg=tilt_deg)
+    det = WhyConDetector(CAM)
+    found = 0
+    for seed in range(20):
+        d = det.detect(sc.capture(fb_a, T, rng=seed), MODELS, 0.0, track=False)
+        if d is not None:
+            found += 1
+            assert np.linalg.norm(d.extra["center_cam_m"] - T[:3, 3]) < 0.03 * T[2, 3]
+    assert found >= 19
+
+
+def test_blank_screen_after_a_detection_returns_none(sc, fb_a, fb_blank):
+    T = pose(dist_for_diameter(40), tilt_deg=10)
+    det = WhyConDetector(CAM)
+    assert det.detect(sc.capture(fb_a, T, rng=0), MODELS, 0.0) is not None
+    for k in range(3):  # the display goes blank between configs
+        assert det.detect(sc.capture(fb_blank, T, rng=k + 1), MODELS, 0.1 * (k + 1)) is None
+    d = det.detect(sc.capture(fb_a, T, rng=9), MODELS, 0.5)
+    assert d is not None and d.t_capture_s == 0.5
+
+
+def test_tracking_gives_the_cold_result(sc, fb_a):
+    tracked, cold = WhyConDetector(CAM), WhyConDetector(CAM)
+    for k in range(6):
+        T = pose(dist_for_diameter(30 + 4 * k), tilt_deg=5 * k, off=(0.02 * k, -0.01 * k))
+        img = sc.capture(fb_a, T, rng=k)
+        a = tracked.detect(img, MODELS, float(k), track=True)
+        b = cold.detect(img, MODELS, float(k), track=False)
+        assert a is not None and b is not None
+        np.testing.assert_allclose(a.T_cam_marker, b.T_cam_marker, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.extra["center_px"], b.extra["center_px"], atol=1e-9)
+        assert a.config_id == b.config_id == 1
+
+
+def test_ratio_names_the_config(sc, fb_a, fb_b):
+    T = pose(dist_for_diameter(40), tilt_deg=20)
+    det = WhyConDetector(CAM)
+    da = det.detect(sc.capture(fb_a, T, rng=1), MODELS, 0.0, track=False)
+    db = det.detect(sc.capture(fb_b, T, rng=2), MODELS, 0.0, track=False)
+    assert (
+        da is not None and da.config_id == 1 and da.diameter_ratio == pytest.approx(0.5, abs=0.03)
+    )
+    assert (
+        db is not None and db.config_id == 2 and db.diameter_ratio == pytest.approx(0.7, abs=0.03)
+    )
+    # A ring whose ratio matches no model is not reported as a WhyCon.
+    assert det.detect(sc.capture(fb_a, T, rng=3), {2: MODELS[2]}, 0.0) is None
+
+
+def test_lens_distortion_is_undone(sc, fb_a):
+    T = pose(dist_for_diameter(30), off=(0.5, 0.3))  # near the image corner
+    truth = circle_centre_cam(T)
+    img = sc.capture(fb_a, T, rng=0)
+    d = WhyConDetector(CAM).detect(img, MODELS, 0.0)
+    pinhole = CameraModel(CAM.width_px, CAM.height_px, CAM.K, np.zeros(5))
+    d_naive = WhyConDetector(pinhole).detect(img, MODELS, 0.0)
+    assert d is not None and d_naive is not None
+    err = np.linalg.norm(d.extra["center_cam_m"] - truth)
+    err_naive = np.linalg.norm(d_naive.extra["center_cam_m"] - truth)
+    assert err < 0.005 * T[2, 3]
+    assert err_naive > 3 * err
+
+
+def test_model_offset_places_the_screen_origin(sc):
+    spec = WhyCon(outer_diameter_mm=80, inner_diameter_mm=40, center_offset_mm=(50.0, -20.0))
+    fb = render(spec, SCREEN)
+    T = pose(dist_for_diameter(40, 0.08))
+    d = WhyConDetector(CAM).detect(sc.capture(fb, T, rng=0), {5: spec.model_3d()}, 0.0)
+    assert d is not None and d.config_id == 5
+    # Facing with zero yaw: the origin is exactly recoverable.
+    assert np.linalg.norm(d.t_cam_marker_m - T[:3, 3]) < 0.005 * T[2, 3]
+    c = d.T_cam_marker @ np.append(spec.model_3d().center_marker_m, 1.0)
+    assert np.allclose(c[:3], d.extra["center_cam_m"])
+
+
+def test_normal_does_not_flip_along_a_smooth_trajectory(sc, fb_a):
+    det = WhyConDetector(CAM)
+    prev = None
+    for k in range(10):
+        T = pose(dist_for_diameter(22), tilt_deg=15 + 2 * k, axis="y", off=(0.01 * k, 0.0))
+        d = det.detect(sc.capture(fb_a, T, rng=k), MODELS, 0.1 * k)
+        assert d is not None
+        n = d.extra["normal_cam"]
+        if prev is not None:
+            assert angle_deg(n, prev) < 8.0
+        prev = n
+    assert angle_deg(prev, T[:3, 2]) < 5.0
+
+
+def test_bad_input_is_a_clear_error(sc, fb_a):
+    det = WhyConDetector(CAM)
+    img = sc.capture(fb_a, pose(1.0), rng=0)
+    with pytest.raises(ValueError, match="uint8"):
+        det.detect(img.astype(np.float32), MODELS, 0.0)
+    with pytest.raises(ValueError, match="shape"):
+        det.detect(img[:100], MODELS, 0.0)
+    with pytest.raises(ValueError, match="models is empty"):
+        det.detect(img, {}, 0.0)
+    with pytest.raises(ValueError, match="thresholds_per_frame"):
+        WhyConDetector(CAM, thresholds_per_frame=0)
