@@ -1,0 +1,218 @@
+"""Landing logic: a small state machine on top of PBVS; pure, ``now`` is passed in.
+
+States and what they command:
+
+* ACQUIRE: no pose yet — hold (zero velocity).
+* TRACK: PBVS to the hover pose ``hover_height_m`` above the marker. When a
+  landing is requested and the camera is centred, go to DESCEND.
+* DESCEND: PBVS laterally and in yaw; along the marker normal a constant
+  ``descent_speed_mps`` while centred within tolerance, zero when off-centre
+  (stop descending, re-centre, go on). Below ``touchdown_height_m``: TOUCHDOWN.
+* TOUCHDOWN: terminal — ``land`` is True, zero velocity (the vehicle's own
+  landing mode takes over).
+* LOST: no fresh pose for ``lost_timeout_s`` — stop descending and hold for
+  ``hold_s``, then climb at ``climb_speed_mps`` (for at most ``climb_max_s``,
+  then hold) to bring the marker back into view; a fresh pose returns to TRACK
+  (and, with the landing still requested, to DESCEND again).
+
+Never acts on a pose older than ``stale_after_s`` (capture time vs ``now``)
+or on an ambiguous frame: such steps command zero velocity and no descent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from dynmarker.control.pbvs import (
+    T_BODY_CAM_DOWN_FRD,
+    CameraTwist,
+    PbvsGains,
+    camera_position_marker_m,
+    camera_twist_to_body,
+    desired_T_cstar_marker,
+    pbvs_twist,
+)
+
+
+class LandingState(StrEnum):
+    ACQUIRE = "acquire"
+    TRACK = "track"
+    DESCEND = "descend"
+    TOUCHDOWN = "touchdown"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class LandingConfig:
+    """Heights in metres (camera above the marker plane), speeds m/s, times seconds."""
+
+    hover_height_m: float = 2.0
+    descent_speed_mps: float = 0.25
+    #: Centred when the lateral offset is below abs + frac × height.
+    centre_tolerance_m: float = 0.05
+    centre_tolerance_frac: float = 0.05
+    touchdown_height_m: float = 0.15
+    stale_after_s: float = 0.3
+    lost_timeout_s: float = 1.0
+    hold_s: float = 2.0
+    climb_speed_mps: float = 0.3
+    climb_max_s: float = 10.0
+    auto_land: bool = False
+    desired_yaw_rad: float = 0.0
+    gains: PbvsGains = field(default_factory=PbvsGains)
+    T_body_cam: np.ndarray = field(default_factory=lambda: T_BODY_CAM_DOWN_FRD.copy())
+
+    def __post_init__(self) -> None:
+        for name in (
+            "hover_height_m",
+            "descent_speed_mps",
+            "touchdown_height_m",
+            "stale_after_s",
+            "lost_timeout_s",
+            "climb_speed_mps",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive, got {v}")
+        for name in ("centre_tolerance_m", "centre_tolerance_frac", "hold_s", "climb_max_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.touchdown_height_m >= self.hover_height_m:
+            raise ValueError(
+                f"touchdown_height_m ({self.touchdown_height_m}) must be below "
+                f"hover_height_m ({self.hover_height_m})"
+            )
+
+
+@dataclass(frozen=True)
+class PoseInput:
+    """One pose for the landing logic: ``T_cam_marker`` (4, 4) estimated from a frame
+    captured at ``t_capture_s`` (station time; for a predicted pose, the capture time
+    of the measurement it was predicted from). ``ambiguous``: the timeline could not
+    name the marker model, so the pose must not be used."""
+
+    T_cam_marker: np.ndarray
+    t_capture_s: float
+    yaw_observable: bool = True
+    ambiguous: bool = False
+
+
+@dataclass(frozen=True)
+class LandingOutput:
+    state: LandingState
+    v_body_mps: np.ndarray  # (3,), body frame of T_body_cam
+    yaw_rate_radps: float  # about body z
+    twist: CameraTwist  # the same command in the camera frame
+    land: bool
+    height_m: float | None
+    lateral_error_m: float | None
+    reason: str
+
+
+class LandingController:
+    """Call ``step(now_s, pose)`` every control tick (pose None when there is none)."""
+
+    def __init__(self, config: LandingConfig | None = None) -> None:
+        self.config = config or LandingConfig()
+        self.state = LandingState.ACQUIRE
+        self.land_requested = self.config.auto_land
+        self._last_good_capture_s: float | None = None
+        self._lost_since_s: float | None = None
+        self._T_cstar_marker = desired_T_cstar_marker(
+            self.config.hover_height_m, self.config.desired_yaw_rad
+        )
+
+    def request_landing(self) -> None:
+        """The operator's landing signal (the paper sent it once tracking was stable)."""
+        self.land_requested = True
+
+    def cancel_landing(self) -> None:
+        """Stop descending; back to tracking at hover height."""
+        self.land_requested = False
+        if self.state == LandingState.DESCEND:
+            self.state = LandingState.TRACK
+
+    def _output(self, twist: CameraTwist, reason: str, height=None, lateral=None) -> LandingOutput:
+        v_body, w_body = camera_twist_to_body(twist, self.config.T_body_cam)
+        return LandingOutput(
+            self.state,
+            v_body,
+            float(w_body[2]),
+            twist,
+            self.state == LandingState.TOUCHDOWN,
+            height,
+            lateral,
+            reason,
+        )
+
+    def _zero(self) -> CameraTwist:
+        return CameraTwist(np.zeros(3), np.zeros(3))
+
+    def step(self, now_s: float, pose: PoseInput | None) -> LandingOutput:
+        cfg = self.config
+        if not math.isfinite(now_s):
+            raise ValueError(f"now_s must be finite, got {now_s}")
+        if self.state == LandingState.TOUCHDOWN:
+            return self._output(self._zero(), "landed")
+        fresh = (
+            pose is not None
+            and not pose.ambiguous
+            and 0.0 <= now_s - pose.t_capture_s <= cfg.stale_after_s
+        )
+        if fresh:
+            self._last_good_capture_s = pose.t_capture_s
+            self._lost_since_s = None
+            return self._with_pose(pose)
+        why = "no pose" if pose is None else ("ambiguous frame" if pose.ambiguous else "stale pose")
+        if self.state == LandingState.ACQUIRE:
+            return self._output(self._zero(), f"acquiring: {why}")
+        last = self._last_good_capture_s
+        if (
+            self.state != LandingState.LOST
+            and last is not None
+            and now_s - last > cfg.lost_timeout_s
+        ):
+            self.state = LandingState.LOST
+            self._lost_since_s = now_s
+        if self.state == LandingState.LOST:
+            lost_for = now_s - (self._lost_since_s if self._lost_since_s is not None else now_s)
+            if lost_for < cfg.hold_s:
+                return self._output(self._zero(), "lost: holding")
+            if lost_for < cfg.hold_s + cfg.climb_max_s:
+                # climb along the optical axis away from the screen (the camera looks down)
+                up = CameraTwist(np.array([0.0, 0.0, -cfg.climb_speed_mps]), np.zeros(3))
+                return self._output(up, "lost: climbing to re-acquire")
+            return self._output(self._zero(), "lost: climb limit reached, holding")
+        # TRACK or DESCEND without a usable pose: hover, never descend.
+        return self._output(self._zero(), f"holding: {why}")
+
+    def _with_pose(self, pose: PoseInput) -> LandingOutput:
+        cfg = self.config
+        T = np.asarray(pose.T_cam_marker, dtype=np.float64)
+        p_marker_cam = camera_position_marker_m(T)
+        height = -float(p_marker_cam[2])
+        lateral = float(np.hypot(p_marker_cam[0], p_marker_cam[1]))
+        centred = lateral <= cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height, 0.0)
+        if self.state in (LandingState.ACQUIRE, LandingState.LOST):
+            self.state = LandingState.TRACK
+        if self.state == LandingState.TRACK and self.land_requested and centred:
+            self.state = LandingState.DESCEND
+        if self.state == LandingState.DESCEND and height <= cfg.touchdown_height_m:
+            self.state = LandingState.TOUCHDOWN
+            return self._output(self._zero(), "touchdown", height, lateral)
+        twist = pbvs_twist(T, self._T_cstar_marker, cfg.gains, yaw_observable=pose.yaw_observable)
+        if self.state == LandingState.TRACK:
+            return self._output(twist, "tracking at hover height", height, lateral)
+        # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
+        n_cam = T[:3, 2]  # marker z (into the screen) in the camera frame: towards the marker
+        v = twist.v_cam_mps - float(twist.v_cam_mps @ n_cam) * n_cam
+        if centred:
+            v = v + cfg.descent_speed_mps * n_cam
+            reason = "descending"
+        else:
+            reason = "off-centre: holding height"
+        return self._output(CameraTwist(v, twist.w_cam_radps), reason, height, lateral)
