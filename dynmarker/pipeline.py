@@ -1,0 +1,459 @@
+"""The station's per-frame step: perception → a(t) timeline → marker controller → PBVS.
+
+Shared by the simulator and the real ``run`` command, so nothing here knows
+about the simulator: the host gives it camera frames with their capture
+time (station time) and the display's protocol events, sends the shows it
+asks for, and flies the velocity it returns.
+
+One frame, ``process_frame(image, t_capture_s, now_s)``:
+
+1. the timeline says which configs can be on screen at ``t_capture_s``
+   (exactly one: use its model; several: only a detection that names its
+   own config — id banks — may be paired; the frame is otherwise
+   *invalidated*, never paired with a guess);
+2. the detectors for those configs' families run on the image;
+3. the pose (marker in camera frame) goes to the predictor, the marker
+   controller (distance → family and size; a new config is returned in
+   ``StepResult.shows`` for the host to send) and the landing logic + PBVS,
+   which give the camera velocity and the same in the body frame.
+
+The host loop::
+
+    for cmd in pipeline.start(now):            # the first config (WhyCon)
+        seq = session.show(cmd.config_id, cmd.displayed_spec, now)
+        pipeline.on_show_sent(cmd, seq, now)
+    ...
+    res = pipeline.process_frame(image, t_capture_s, now)
+    (send res.shows the same way; fly res.v_body_mps, res.yaw_rate_radps)
+    ...
+    pipeline.on_display_event(event)           # every StationSession event
+
+Frames: camera (OpenCV), marker (= screen: x right, y down, z into the
+screen), body (FLU: x forward, y left, z up), ``T_body_cam`` the mount.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+
+from dynmarker.control.delays import timeline_margin_s
+from dynmarker.control.landing import LandingConfig, LandingController, LandingState, PoseInput
+from dynmarker.control.marker_controller import (
+    MarkerCommand,
+    MarkerController,
+    MarkerControllerConfig,
+)
+from dynmarker.control.pbvs import PbvsGains, body_to_camera_twist
+from dynmarker.control.predictor import RelativePosePredictor
+from dynmarker.control.timeline import MarkerTimeline
+from dynmarker.geometry.camera import CameraModel
+from dynmarker.geometry.transforms import make_T, rot_z
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.markers.specs import ArucoBoard, WhyCon
+from dynmarker.protocol.events import ShowDisplayed, ShowReceived
+from dynmarker.vision.results import Detection
+
+Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
+TimingMode = Literal["paper-safe", "paper-optimised", "timeline"]
+
+
+@dataclass(frozen=True)
+class LandingOptions:
+    """How the station lands: the landing logic's settings plus the operator's signal.
+
+    Heights are of the camera above the screen, m (``control.landing``).
+    """
+
+    hover_height_m: float = 2.5
+    descent_speed_mps: float = 0.25
+    touchdown_height_m: float = 0.20
+    centre_tolerance_m: float = 0.04
+    centre_tolerance_frac: float = 0.05
+    #: The landing signal is given once tracking was centred this long (the
+    #: paper's operator sent it when tracking at 2.5 m was stable); None: never.
+    land_after_centred_s: float | None = 1.0
+    lambda_v: float = 1.2
+    lambda_w: float = 1.0
+    v_max_mps: float = 0.8
+    w_max_radps: float = 0.7
+    stale_after_s: float = 0.4
+    #: Predict the pose forward over the video delay (the paper's observer/predictor).
+    predictor: bool = True
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    strategy: Strategy = "dynamic"
+    timing: TimingMode = "timeline"
+    id_banks: bool = True
+    landing: LandingOptions = field(default_factory=LandingOptions)
+    marker: MarkerControllerConfig = field(default_factory=MarkerControllerConfig)
+    #: Largest marker the display may show (the paper's 15 cm), mm; None: the screen decides.
+    max_marker_mm: float | None = None
+    #: The camera's frame period, s (the paper's d_frame, for paper-optimised).
+    frame_period_s: float = 1 / 30
+    #: How wrong a frame's capture time may be (video latency jitter), s: with the
+    #: clock-sync error and the panel response it makes the timeline's margin.
+    capture_time_error_s: float = 0.030
+    clock_sync_error_s: float = 0.002
+    panel_response_s: float = 0.005
+
+
+@dataclass
+class StepResult:
+    """What one frame gave. Poses in the camera frame; commands in camera and body frames."""
+
+    t_capture_s: float
+    t_s: float
+    detection: Detection | None = None
+    config_id: int | None = None  # config whose model the pose was computed with
+    T_cam_marker: np.ndarray | None = None  # the pose flown on (paired), (4, 4)
+    family: str | None = None
+    invalidated: bool = False  # frame could show more than one config: not paired
+    candidates: tuple[int, ...] = ()
+    v_cam_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    omega_cam_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v_body_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rate_radps: float = 0.0
+    phase: str = "acquire"
+    descending: bool = False
+    shows: list[MarkerCommand] = field(default_factory=list)
+    distance_m: float | None = None
+    height_est_m: float | None = None
+    lookup_reason: str = ""
+    by_bank: bool = False
+    land: bool = False  # the landing logic hands over to the vehicle's landing mode
+    control_reason: str = ""
+
+
+class StationPipeline:
+    """Perception, a(t), marker control, landing and PBVS for one camera and one display."""
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        screen: ScreenGeometry,
+        T_body_cam: np.ndarray,
+        config: PipelineConfig | None = None,
+    ) -> None:
+        self.camera = camera
+        self.screen = screen
+        self.T_body_cam = np.asarray(T_body_cam, dtype=np.float64)
+        self.config = config or PipelineConfig()
+        # Shared bookkeeping; the control parts plug in below.
+        self._parts = _make_parts(camera, screen, self.T_body_cam, self.config)
+        self.controller = self._parts.controller
+        self.timeline = self._parts.timeline
+        self.landing = self._parts.landing
+        self._pending_shows: list[MarkerCommand] = []
+        self._started = False
+        self.n_frames = 0
+        self.n_invalidated = 0
+
+    # --- host API -----------------------------------------------------------
+
+    def start(self, now_s: float) -> list[MarkerCommand]:
+        """The first config(s) to show; call once the display session is open."""
+        if not self._started:
+            self._started = True
+            cmd = self._parts.initial_command(now_s)
+            if cmd is not None:
+                self._pending_shows.append(cmd)
+        return self._take_shows()
+
+    def on_show_sent(self, cmd: MarkerCommand, seq: int, t0_s: float) -> None:
+        """The host sent ``cmd`` as show ``seq`` at ``t0_s``: a(t) learns of it now."""
+        self._parts.commanded(cmd, t0_s)
+
+    def on_display_event(self, event) -> None:
+        """Feed every event of the station session (others are ignored)."""
+        self._parts.display_event(event)
+
+    def resend_current(self) -> MarkerCommand | None:
+        """The config that should be on screen (to re-send after a reconnect)."""
+        return self.controller.current
+
+    def process_frame(self, image: np.ndarray, t_capture_s: float, now_s: float) -> StepResult:
+        self.n_frames += 1
+        res = StepResult(t_capture_s=t_capture_s, t_s=now_s)
+        det, lookup, cands = self._parts.perceive(image, t_capture_s, now_s)
+        res.detection = det
+        res.candidates = tuple(cands)
+        res.lookup_reason = lookup.reason if lookup is not None else "no detection"
+        if lookup is not None and lookup.ambiguous:
+            res.invalidated = True
+            self.n_invalidated += 1
+        paired = det is not None and lookup is not None and not lookup.ambiguous
+        if paired:
+            res.config_id = lookup.config_id
+            res.T_cam_marker = det.T_cam_marker
+            res.family = lookup.model_spec.kind
+            res.distance_m = det.distance_m
+            res.by_bank = lookup.by_bank
+        # Marker controller: distance of the paired pose only (an unpaired pose lies).
+        cmd = self._parts.update_controller(res.distance_m, now_s)
+        if cmd is not None:
+            self._pending_shows.append(cmd)
+        # Landing + PBVS.
+        self._parts.control(res, det if paired else None, now_s)
+        res.shows = self._take_shows()
+        return res
+
+    def tick(self, now_s: float) -> StepResult:
+        """No frame arrived (video stalled): the landing logic still runs on time."""
+        res = StepResult(t_capture_s=now_s, t_s=now_s)
+        self._parts.control(res, None, now_s)
+        return res
+
+    def _take_shows(self) -> list[MarkerCommand]:
+        out, self._pending_shows = self._pending_shows, []
+        return out
+
+
+# --------------------------------------------------------------------------
+# The parts. They use dynmarker.control when its modules are present.
+
+
+def desired_T_cam_marker(T_body_cam: np.ndarray, height_m: float) -> np.ndarray:
+    """Where the marker should be seen: body origin above the screen centre at
+    ``height_m``, image axes along the marker's (yaw aligned). (4, 4)."""
+    p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
+    return make_T(np.eye(3), p_cam_body + np.array([0.0, 0.0, height_m]))
+
+
+def levelled_T_cam_marker(det: Detection) -> np.ndarray:
+    """The pose with the camera taken as level: keep the translation and only the
+    yaw of the rotation (none for WhyCon). (4, 4)
+
+    A multirotor's downward camera looks straight down to within a few degrees
+    (its attitude is known from the autopilot), while a marker's own normal
+    estimate is noisy at range: at 2.5 m a 3° normal error would move the
+    estimated position by 13 cm, so the normal is not trusted for position.
+    """
+    T = det.T_cam_marker
+    yaw = math.atan2(T[1, 0], T[0, 0]) if det.yaw_observable else 0.0
+    return make_T(rot_z(yaw), T[:3, 3])
+
+
+def height_of_body_m(T_cam_marker: np.ndarray, T_body_cam: np.ndarray) -> float:
+    """Height of the body origin above the screen plane for a level camera, m."""
+    p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
+    return float(T_cam_marker[2, 3] - p_cam_body[2])
+
+
+def horizontal_error_m(T_cam_marker: np.ndarray, T_body_cam: np.ndarray) -> float:
+    """Horizontal distance of the body origin from the screen centre (level camera), m."""
+    p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
+    d = T_cam_marker[:3, 3] - p_cam_body
+    return float(math.hypot(d[0], d[1]))
+
+
+class _Parts:
+    """Glue between the pipeline and dynmarker.control / dynmarker.vision."""
+
+    def __init__(self, camera, screen, T_body_cam, config: PipelineConfig) -> None:
+        self.camera = camera
+        self.screen = screen
+        self.T_body_cam = T_body_cam
+        self.config = config
+        mcfg = config.marker
+        if config.max_marker_mm is not None and mcfg.whycon_outer_mm is None:
+            probe = MarkerController(camera, screen, mcfg)
+            outer = min(config.max_marker_mm, probe.max_whycon_outer_mm)
+            mcfg = replace(mcfg, whycon_outer_mm=outer)
+        self.controller = MarkerController(camera, screen, mcfg)
+        self.banks = self.controller.banks
+        margin = timeline_margin_s(
+            config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
+        )
+        self.timeline = MarkerTimeline(
+            config.timing, frame_period_s=config.frame_period_s, margin_s=margin
+        )
+        self._margin_s = margin
+        self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
+        lo = config.landing
+        # The landing logic centres its camera over the marker; give it a virtual
+        # camera on the body's vertical axis so the body (not the lens) is centred.
+        p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
+        self._d_cam_vcam = np.array([p_cam_body[0], p_cam_body[1], 0.0])
+        self.T_vcam_cam = make_T(np.eye(3), -self._d_cam_vcam)
+        self.T_body_vcam = T_body_cam @ make_T(np.eye(3), self._d_cam_vcam)
+        self.landing = LandingController(
+            LandingConfig(
+                hover_height_m=lo.hover_height_m,
+                descent_speed_mps=lo.descent_speed_mps,
+                centre_tolerance_m=lo.centre_tolerance_m,
+                centre_tolerance_frac=lo.centre_tolerance_frac,
+                touchdown_height_m=lo.touchdown_height_m,
+                stale_after_s=lo.stale_after_s,
+                auto_land=False,
+                gains=PbvsGains(lo.lambda_v, lo.lambda_w, lo.v_max_mps, lo.w_max_radps),
+                T_body_cam=self.T_body_vcam,
+            )
+        )
+        self.predictor = RelativePosePredictor() if lo.predictor else None
+        self._centred_since: float | None = None
+        self._last_capture_s: float | None = None
+        self._whycon = None
+        self._aruco = None
+
+    def initial_command(self, now_s: float) -> MarkerCommand | None:
+        return self._strategy_filter(self.controller.update(None, now_s))
+
+    def update_controller(self, distance_m: float | None, now_s: float) -> MarkerCommand | None:
+        strategy = self.config.strategy
+        if strategy != "dynamic":
+            return None  # a static marker never changes
+        return self.controller.update(distance_m, now_s)
+
+    def _strategy_filter(self, cmd: MarkerCommand | None) -> MarkerCommand | None:
+        strategy = self.config.strategy
+        if strategy == "static_aruco":
+            # The paper's static ArUco baseline: one board at the largest size, always.
+            model, displayed, bank = self.controller._aruco_specs(0)
+            return MarkerCommand(cmd.config_id, displayed, model, bank, cmd.state, "static ArUco")
+        return cmd
+
+    def commanded(self, cmd: MarkerCommand, t0_s: float) -> None:
+        self.timeline.commanded(cmd.config_id, cmd.model_spec, t0_s, bank=cmd.bank)
+        self._recent.append((cmd, t0_s))
+        del self._recent[:-4]
+
+    def display_event(self, event) -> None:
+        if isinstance(event, ShowDisplayed):
+            try:
+                self.timeline.displayed(event.config_id, event.tb_s, event.tc_s)
+            except ValueError:
+                pass  # a config the timeline forgot (too old): nothing to learn
+        elif isinstance(event, ShowReceived):
+            try:
+                self.timeline.received(event.config_id, event.t_received_s)
+            except ValueError:
+                pass
+
+    def perceive(self, image, t_capture_s: float, now_s: float):
+        """Detect and pair: (detection or None, timeline Lookup or None, candidate ids).
+
+        Without id banks the timeline decides first and only its model is
+        searched for (an ambiguous frame is not even searched). With id banks
+        every recent config's model is searched for and a detection that
+        names its config is paired by name; one that names nothing falls
+        back to the timeline's answer.
+        """
+        if not self.config.id_banks:
+            lookup = self.timeline.lookup(t_capture_s, now_s)
+            if lookup.ambiguous:
+                return None, lookup, ()
+            spec = lookup.model_spec
+            det = self._detect(image, {lookup.config_id: spec}, t_capture_s)
+            return det, (lookup if det is not None else None), (lookup.config_id,)
+        # Configs sent by the capture time (within the margin) may be on the frame.
+        cands = {
+            c.config_id: c.model_spec
+            for c, t0 in self._recent
+            if t0 <= t_capture_s + self._margin_s
+        }
+        if not cands:
+            return None, None, ()
+        det = self._detect(image, cands, t_capture_s)
+        if det is None:
+            return None, None, tuple(cands)
+        bank = self.banks.key_of_detection(
+            det.family, marker_ids=det.markers_used, diameter_ratio=det.diameter_ratio
+        )
+        if bank is not None or det.config_id is not None:
+            lookup = self.timeline.lookup(
+                t_capture_s, now_s, detected_bank=bank, detected_config_id=det.config_id
+            )
+            if not lookup.ambiguous and self._model_used(det) not in (None, lookup.config_id):
+                det = self._detect(image, {lookup.config_id: lookup.model_spec}, t_capture_s)
+            return det, (lookup if det is not None else None), tuple(cands)
+        lookup = self.timeline.lookup(t_capture_s, now_s)
+        if not lookup.ambiguous and self._model_used(det) not in (None, lookup.config_id):
+            # The detector measured with another candidate's model: measure again with the
+            # model the timeline pairs, so the pose is never the wrong model's.
+            det = self._detect(image, {lookup.config_id: lookup.model_spec}, t_capture_s)
+        return det, (lookup if det is not None else None), tuple(cands)
+
+    @staticmethod
+    def _model_used(det: Detection):
+        return det.extra.get("model_id", det.config_id)
+
+    def _detect(self, image, specs: dict, t_capture_s: float) -> Detection | None:
+        whycon = {k: s.model_3d() for k, s in specs.items() if isinstance(s, WhyCon)}
+        aruco = {k: s.model_3d() for k, s in specs.items() if isinstance(s, ArucoBoard)}
+        det = None
+        if aruco:
+            det = self._detect_aruco(image, aruco, t_capture_s)
+        if det is None and whycon:
+            det = self._detect_whycon(image, whycon, t_capture_s)
+        return det
+
+    def _detect_whycon(self, image, models, t_capture_s):
+        if self._whycon is None:
+            from dynmarker.vision.whycon import WhyConDetector
+
+            self._whycon = WhyConDetector(self.camera)
+        return self._whycon.detect(image, models, t_capture_s)
+
+    def _detect_aruco(self, image, models, t_capture_s):
+        if self._aruco is None:
+            from dynmarker.vision.aruco import ArucoBoardDetector
+
+            self._aruco = ArucoBoardDetector(self.camera)
+        return self._aruco.detect(image, models, t_capture_s)
+
+    def control(self, res: StepResult, det: Detection | None, now_s: float) -> None:
+        """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose."""
+        lo = self.config.landing
+        pose = None
+        if det is not None:
+            T_vcam = self.T_vcam_cam @ levelled_T_cam_marker(det)
+            T_use = T_vcam
+            if self.predictor is not None:
+                self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
+                T_use = self.predictor.predict(now_s).T_cam_marker
+                if not det.yaw_observable:
+                    T_use = make_T(np.eye(3), T_use[:3, 3])
+            pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
+        out = self.landing.step(now_s, pose)
+        # The operator's landing signal, once tracking is stable.
+        if (
+            lo.land_after_centred_s is not None
+            and not self.landing.land_requested
+            and out.state == LandingState.TRACK
+            and out.lateral_error_m is not None
+        ):
+            tol = lo.centre_tolerance_m + lo.centre_tolerance_frac * (out.height_m or 0.0)
+            if out.lateral_error_m <= tol and abs((out.height_m or 0) - lo.hover_height_m) < 0.3:
+                self._centred_since = self._centred_since if self._centred_since else now_s
+                if now_s - self._centred_since >= lo.land_after_centred_s:
+                    self.landing.request_landing()
+            else:
+                self._centred_since = None
+        v_b = np.asarray(out.v_body_mps, dtype=np.float64)
+        w_b = np.array([0.0, 0.0, out.yaw_rate_radps])
+        res.v_body_mps = v_b
+        res.yaw_rate_radps = float(out.yaw_rate_radps)
+        twist = body_to_camera_twist(v_b, w_b, self.T_body_cam)
+        res.v_cam_mps, res.omega_cam_radps = twist.v_cam_mps, twist.w_cam_radps
+        res.phase = out.state.value
+        res.land = bool(out.land)
+        res.height_est_m = out.height_m
+        res.control_reason = out.reason
+        res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
+        if self.predictor is not None and self.predictor.initialised and pose is not None:
+            # The command in the marker frame, for the predictor's next propagation.
+            R_marker_vcam = pose.T_cam_marker[:3, :3].T
+            vt = body_to_camera_twist(v_b, w_b, self.T_body_vcam)
+            self.predictor.commanded(
+                now_s, R_marker_vcam @ vt.v_cam_mps, float((R_marker_vcam @ vt.w_cam_radps)[2])
+            )
+
+
+def _make_parts(camera, screen, T_body_cam, config: PipelineConfig) -> _Parts:
+    return _Parts(camera, screen, T_body_cam, config)

@@ -1,0 +1,479 @@
+"""The closed loop, fast mode: virtual clock, protocol sessions over a virtual network.
+
+Everything runs as events on one ``VirtualClock`` (station time): the vehicle
+integrates at ``physics_hz``; the camera captures at its frame rate, each
+frame reaching the station after the video latency (with jitter, in order);
+the station's ``StationPipeline`` processes it (``pose_compute_s`` later) and
+its command reaches the vehicle after the command latency; its shows go
+through the real ``StationSession`` → link → real ``DisplaySession`` of a
+``VirtualDisplay`` that presents them at its refresh ticks, and its acks
+come back the same way. The real-time mode (``realtime.py``) runs the same
+pipeline and world against a real headless agent over WebSockets.
+
+Deterministic for a seed: every random draw comes from generators seeded
+from the scenario's seed, and events at one instant run in schedule order.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from dynmarker.geometry.camera import preset as camera_preset
+from dynmarker.pipeline import PipelineConfig, StationPipeline, StepResult
+from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
+from dynmarker.protocol.station_session import StationSession, StationTimings
+from dynmarker.sim.faults import Faults
+from dynmarker.sim.metrics import (
+    ChangeRecord,
+    FrameTruth,
+    Metrics,
+    summarize,
+    yaw_of_R_cam_marker_deg,
+)
+from dynmarker.sim.runlog import RunLog
+from dynmarker.sim.scenarios import Scenario
+from dynmarker.sim.screens import screen_preset
+from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
+from dynmarker.sim.virtual_clock import VirtualClock
+from dynmarker.sim.virtual_net import Link, LinkParams
+from dynmarker.sim.world import CameraRig, DisplayHistory, SessionTimer, VirtualDisplay
+
+
+@dataclass
+class SimOptions:
+    """How to run one landing (the scenario says which rig and where it starts)."""
+
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    faults: Faults = field(default_factory=Faults)
+    physics_hz: float = 200.0
+    #: After touchdown, keep simulating this long (the vehicle must stay put).
+    after_touchdown_s: float = 0.3
+    run_dir: Path | None = None
+    log_frames: bool = True
+    video: bool = False
+    #: Called about once per simulated second with a status dict.
+    progress: Callable[[dict], None] | None = None
+
+
+@dataclass
+class SimResult:
+    summary: dict
+    metrics: Metrics
+    log: RunLog
+    wall_s: float
+
+
+class LandingRecorder:
+    """Turns pipeline results and ground truth into frame records, log lines and metrics."""
+
+    def __init__(self, scenario: Scenario, rig: CameraRig, log: RunLog, options: SimOptions):
+        self.scenario = scenario
+        self.rig = rig
+        self.log = log
+        self.options = options
+        self.metrics = Metrics()
+        self.video = None
+        self._last_progress_s = -math.inf
+        self._status: dict = {}
+
+    def open_video(self, run_dir: Path, fps: float, camera) -> None:
+        from dynmarker.sim.video import FrameVideo
+
+        self.video = FrameVideo(run_dir / "camera", fps, camera)
+
+    def on_sent(self, cmd, seq: int, t0_s: float) -> None:
+        self.metrics.changes[cmd.config_id] = ChangeRecord(cmd.config_id, cmd.model_spec.kind, t0_s)
+        self.log.write(
+            "show",
+            t0_s,
+            seq=seq,
+            config_id=cmd.config_id,
+            reason=cmd.reason,
+            spec=cmd.displayed_spec,
+            model_spec=cmd.model_spec,
+        )
+
+    def on_displayed(self, ev: ShowDisplayed, tb_true_s: float | None) -> None:
+        self.metrics.marker_changes_displayed += 1
+        ch = self.metrics.changes.get(ev.config_id)
+        if ch is not None:
+            ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s, ev.tc_s, tb_true_s
+        self.log.write(
+            "change",
+            ev.tc_s,
+            seq=ev.seq,
+            config_id=ev.config_id,
+            t0_s=ev.t0_s,
+            tb_s=ev.tb_s,
+            tc_s=ev.tc_s,
+            tb_true_s=tb_true_s,
+            d_ms_s=ev.d_ms_s,
+            d_mu_s=ev.d_mu_s,
+            clock_offset_s=ev.clock_offset_s,
+            clock_rtt_s=ev.clock_rtt_s,
+            retransmits=ev.retransmits,
+        )
+
+    def on_frame(
+        self,
+        res: StepResult,
+        *,
+        t_capture_true_s: float,
+        T_cam_marker_true: np.ndarray,
+        p_world_m: np.ndarray,
+        config_on_screen: int | None,
+        family_on_screen: str | None,
+        image: np.ndarray | None,
+        T_world_marker: np.ndarray,
+        T_body_cam: np.ndarray,
+    ) -> FrameTruth:
+        yaw_true = yaw_of_R_cam_marker_deg(T_cam_marker_true[:3, :3])
+        est_p = None
+        est_yaw = None
+        if res.T_cam_marker is not None:
+            # Body origin in the world, as the pose says (the screen's pose is known).
+            T_world_body_est = (
+                T_world_marker @ np.linalg.inv(res.T_cam_marker) @ np.linalg.inv(T_body_cam)
+            )
+            est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
+            if res.detection is not None and res.detection.yaw_observable:
+                est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])
+        wrong = res.config_id is not None and res.config_id != config_on_screen
+        f = FrameTruth(
+            t_capture_s=t_capture_true_s,
+            t_capture_est_s=res.t_capture_s,
+            t_ready_s=res.t_s,
+            config_on_screen=config_on_screen,
+            family_on_screen=family_on_screen,
+            paired_config=res.config_id,
+            detected=res.detection is not None,
+            invalidated=res.invalidated,
+            wrong_model=wrong,
+            p_world_m=tuple(float(v) for v in p_world_m),
+            yaw_error_deg=yaw_true,
+            est_p_world_m=est_p,
+            est_yaw_error_deg=est_yaw,
+            phase=res.phase,
+            family_paired=res.family,
+        )
+        self.metrics.add_frame(f)
+        if self.options.log_frames:
+            self.log.write(
+                "frame",
+                res.t_s,
+                t_capture_s=t_capture_true_s,
+                t_capture_est_s=res.t_capture_s,
+                on_screen=config_on_screen,
+                family_on_screen=family_on_screen,
+                candidates=list(res.candidates),
+                detected=res.detection is not None,
+                detected_family=None if res.detection is None else res.detection.family,
+                detection_names=None if res.detection is None else res.detection.config_id,
+                paired=res.config_id,
+                invalidated=res.invalidated,
+                wrong_model=wrong,
+                p_world_m=p_world_m,
+                yaw_deg=yaw_true,
+                est_p_world_m=est_p,
+                est_yaw_deg=est_yaw,
+                phase=res.phase,
+                v_body_mps=res.v_body_mps,
+                yaw_rate_radps=res.yaw_rate_radps,
+            )
+        if self.video is not None and image is not None:
+            dets = [res.detection] if res.detection is not None else []
+            text = f"t={res.t_s:5.1f}s z={p_world_m[2]:4.2f}m {res.phase} {res.family or '-'}"
+            self.video.add(image, dets, text)
+        self._status = {
+            "t_s": res.t_s,
+            "z_m": float(p_world_m[2]),
+            "xy_error_m": float(math.hypot(p_world_m[0], p_world_m[1])),
+            "yaw_error_deg": yaw_true,
+            "family": family_on_screen,
+            "phase": res.phase,
+        }
+        if self.options.progress is not None and res.t_s - self._last_progress_s >= 1.0:
+            self._last_progress_s = res.t_s
+            self.options.progress(dict(self._status))
+        return f
+
+    def finish(
+        self,
+        vehicle: Vehicle,
+        T_world_marker: np.ndarray,
+        duration_s: float,
+        extra: dict,
+        T_cam_marker_final: np.ndarray,
+    ) -> dict:
+        p = vehicle.state.p_world_m - T_world_marker[:3, 3]
+        landed = vehicle.touchdown_t_s is not None
+        summary = summarize(
+            self.metrics,
+            landed=landed,
+            touchdown_t_s=vehicle.touchdown_t_s,
+            duration_s=vehicle.touchdown_t_s if landed else duration_s,
+            final_p_world_m=p,
+            final_yaw_error_deg=yaw_of_R_cam_marker_deg(T_cam_marker_final[:3, :3]),
+            extra=extra,
+        )
+        if self.video is not None:
+            self.video.close()
+            if self.video.path is not None:
+                summary["video"] = str(self.video.path)
+        return summary
+
+
+def build_world(scenario: Scenario, options: SimOptions):
+    """The parts both modes share: camera, screen, vehicle, rig, pipeline, recorder."""
+    camera = camera_preset(scenario.camera)
+    screen = screen_preset(scenario.screen).geometry()
+    T_world_marker = screen_pose()
+    vehicle = Vehicle(
+        scenario.start_p_world_m,
+        scenario.start_yaw_rad,
+        scenario.vehicle,
+        scenario.wind,
+        seed=scenario.seed,
+    )
+    rig = CameraRig(camera, screen, T_world_marker, scenario.image, seed=scenario.seed)
+    pcfg = options.pipeline
+    landing = replace(pcfg.landing, hover_height_m=scenario.hover_height_m)
+    pcfg = replace(
+        pcfg,
+        landing=landing,
+        frame_period_s=1.0 / scenario.camera_fps,
+        max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
+    )
+    pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
+    return camera, screen, T_world_marker, vehicle, rig, pipeline
+
+
+class FastSim:
+    """One landing in fast mode. ``run()`` returns its SimResult."""
+
+    def __init__(self, scenario: Scenario, options: SimOptions | None = None) -> None:
+        self.scenario = scenario
+        self.options = options or SimOptions()
+        sc, opt = scenario, self.options
+        (
+            self.camera,
+            self.screen,
+            self.T_world_marker,
+            self.vehicle,
+            self.rig,
+            self.pipeline,
+        ) = build_world(sc, opt)
+        self.log = RunLog(opt.run_dir)
+        self.recorder = LandingRecorder(sc, self.rig, self.log, opt)
+        if opt.video and opt.run_dir is not None:
+            self.recorder.open_video(opt.run_dir, sc.camera_fps, self.camera)
+        self.clock = VirtualClock()
+        root = np.random.default_rng([sc.seed, 0x51])
+        self._rng_video = np.random.default_rng(root.integers(2**63))
+        rng_net = np.random.default_rng(root.integers(2**63))
+        f = opt.faults
+        down = ()
+        if f.disconnect_at_s is not None:
+            down = ((f.disconnect_at_s, f.disconnect_at_s + f.disconnect_for_s),)
+        net = LinkParams(
+            delay_s=sc.net_delay_s + f.extra_delay_s,
+            jitter_s=sc.net_jitter_s,
+            loss=f.loss,
+            duplicate=f.duplicate,
+            reorder=f.reorder,
+            in_order=f.reorder == 0.0,
+            down_intervals_s=down,
+        )
+        self.history = DisplayHistory(self.screen)
+        self.session = StationSession(
+            "sim-station",
+            0.0,
+            timings=StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
+        )
+        self.to_display = Link(self.clock, self._deliver_to_display, net, rng_net)
+        self.to_station = Link(self.clock, self._deliver_to_station, net, rng_net)
+        offset = sc.display_clock_offset_s
+        self.display = VirtualDisplay(
+            self.clock,
+            self.screen,
+            self.history,
+            self.to_station.send,
+            refresh_hz=sc.display_refresh_hz,
+            presentation_delay_s=sc.presentation_delay_s,
+            clock_offset_s=offset,
+            vsync_phase_s=float(root.uniform(0, 1.0 / max(sc.display_refresh_hz, 1.0))),
+            never_ack_displayed=f.never_ack,
+        )
+        self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
+        self._unsent: list = []
+        self._last_arrival_s = -math.inf
+        self._done = False
+        self._t_touchdown_end: float | None = None
+        self.n_frames_captured = 0
+        self.n_frames_dropped = 0
+        self._cam_phase_s = float(root.uniform(0, 1.0 / sc.camera_fps))
+
+    # --- network plumbing -------------------------------------------------
+
+    def _deliver_to_display(self, text: str) -> None:
+        self.display.receive(text)
+
+    def _deliver_to_station(self, text: str) -> None:
+        self.session.receive_text(text, self.clock.now_s)
+        self._station_flush()
+
+    def _station_flush(self) -> None:
+        now = self.clock.now_s
+        for ev in self.session.events_received():
+            if isinstance(ev, DisplayConnected):
+                if not self.session.is_open:
+                    self.session.accept(now)
+            elif isinstance(ev, ShowDisplayed):
+                tb_true = self._true_presented_s(ev.config_id)
+                self.recorder.on_displayed(ev, tb_true)
+            self.pipeline.on_display_event(ev)
+        if self.session.is_open:
+            if not self.pipeline._started:
+                self._send_shows(self.pipeline.start(now))
+            if self._unsent:
+                pending, self._unsent = self._unsent, []
+                self._send_shows(pending)
+        for text in self.session.texts_to_send():
+            self.to_display.send(text)
+        self.station_timer.rearm()
+
+    def _send_shows(self, cmds) -> None:
+        now = self.clock.now_s
+        for cmd in cmds:
+            if not self.session.is_open:
+                self._unsent.append(cmd)
+                continue
+            seq = self.session.show(cmd.config_id, cmd.displayed_spec, now)
+            self.pipeline.on_show_sent(cmd, seq, now)
+            self.recorder.on_sent(cmd, seq, now)
+        for text in self.session.texts_to_send():
+            self.to_display.send(text)
+        self.station_timer.rearm()
+
+    def _true_presented_s(self, config_id: int) -> float | None:
+        for fr in reversed(self.history._frames):
+            if fr.config_id == config_id:
+                return fr.t_presented_s
+        return None
+
+    # --- physics and camera -----------------------------------------------
+
+    def _physics(self) -> None:
+        dt = 1.0 / self.options.physics_hz
+        self.vehicle.step(dt)
+        v = self.vehicle
+        if v.touchdown_t_s is not None and self._t_touchdown_end is None:
+            self._t_touchdown_end = v.touchdown_t_s + self.options.after_touchdown_s
+            v.disarm()
+        if self._t_touchdown_end is not None and self.clock.now_s >= self._t_touchdown_end:
+            self._done = True
+            return
+        self.clock.call_later(dt, self._physics)
+
+    def _capture(self) -> None:
+        sc, f = self.scenario, self.options.faults
+        t = self.clock.now_s
+        self.clock.call_later(1.0 / sc.camera_fps, self._capture)
+        if self.vehicle.landed:
+            return
+        self.n_frames_captured += 1
+        frozen = f.video_freeze_at_s is not None and (
+            f.video_freeze_at_s <= t < f.video_freeze_at_s + f.video_freeze_for_s
+        )
+        if frozen or (f.frame_drop and self._rng_video.random() < f.frame_drop):
+            self.n_frames_dropped += 1
+            return
+        T_world_cam = self.vehicle.T_world_cam
+        T_cam_marker_true = self.rig.T_cam_marker(T_world_cam)
+        shown = self.history.at(t)
+        v_cam = self.vehicle.velocity_cam_mps()
+        w_cam = self.vehicle.params.R_body_cam.T @ np.array(
+            [0.0, 0.0, self.vehicle.state.yaw_rate_radps]
+        )
+        image = self.rig.capture(T_world_cam, shown.framebuffer, v_cam, w_cam)
+        truth = {
+            "t_capture_true_s": t,
+            "T_cam_marker_true": T_cam_marker_true,
+            "p_world_m": self.vehicle.state.p_world_m - self.T_world_marker[:3, 3],
+            "config_on_screen": shown.config_id,
+            "family_on_screen": None if shown.config_id is None else shown.spec.kind,
+        }
+        jitter = abs(float(self._rng_video.normal(0.0, sc.video_jitter_s)))
+        t_arrive = max(t + sc.video_latency_s + jitter, self._last_arrival_s)
+        self._last_arrival_s = t_arrive
+        t_ready = t_arrive + sc.pose_compute_s
+        self.clock.call_at(t_ready, lambda: self._process(image, t_arrive, truth))
+
+    def _process(self, image: np.ndarray, t_arrive_s: float, truth: dict) -> None:
+        sc = self.scenario
+        now = self.clock.now_s
+        # The station stamps the frame with its arrival minus the configured latency.
+        t_capture_est = t_arrive_s - sc.video_latency_s
+        res = self.pipeline.process_frame(image, t_capture_est, now)
+        self._send_shows(res.shows)
+        self.recorder.on_frame(
+            res,
+            image=image if self.recorder.video is not None else None,
+            T_world_marker=self.T_world_marker,
+            T_body_cam=self.vehicle.params.T_body_cam,
+            **truth,
+        )
+        cmd = VelocityCommand(tuple(float(v) for v in res.v_body_mps), float(res.yaw_rate_radps))
+        if res.land:
+            self.clock.call_at(now + sc.command_latency_s, self.vehicle.land)
+        else:
+            self.clock.call_at(now + sc.command_latency_s, lambda: self.vehicle.command(cmd))
+
+    def _clock_jump(self) -> None:
+        self.display.jump_clock(self.options.faults.clock_jump_s)
+
+    # --- run ----------------------------------------------------------------
+
+    def run(self) -> SimResult:
+        wall0 = time.perf_counter()
+        sc = self.scenario
+        self.clock.call_at(0.0, self._physics)
+        self.clock.call_at(self._cam_phase_s, self._capture)
+        if self.options.faults.clock_jump_at_s is not None:
+            self.clock.call_at(self.options.faults.clock_jump_at_s, self._clock_jump)
+        self.display.flush()
+        self.clock.run_until(sc.max_time_s, stop=lambda: self._done)
+        wall = time.perf_counter() - wall0
+        t_end = self.clock.now_s
+        extra = {
+            "mode": "fast",
+            "scenario": sc.name,
+            "seed": sc.seed,
+            "strategy": self.options.pipeline.strategy,
+            "timing": self.options.pipeline.timing,
+            "id_banks": self.options.pipeline.id_banks,
+            "camera": sc.camera,
+            "screen": sc.screen,
+            "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
+            "frames_dropped": self.n_frames_dropped,
+            "retransmits": self.session.n_retransmits,
+            "wall_s": round(wall, 3),
+            "speedup_vs_realtime": round(t_end / wall, 2) if wall > 0 else None,
+        }
+        T_cam_marker_final = self.rig.T_cam_marker(self.vehicle.T_world_cam)
+        summary = self.recorder.finish(
+            self.vehicle, self.T_world_marker, t_end, extra, T_cam_marker_final
+        )
+        self.log.write_summary(summary)
+        self.log.close()
+        return SimResult(summary, self.recorder.metrics, self.log, wall)
+
+
+def run_fast(scenario: Scenario, options: SimOptions | None = None) -> SimResult:
+    return FastSim(scenario, options).run()

@@ -1,0 +1,253 @@
+"""A small multirotor for the simulator: position, yaw, velocity commands, wind, ground.
+
+Frames (all right-handed, metres, radians):
+
+* **world** — origin at the screen centre, x and y on the ground, z up.
+* **body** — the vehicle: x forward, y left, z up (FLU); its origin is the
+  bottom of the landing legs, so the vehicle stands on the ground at z = 0.
+  Roll and pitch are not modelled: a multirotor's attitude loop keeps the
+  body level at these speeds, and a gimbal-free camera tilts by only a few
+  degrees, which the perception tests cover separately.
+* **camera** — OpenCV: x right, y down, z along the optical axis. The default
+  mount looks straight down with image x along body forward and image y
+  along body right (``R_body_cam = diag(1, -1, -1)``, a half turn about body
+  x), a few centimetres from the body origin (``t_body_cam_m``).
+* **marker** (= screen, see ``dynmarker.markers.specs``) — x right, y down the
+  screen, z into the screen. A screen lying face-up on the ground with its x
+  along world x has its y along world −y and its z along world −z:
+  ``R_world_marker = diag(1, -1, -1)`` (see ``screen_pose``). With that
+  default, a vehicle at yaw 0 straight above the screen sees the marker with
+  ``R_cam_marker = I``: the yaw the PBVS aligns to is the screen's own yaw.
+
+Velocity commands are in the body frame (FLU) plus a yaw rate; an inner loop
+tracks them to first order with a time constant, after saturating them to the
+vehicle's limits. Wind is a seeded Ornstein–Uhlenbeck gust velocity added to
+the tracked velocity (the inner loop does not see it, as a velocity loop on a
+real drone reacts to it only through the outer, visual loop).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynmarker.geometry.transforms import make_T, rot_z, wrap_angle_rad
+
+#: Camera looking down, image x along body forward, image y along body right.
+R_BODY_CAM_DOWN = np.diag([1.0, -1.0, -1.0])
+
+#: Screen face up on the ground, its x along world x (so its y is world −y).
+R_WORLD_MARKER_FACE_UP = np.diag([1.0, -1.0, -1.0])
+
+
+def screen_pose(x_m: float = 0.0, y_m: float = 0.0, yaw_rad: float = 0.0) -> np.ndarray:
+    """T_world_marker (4, 4) of a screen lying face up on the ground.
+
+    ``yaw_rad`` turns the screen about world z (counter-clockwise seen from above).
+    """
+    return make_T(rot_z(yaw_rad) @ R_WORLD_MARKER_FACE_UP, np.array([x_m, y_m, 0.0]))
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Inner-loop dynamics and limits; defaults are those of a small quadcopter."""
+
+    tau_s: float = 0.3  # first-order time constant of the velocity loop
+    tau_yaw_s: float = 0.2
+    max_speed_xy_mps: float = 1.0
+    max_speed_z_mps: float = 0.5
+    max_yaw_rate_radps: float = math.radians(60.0)
+    t_body_cam_m: tuple[float, float, float] = (0.04, 0.0, 0.06)
+    R_body_cam: np.ndarray = field(default_factory=lambda: R_BODY_CAM_DOWN.copy())
+
+    def __post_init__(self) -> None:
+        for name in ("tau_s", "tau_yaw_s", "max_speed_xy_mps", "max_speed_z_mps"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not self.max_yaw_rate_radps > 0:
+            raise ValueError(f"max_yaw_rate_radps must be > 0, got {self.max_yaw_rate_radps}")
+        R = np.asarray(self.R_body_cam, dtype=np.float64)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9):
+            raise ValueError(f"R_body_cam must be a rotation (3, 3), got {R!r}")
+
+    @property
+    def T_body_cam(self) -> np.ndarray:
+        """The camera mount: p_body = T_body_cam @ p_cam, (4, 4)."""
+        return make_T(self.R_body_cam, np.asarray(self.t_body_cam_m, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class WindParams:
+    """Gusts: an Ornstein–Uhlenbeck velocity per axis with a steady mean, m/s."""
+
+    mean_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_mps: float = 0.0  # stationary standard deviation of each horizontal axis
+    gust_std_z_mps: float = 0.0
+    correlation_s: float = 2.0  # how long one gust lasts
+
+    def __post_init__(self) -> None:
+        if self.gust_std_mps < 0 or self.gust_std_z_mps < 0:
+            raise ValueError("gust standard deviations must be >= 0")
+        if not self.correlation_s > 0:
+            raise ValueError(f"correlation_s must be > 0, got {self.correlation_s}")
+
+
+@dataclass(frozen=True)
+class VelocityCommand:
+    """Body-frame (FLU) velocity and yaw rate the vehicle should fly, m/s and rad/s."""
+
+    v_body_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rate_radps: float = 0.0
+
+    @staticmethod
+    def hover() -> VelocityCommand:
+        return VelocityCommand()
+
+
+@dataclass
+class VehicleState:
+    """Where the vehicle is, in the world frame."""
+
+    p_world_m: np.ndarray  # (3,) body origin
+    yaw_rad: float
+    v_world_mps: np.ndarray  # (3,) without wind
+    yaw_rate_radps: float = 0.0
+    on_ground: bool = False
+
+
+class Vehicle:
+    """Integrates the inner loop, wind and ground contact with a fixed step.
+
+    ``step(dt_s)`` advances the state; ``touchdown_t_s`` is set the first time
+    the vehicle reaches the ground while descending. After touchdown the
+    motors are off: the vehicle stays where it landed.
+    """
+
+    def __init__(
+        self,
+        p_world_m: np.ndarray,
+        yaw_rad: float,
+        params: VehicleParams | None = None,
+        wind: WindParams | None = None,
+        seed: int = 0,
+    ) -> None:
+        p = np.asarray(p_world_m, dtype=np.float64).reshape(3)
+        if p[2] < 0:
+            raise ValueError(f"start height must be >= 0, got z = {p[2]}")
+        self.params = params or VehicleParams()
+        self.wind = wind or WindParams()
+        self._rng = np.random.default_rng(seed)
+        self.state = VehicleState(
+            p_world_m=p.copy(), yaw_rad=float(yaw_rad), v_world_mps=np.zeros(3)
+        )
+        self._cmd = VelocityCommand.hover()
+        std = self.wind.gust_std_mps
+        self._gust = np.array([std, std, self.wind.gust_std_z_mps]) * self._rng.standard_normal(3)
+        self.t_s = 0.0
+        self.touchdown_t_s: float | None = None
+        self.landed = False
+        self.landing_mode = False
+
+    def command(self, cmd: VelocityCommand) -> None:
+        """Set the velocity command the inner loop tracks from now on.
+
+        Ignored once the vehicle's own landing mode has taken over (``land()``).
+        """
+        v = np.asarray(cmd.v_body_mps, dtype=np.float64)
+        if v.shape != (3,) or not np.all(np.isfinite(v)) or not math.isfinite(cmd.yaw_rate_radps):
+            raise ValueError(f"velocity command must be 3 finite numbers and a yaw rate: {cmd}")
+        if self.landing_mode:
+            return
+        self._cmd = cmd
+
+    def land(self, speed_mps: float = 0.3) -> None:
+        """The autopilot's landing mode: straight down at ``speed_mps``, no more steering."""
+        if not speed_mps > 0:
+            raise ValueError(f"speed_mps must be > 0, got {speed_mps}")
+        self._cmd = VelocityCommand((0.0, 0.0, -float(speed_mps)), 0.0)
+        self.landing_mode = True
+
+    def disarm(self) -> None:
+        """Motors off: the vehicle stops where it is if on the ground."""
+        if self.state.on_ground:
+            self.landed = True
+
+    @property
+    def wind_world_mps(self) -> np.ndarray:
+        return np.asarray(self.wind.mean_mps, dtype=np.float64) + self._gust
+
+    def _saturated_command_world(self) -> tuple[np.ndarray, float]:
+        p = self.params
+        v = np.asarray(self._cmd.v_body_mps, dtype=np.float64)
+        v_world = rot_z(self.state.yaw_rad) @ v
+        speed_xy = math.hypot(v_world[0], v_world[1])
+        if speed_xy > p.max_speed_xy_mps:
+            v_world[:2] *= p.max_speed_xy_mps / speed_xy
+        v_world[2] = min(max(v_world[2], -p.max_speed_z_mps), p.max_speed_z_mps)
+        r = min(max(self._cmd.yaw_rate_radps, -p.max_yaw_rate_radps), p.max_yaw_rate_radps)
+        return v_world, r
+
+    def step(self, dt_s: float) -> None:
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        s = self.state
+        self.t_s += dt_s
+        if self.landed:
+            s.v_world_mps[:] = 0.0
+            s.yaw_rate_radps = 0.0
+            return
+        p = self.params
+        v_cmd, r_cmd = self._saturated_command_world()
+        # Exact discretisation of the first-order lag, so any step is stable.
+        a = 1.0 - math.exp(-dt_s / p.tau_s)
+        a_yaw = 1.0 - math.exp(-dt_s / p.tau_yaw_s)
+        s.v_world_mps += a * (v_cmd - s.v_world_mps)
+        s.yaw_rate_radps += a_yaw * (r_cmd - s.yaw_rate_radps)
+        self._step_wind(dt_s)
+        v_total = s.v_world_mps + self.wind_world_mps
+        if s.on_ground:
+            # Standing on the ground: wind does not slide the vehicle, only a
+            # climb command lifts it off.
+            if v_cmd[2] > 0.05:
+                s.on_ground = False
+            else:
+                s.v_world_mps[:] = 0.0
+                return
+        s.p_world_m += v_total * dt_s
+        s.yaw_rad = wrap_angle_rad(s.yaw_rad + s.yaw_rate_radps * dt_s)
+        if s.p_world_m[2] <= 0.0:
+            s.p_world_m[2] = 0.0
+            s.v_world_mps[:] = 0.0
+            s.yaw_rate_radps = 0.0
+            s.on_ground = True
+            if self.touchdown_t_s is None:
+                self.touchdown_t_s = self.t_s
+
+    def _step_wind(self, dt_s: float) -> None:
+        w = self.wind
+        if w.gust_std_mps == 0 and w.gust_std_z_mps == 0:
+            return
+        # Exact OU update: keeps the stationary std whatever the step.
+        phi = math.exp(-dt_s / w.correlation_s)
+        std = np.array([w.gust_std_mps, w.gust_std_mps, w.gust_std_z_mps])
+        self._gust = phi * self._gust + std * math.sqrt(1 - phi * phi) * self._rng.standard_normal(
+            3
+        )
+
+    # --- poses -------------------------------------------------------------
+
+    @property
+    def T_world_body(self) -> np.ndarray:
+        return make_T(rot_z(self.state.yaw_rad), self.state.p_world_m)
+
+    @property
+    def T_world_cam(self) -> np.ndarray:
+        return self.T_world_body @ self.params.T_body_cam
+
+    def velocity_cam_mps(self) -> np.ndarray:
+        """Camera velocity (with wind) expressed in the camera frame, for motion blur, (3,)."""
+        v_world = self.state.v_world_mps + (0 if self.state.on_ground else self.wind_world_mps)
+        R_world_cam = self.T_world_cam[:3, :3]
+        return R_world_cam.T @ v_world

@@ -1,0 +1,287 @@
+"""The simulated world around the station: what was on screen, and what the camera saw.
+
+* ``DisplayHistory`` — per display, every (t_presented, config, framebuffer)
+  in station time, so a frame captured at t sees what was on screen at t
+  (the camera must never see the future, nor the past).
+* ``CameraRig`` — turns the vehicle's camera pose and the framebuffer on
+  screen into the grey image the station receives: ``SyntheticCamera`` for
+  the optics and sensor, then the video link's JPEG compression.
+* ``VirtualDisplay`` — the fast mode's display: the real ``DisplaySession``
+  fed over a ``virtual_net.Link``, presenting at its refresh ticks plus a
+  presentation delay, acking with its own (offset) clock.
+* ``SessionTimer`` — drives a sans-I/O session's ``get_timer``/``handle_timer``
+  on the virtual clock.
+
+Frames: world (screen centre, z up), marker (= screen: x right, y down, z
+into the screen), camera (OpenCV); see ``dynmarker.sim.vehicle``.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynmarker.geometry.camera import CameraModel
+from dynmarker.geometry.transforms import inv_T
+from dynmarker.markers.render import render
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.markers.specs import Blank, MarkerSpec
+from dynmarker.protocol.display_session import DisplaySession
+from dynmarker.protocol.events import ShowRequested
+from dynmarker.sim.scenarios import ImageLink
+from dynmarker.sim.virtual_clock import EventHandle, VirtualClock
+
+# --- what was on screen -------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DisplayFrame:
+    """One presented frame: on screen from ``t_presented_s`` (station time) on."""
+
+    t_presented_s: float
+    config_id: int | None  # None: the blank screen before the first show
+    spec: MarkerSpec
+    framebuffer: np.ndarray  # uint8 (H, W)
+
+
+class FramebufferCache:
+    """Renders each spec once: a landing shows a few dozen configs, many times each."""
+
+    def __init__(self, screen: ScreenGeometry, max_entries: int = 64) -> None:
+        self.screen = screen
+        self._cache: dict[str, np.ndarray] = {}
+        self._max = max_entries
+
+    def get(self, spec: MarkerSpec) -> np.ndarray:
+        key = spec.model_dump_json()
+        fb = self._cache.get(key)
+        if fb is None:
+            fb = render(spec, self.screen)
+            fb.setflags(write=False)
+            if len(self._cache) >= self._max:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = fb
+        return fb
+
+
+class DisplayHistory:
+    """Frames a display presented, in station time; ``at(t)`` is what was on screen at t."""
+
+    def __init__(self, screen: ScreenGeometry, keep_s: float = 10.0) -> None:
+        self.screen = screen
+        self.cache = FramebufferCache(screen)
+        blank = Blank()
+        self._frames: list[DisplayFrame] = [
+            DisplayFrame(-math.inf, None, blank, self.cache.get(blank))
+        ]
+        self._times: list[float] = [-math.inf]
+        self._keep_s = keep_s
+        self.n_presented = 0
+
+    def add(self, t_presented_s: float, config_id: int | None, spec: MarkerSpec) -> DisplayFrame:
+        if t_presented_s < self._times[-1]:
+            # Presentation times of one display only go forward; keep order anyway.
+            t_presented_s = self._times[-1]
+        frame = DisplayFrame(t_presented_s, config_id, spec, self.cache.get(spec))
+        self._frames.append(frame)
+        self._times.append(t_presented_s)
+        self.n_presented += 1
+        # Forget frames long gone, but always keep the one on screen.
+        while len(self._times) > 2 and self._times[1] < t_presented_s - self._keep_s:
+            del self._frames[0], self._times[0]
+        return frame
+
+    def at(self, t_s: float) -> DisplayFrame:
+        i = bisect_right(self._times, t_s) - 1
+        return self._frames[max(i, 0)]
+
+    @property
+    def latest(self) -> DisplayFrame:
+        return self._frames[-1]
+
+
+# --- what the camera saw -------------------------------------------------
+
+
+class CameraRig:
+    """The downward camera and its video link: pose + framebuffer -> uint8 (h, w) image.
+
+    ``SyntheticCamera`` does the optics and sensor (area-sampled warp, blur,
+    motion blur, noise, gamma); the link's JPEG compression comes last, as
+    on a WiFi video link.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        screen: ScreenGeometry,
+        T_world_marker: np.ndarray,
+        link: ImageLink,
+        seed: int = 0,
+    ) -> None:
+        from dynmarker.sim.synthetic_camera import SyntheticCamera
+
+        self.camera = camera
+        self.screen = screen
+        self.T_world_marker = np.asarray(T_world_marker, dtype=np.float64)
+        self.link = link
+        self._rng = np.random.default_rng([seed, 0xCA])
+        self.synthetic = SyntheticCamera(
+            camera,
+            screen,
+            blur_sigma_px=link.blur_sigma_px,
+            read_noise=link.read_noise,
+            shot_noise=link.shot_noise,
+            ground_texture_seed=seed % 7,
+            seed=seed,
+        )
+
+    def T_cam_marker(self, T_world_cam: np.ndarray) -> np.ndarray:
+        """Ground truth: the marker (screen) frame in the camera frame, (4, 4)."""
+        return inv_T(T_world_cam) @ self.T_world_marker
+
+    def capture(
+        self,
+        T_world_cam: np.ndarray,
+        framebuffer: np.ndarray,
+        v_cam_mps: np.ndarray | None = None,
+        omega_cam_radps: np.ndarray | None = None,
+    ) -> np.ndarray:
+        T_cam_marker = self.T_cam_marker(T_world_cam)
+        return self.synthetic.capture(
+            framebuffer,
+            T_cam_marker,
+            rng=self._rng,
+            velocity_cam_mps=v_cam_mps,
+            angular_velocity_cam_radps=omega_cam_radps,
+            exposure_time_s=self.link.exposure_s,
+            jpeg_quality=self.link.jpeg_quality,
+        )
+
+
+# --- the fast mode's display ----------------------------------------------
+
+
+class SessionTimer:
+    """Keeps one event on the virtual clock at a session's ``get_timer()``.
+
+    ``clock_offset_s`` converts the session's clock to the virtual (station)
+    clock: session time = station time + offset.
+    """
+
+    def __init__(
+        self,
+        clock: VirtualClock,
+        session,
+        after_fire: Callable[[], None],
+        clock_offset_s: float = 0.0,
+    ) -> None:
+        self.clock = clock
+        self.session = session
+        self.after_fire = after_fire
+        self.offset_s = clock_offset_s
+        self._handle: EventHandle | None = None
+        self._t_s: float | None = None
+
+    def rearm(self) -> None:
+        t = self.session.get_timer()
+        t_station = None if t is None else t - self.offset_s
+        if t_station == self._t_s and self._handle is not None:
+            return
+        if self._handle is not None:
+            self._handle.cancel()
+            self._handle = None
+        self._t_s = t_station
+        if t_station is not None:
+            self._handle = self.clock.call_at(t_station, self._fire)
+
+    def _fire(self) -> None:
+        self._handle = None
+        self._t_s = None
+        self.session.handle_timer(self.clock.now_s + self.offset_s)
+        self.after_fire()
+        self.rearm()
+
+
+class VirtualDisplay:
+    """A display in fast mode: real ``DisplaySession``, framebuffer, vsync, own clock.
+
+    ``send`` puts a text on the link towards the station. The display's clock
+    is the station's plus ``clock_offset_s`` (and a jump, if injected).
+    """
+
+    def __init__(
+        self,
+        clock: VirtualClock,
+        screen: ScreenGeometry,
+        history: DisplayHistory,
+        send: Callable[[str], None],
+        *,
+        display_id: str = "sim-display",
+        refresh_hz: float = 60.0,
+        presentation_delay_s: float = 0.005,
+        clock_offset_s: float = 0.0,
+        vsync_phase_s: float = 0.0,
+        never_ack_displayed: bool = False,
+    ) -> None:
+        self.clock = clock
+        self.screen = screen
+        self.history = history
+        self.send = send
+        self.refresh_hz = refresh_hz
+        self.presentation_delay_s = presentation_delay_s
+        self.clock_offset_s = clock_offset_s
+        self.vsync_phase_s = vsync_phase_s
+        self.never_ack_displayed = never_ack_displayed
+        self.session = DisplaySession(display_id, screen, self.display_now_s, refresh_hz=refresh_hz)
+        self.timer = SessionTimer(clock, self.session, self.flush, clock_offset_s)
+        self._pending: dict[int, tuple[int, MarkerSpec]] = {}
+        self.n_shows = 0
+        self.flush()
+
+    @property
+    def display_now_s(self) -> float:
+        return self.clock.now_s + self.clock_offset_s
+
+    def jump_clock(self, delta_s: float) -> None:
+        """The display's clock jumps (NTP step, suspend/resume)."""
+        self.clock_offset_s += delta_s
+        self.timer.offset_s = self.clock_offset_s
+
+    def flush(self) -> None:
+        for text in self.session.texts_to_send():
+            self.send(text)
+        for ev in self.session.events_received():
+            if isinstance(ev, ShowRequested):
+                self._on_show(ev)
+        self.timer.rearm()
+
+    def receive(self, text: str) -> None:
+        self.session.receive_text(text, self.display_now_s)
+        self.flush()
+
+    def _next_present_s(self) -> float:
+        now = self.clock.now_s
+        if self.refresh_hz <= 0:
+            return now + self.presentation_delay_s
+        period = 1.0 / self.refresh_hz
+        k = math.floor((now - self.vsync_phase_s) / period) + 1
+        return self.vsync_phase_s + k * period + self.presentation_delay_s
+
+    def _on_show(self, ev: ShowRequested) -> None:
+        self.n_shows += 1
+        # Rendering happens before the next vsync (the agent renders at once).
+        self.history.cache.get(ev.spec)
+        self.clock.call_at(self._next_present_s(), lambda ev=ev: self._present(ev))
+
+    def _present(self, ev: ShowRequested) -> None:
+        # Shows reach here in seq order (the session drops stale ones), so the
+        # newest request is always the last presented.
+        self.history.add(self.clock.now_s, ev.config_id, ev.spec)
+        if not self.never_ack_displayed:
+            self.session.presented(ev.seq, self.display_now_s)
+        self.flush()
