@@ -129,7 +129,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         " landing-target (LANDING_TARGET for the autopilot's precision landing) or"
         " velocity (SET_POSITION_TARGET_LOCAL_NED body velocity from the PBVS)",
     )
-    p.add_argument("--record", metavar="DIR", help="record frames, display timeline and results")
+    p.add_argument(
+        "--record",
+        metavar="DIR",
+        help="record frames, display timeline and results into DIR (must not hold a"
+        " recording yet; '{t}' in DIR becomes the UTC start time, e.g. runs/flight-{t})",
+    )
     p.add_argument(
         "--display",
         choices=("web", "static"),
@@ -463,6 +468,14 @@ def _screen_for(args, replay_run: RecordedRun | None) -> ScreenGeometry:
         raise RunError(str(exc)) from None
 
 
+def record_path(template: str) -> Path:
+    """``--record`` with ``{t}`` replaced by the UTC time (a name only; no logic uses it)."""
+    import datetime
+
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    return Path(template.replace("{t}", stamp))
+
+
 def _resolve_vehicle_args(args, replay_run: RecordedRun | None) -> None:
     """Fill --vehicle/--autopilot/--control defaults: 'none' live, the recording's in a replay."""
     meta = replay_run.meta if replay_run is not None else {}
@@ -501,8 +514,9 @@ def run_station(args) -> RunSummary:
     )
     recorder = None
     if args.record:
+        record_dir = record_path(args.record)
         recorder = RunRecorder(
-            args.record,
+            record_dir,
             camera=camera,
             meta={
                 "screen": {
@@ -521,7 +535,7 @@ def run_station(args) -> RunSummary:
                 "camera_offset_m": list(args.camera_offset_m),
             },
         )
-        summary.record_dir = str(args.record)
+        summary.record_dir = str(record_dir)
     recorded_results = {r["index"]: r for r in replay_run.results} if replay_run else {}
 
     def send_shows(cmds, frame_index: int, now_s: float) -> None:
