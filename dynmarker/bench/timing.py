@@ -193,6 +193,7 @@ def simulate(
             frame_period_s=1.0 / params.camera_fps,
             margin_s=params.margin_s(),
             bounds=params.delay_bounds(),
+            id_banks=mode == "timeline+idbanks",
         )
     # Events: (time, order, kind, payload); at equal times acks come before poses.
     events: list[tuple[float, int, str, object]] = []
@@ -251,6 +252,7 @@ def simulate(
         "frames": len(frames) - skipped,
     }
     if timeline is not None:
+        out["paper_optimised_premise_holds"] = timeline.paper_optimised_premise_holds
         stats = [s for s in timeline.change_stats() if s.config_id >= 1]
         for name in ("d_ms_s", "d_mu_s", "d_cp_s", "d_cl_s", "d_diff_s", "d_wait_s"):
             vals = [getattr(s, name) for s in stats if getattr(s, name) is not None]
@@ -284,7 +286,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", action="store_true", help="print the JSON result")
     parser.add_argument(
-        "--video-jitter-max-ms", type=float, default=6.0, help="clip of the video latency jitter"
+        "--video-jitter-max-ms",
+        type=float,
+        default=6.0,
+        help="bound of the video latency jitter (normal, sigma = bound / 3, clipped)",
     )
 
 
@@ -292,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
     if args.changes < 1:
         print("--changes must be >= 1")
         return 2
-    sigma = min(2.0, args.video_jitter_max_ms / 3.0) / 1000.0
+    sigma = args.video_jitter_max_ms / 3.0 / 1000.0  # the clip is at 3 sigma
     params = SimParams(
         video_jitter_max_s=args.video_jitter_max_ms / 1000.0, video_jitter_sigma_s=sigma
     )

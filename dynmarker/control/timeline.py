@@ -69,7 +69,8 @@ class ChangeStats:
     d_fu = ta − t0, d_ms = tb − t0, d_mu = tc − t0, d_cp = td − tb with td the
     first pose paired with this config, d_cl = d_ms + d_cp, d_diff = d_cl − d_mu,
     d_wait the mode's waiting time for this change (timeline: 2·margin, the
-    capture-time window that is dropped).
+    capture-time window that is dropped; 0 with id banks). Since td is the
+    first *paired* pose, d_cp includes whatever the mode made the change wait.
     """
 
     config_id: int
@@ -117,6 +118,8 @@ class MarkerTimeline:
     delay bounds the paper modes need, widened by every measured change when
     ``learn_bounds``. ``min_display_delay_s``: smallest possible tb − t0
     (0 is always safe). ``max_configs``: how many configs are kept.
+    ``id_banks``: detections are expected to name their configs (``lookup`` with
+    ``detected_bank``); only changes the reported d_wait of banked configs to 0.
     """
 
     def __init__(
@@ -130,6 +133,7 @@ class MarkerTimeline:
         d_safety_s: float | None = None,
         min_display_delay_s: float = 0.0,
         max_configs: int = 256,
+        id_banks: bool = False,
     ) -> None:
         try:
             self.mode = TimingMode(mode)
@@ -153,10 +157,19 @@ class MarkerTimeline:
         )
         self.min_display_delay_s = float(min_display_delay_s)
         self.max_configs = max_configs
+        self.id_banks = id_banks
         self._configs: list[_Config] = []
         self._by_id: dict[int, _Config] = {}
         self._stats_done: list[ChangeStats] = []
         self.frames_before_first = 0
+
+    @property
+    def paper_optimised_premise_holds(self) -> bool:
+        """Whether the paper's optimised rule is safe with the current bounds: the first
+        new-marker pose may move by ``bounds.optimised_spread_s()`` once tc is known,
+        and d_wait = d_fu + d_safety must cover it (d_fu taken as 0, its worst case).
+        The station should warn when this is False and use ``timeline`` instead."""
+        return self.bounds.optimised_spread_s() <= self.d_safety_s
 
     # -- events ---------------------------------------------------------------------
 
@@ -355,6 +368,8 @@ class MarkerTimeline:
 
     def _d_wait_s(self, cfg: _Config) -> float:
         d_fu = cfg.ta_s - cfg.t0_s
+        if self.id_banks and cfg.bank is not None:
+            return 0.0  # a detection names its config: nothing to wait for
         if self.mode == TimingMode.PAPER_SAFE:
             return self.bounds.paper_safe_wait_s(self.frame_period_s, d_fu)
         if self.mode == TimingMode.PAPER_OPTIMISED:

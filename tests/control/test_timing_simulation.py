@@ -39,3 +39,18 @@ def test_zero_holds_with_a_worse_video_link():
 def test_unknown_mode_is_rejected():
     with pytest.raises(ValueError, match="unknown mode"):
         simulate("fastest")
+
+
+def test_the_simulation_catches_the_paper_optimised_rule_when_its_premise_fails():
+    # 40 ms video jitter: the spread of the first new pose exceeds one frame, so the
+    # paper's d_wait = d_fu + d_safety is too short; the bench must see it, and the
+    # timeline must stay at zero.
+    params = SimParams(video_jitter_max_s=0.040, video_jitter_sigma_s=0.0133)
+    optimised = simulate("paper-optimised", n_changes=60, seed=2, params=params)
+    assert optimised["paper_optimised_premise_holds"] is False
+    assert optimised["wrong_model_poses"] > 0
+    assert simulate("timeline", n_changes=60, seed=2, params=params)["wrong_model_poses"] == 0
+
+
+def test_the_default_link_satisfies_the_paper_optimised_premise(result):
+    assert result["modes"]["paper-optimised"]["paper_optimised_premise_holds"] is True
