@@ -94,6 +94,26 @@ def _vehicle_arg(text: str) -> str:
     )
 
 
+AUTO_LATENCY_START_MS = 100.0
+
+
+def _latency_arg(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected milliseconds or 'auto', got {text!r}") from None
+    if not 0 <= v < 10_000:
+        raise argparse.ArgumentTypeError(f"video latency must be in [0, 10000) ms, got {v}")
+    return v
+
+
+def _latency_ms(args) -> float:
+    v = args.video_latency_ms
+    return AUTO_LATENCY_START_MS if v == "auto" else float(v)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--camera",
@@ -158,9 +178,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--video-latency-ms",
-        type=float,
+        type=_latency_arg,
         default=0.0,
-        help="camera-to-station video latency; capture time = arrival - latency",
+        metavar="MS|auto",
+        help="camera-to-station video latency; capture time = arrival - latency. 'auto'"
+        f" starts at {AUTO_LATENCY_START_MS:.0f} ms and measures it from the marker changes"
+        " (first frame naming a new config minus its presented time)",
     )
     p.add_argument(
         "--pace",
@@ -351,6 +374,7 @@ class RunSummary:
     replay_compared: int = 0
     replay_mismatches: list[str] = field(default_factory=list)
     record_dir: str | None = None
+    video_latency_ms: float | None = None
     wall_s: float = 0.0
 
 
@@ -449,7 +473,7 @@ def _open_camera(args):
     fast = args.pace == "fast" and source.kind == "file"
     cam = CameraReader(
         source,
-        latency_s=args.video_latency_ms / 1000.0,
+        latency_s=_latency_ms(args) / 1000.0,
         pace=not fast,
         drop_frames=not fast,
         stall_timeout_s=args.stall_timeout_s,
@@ -537,6 +561,12 @@ def run_station(args) -> RunSummary:
         )
         summary.record_dir = str(record_dir)
     recorded_results = {r["index"]: r for r in replay_run.results} if replay_run else {}
+    latency = None
+    summary.video_latency_ms = None if replay_run else _latency_ms(args)
+    if args.video_latency_ms == "auto" and replay_run is None:
+        from dynmarker.cameras.latency import VideoLatencyEstimator
+
+        latency = VideoLatencyEstimator()
 
     def send_shows(cmds, frame_index: int, now_s: float) -> None:
         for cmd in cmds:
@@ -605,10 +635,18 @@ def run_station(args) -> RunSummary:
                 )
             for event in display.poll_events(frame.index, now_s):
                 pipeline.on_display_event(event)
+                if latency is not None and hasattr(event, "tb_s"):
+                    latency.on_displayed(event.config_id, event.tb_s)
                 if recorder:
                     recorder.display_event(_event_to_record(event, frame.index))
             res = pipeline.process_frame(frame.image, frame.t_capture_s, now_s)
             det = res.detection
+            if latency is not None and det is not None:
+                if latency.on_named_detection(det.config_id, frame.t_arrival_s) is not None:
+                    est = latency.estimate_s()
+                    if est is not None:
+                        cam.set_latency_s(est)
+                        summary.video_latency_ms = est * 1000.0
             obs = TargetObservation(
                 t_capture_s=frame.t_capture_s,
                 T_cam_marker=res.T_cam_marker,
