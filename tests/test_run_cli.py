@@ -318,3 +318,46 @@ def test_camera_dying_mid_run_stops_commands_and_reports_safe_state(rig, capsys)
     finally:
         rx.close()
         cam.close()
+
+
+@pytest.mark.parametrize(
+    "autopilot,control,message",
+    [
+        ("px4", "landing-target", "LandingTargetFields"),
+        ("ardupilot", "velocity", "VelocitySetpoint"),
+    ],
+)
+def test_dry_run_commands_replay_identically(rig, tmp_path, capsys, autopilot, control, message):
+    rec = tmp_path / "rec"
+    argv = [
+        "--camera",
+        str(rig["video"]),
+        "--calibration",
+        str(rig["cal"]),
+        "--display",
+        "static",
+        "--vehicle",
+        "sim",
+        "--autopilot",
+        autopilot,
+        "--control",
+        control,
+        "--pace",
+        "fast",
+        "--record",
+        str(rec),
+        "--max-frames",
+        "8",
+    ]
+    rc, summary = run_json(argv, capsys)
+    assert rc == 0 and summary["frames"] == 8
+    rows = results(rec)
+    assert all(r["vehicle_message"]["message"] == message for r in rows)
+    if control == "velocity":
+        # Tracking at hover height from 2 m: the PBVS commands a climb (body up = NED -z).
+        assert all(r["vehicle_message"]["vz_mps"] < 0 for r in rows)
+        assert all(r["vehicle_message"]["coordinate_frame"] == 9 for r in rows)
+    else:
+        assert all(r["vehicle_message"]["frame"] == 1 for r in rows)
+    rc, replay = run_json(["--camera", str(rec)], capsys)
+    assert rc == 0 and replay["replay_compared"] == 8 and replay["replay_mismatches"] == []
