@@ -152,7 +152,10 @@ def parse_message(text: str | bytes) -> Message:
         raise ProtocolError("bad_json", f"not JSON: {exc}") from None
     if not isinstance(obj, dict):
         raise ProtocolError("bad_message", f"expected a JSON object, got {type(obj).__name__}")
-    seq = obj.get("seq") if isinstance(obj.get("seq"), int) else None
+    seq = obj.get("seq")
+    # Only a seq the error message can carry back (an Error's seq is 0..2**53).
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= 2**53:
+        seq = None
     version = obj.get("version")
     if version not in SUPPORTED_VERSIONS or isinstance(version, bool):
         raise ProtocolError(
@@ -169,7 +172,8 @@ def parse_message(text: str | bytes) -> Message:
             seq,
         )
     try:
-        return _MESSAGE_ADAPTER.validate_python(obj)
+        # Strict JSON mode: "2" is not a seq and 1.5 is not an id, as in the JS display.
+        return _MESSAGE_ADAPTER.validate_json(text, strict=True)
     except ValidationError as exc:
         raise ProtocolError("bad_message", _describe(msg_type, exc), seq) from None
 

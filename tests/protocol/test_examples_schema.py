@@ -1,0 +1,57 @@
+"""The language-neutral examples and schema in protocol/ (the JS display runs the same files)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from dynmarker.protocol.messages import ProtocolError, encode_message, parse_message
+from dynmarker.protocol.schema import SCHEMA_PATH, main, render_schema
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "protocol" / "examples"
+VALID = sorted((EXAMPLES / "valid").glob("*.json"))
+EXPECTED = json.loads((EXAMPLES / "invalid" / "EXPECTED.json").read_text())
+
+
+def test_committed_schema_is_current():
+    assert SCHEMA_PATH.read_text(encoding="utf-8") == render_schema(), (
+        "protocol/schema/messages.schema.json is stale: run python -m dynmarker.protocol.schema"
+    )
+    assert main(["--check"]) == 0
+
+
+def test_schema_check_fails_on_a_stale_file(tmp_path):
+    stale = tmp_path / "s.json"
+    stale.write_text("{}\n")
+    assert main(["--check", "--path", str(stale)]) == 1
+
+
+def test_schema_requires_version_and_type_on_every_message():
+    schema = json.loads(render_schema())
+    for name in ("Hello", "Welcome", "Show", "Ack", "Ping", "Pong", "Error"):
+        assert {"version", "type"} <= set(schema["$defs"][name]["required"]), name
+
+
+def test_there_are_examples_of_every_message_type():
+    kinds = {json.loads(p.read_text())["type"] for p in VALID}
+    assert kinds == {"hello", "welcome", "show", "ack", "ping", "pong", "error"}
+
+
+@pytest.mark.parametrize("path", VALID, ids=lambda p: p.name)
+def test_valid_example_parses_and_round_trips(path):
+    text = path.read_text()
+    msg = parse_message(text)
+    assert json.loads(encode_message(msg)) == json.loads(text)
+
+
+def test_every_invalid_example_has_an_expected_code_and_vice_versa():
+    files = {p.name for p in (EXAMPLES / "invalid").glob("*.json")} - {"EXPECTED.json"}
+    assert files == set(EXPECTED)
+
+
+@pytest.mark.parametrize(("name", "code"), sorted(EXPECTED.items()))
+def test_invalid_example_is_refused_with_its_code(name, code):
+    with pytest.raises(ProtocolError) as info:
+        parse_message((EXAMPLES / "invalid" / name).read_text())
+    assert info.value.code == code
+    assert info.value.message  # a reason a person can read
