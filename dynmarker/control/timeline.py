@@ -35,6 +35,7 @@ models, the frame is ambiguous.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -160,7 +161,8 @@ class MarkerTimeline:
         self.id_banks = id_banks
         self._configs: list[_Config] = []
         self._by_id: dict[int, _Config] = {}
-        self._stats_done: list[ChangeStats] = []
+        # stats of configs dropped from the window; bounded so a long flight stays small
+        self._stats_done: deque[ChangeStats] = deque(maxlen=8192)
         self.frames_before_first = 0
 
     @property
@@ -398,5 +400,5 @@ class MarkerTimeline:
         )
 
     def change_stats(self) -> list[ChangeStats]:
-        """Stats of every config so far (also those dropped from the window), oldest first."""
-        return self._stats_done + [self._stats_of(c) for c in self._configs]
+        """Stats of the configs so far (the last 8192 dropped from the window too), oldest first."""
+        return list(self._stats_done) + [self._stats_of(c) for c in self._configs]
