@@ -25,6 +25,7 @@ from __future__ import annotations
 import bisect
 import logging
 import os
+import socket
 import threading
 import time
 from collections import deque
@@ -70,6 +71,25 @@ def _check_enums(mav_module) -> None:
             raise MavlinkLinkError(
                 f"pymavlink's {name} is {getattr(mav_module, name)}, not {value}"
             )
+
+
+def _check_address(connection: str) -> None:
+    """Resolve a network connection's host now: pymavlink would fail silently later."""
+    kind, _, rest = connection.partition(":")
+    if kind not in ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin"):
+        return
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise MavlinkLinkError(
+            f"MAVLink connection {connection!r}: expected {kind}:HOST:PORT,"
+            f" e.g. {kind}:127.0.0.1:14550"
+        )
+    try:
+        socket.getaddrinfo(host, int(port))
+    except (socket.gaierror, UnicodeError) as exc:
+        raise MavlinkLinkError(
+            f"MAVLink connection {connection!r}: cannot resolve {host!r}: {exc}"
+        ) from None
 
 
 class _AttitudeHistory:
@@ -162,6 +182,7 @@ class MavlinkVehicle:
 
     # ----------------------------------------------------------------- life cycle
     def start(self, now_s: float | None = None) -> None:
+        _check_address(self.connection)
         try:
             self._conn = mavutil.mavlink_connection(
                 self.connection,

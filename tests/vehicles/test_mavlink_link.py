@@ -246,3 +246,14 @@ def test_bad_arguments_are_clear():
         MavlinkVehicle("udpout:127.0.0.1:1", setpoint_rate_hz=1.0)
     with pytest.raises(ValueError, match="unknown control"):
         MavlinkVehicle("udpout:127.0.0.1:1", control="arm")
+
+
+def test_unopenable_links_are_clear_errors():
+    from dynmarker.vehicles.mavlink import MavlinkLinkError
+
+    with pytest.raises(MavlinkLinkError, match="cannot resolve 'no-such-host.invalid'"):
+        MavlinkVehicle("udpout:no-such-host.invalid:14550").start()
+    with pytest.raises(MavlinkLinkError, match="expected udpout:HOST:PORT"):
+        MavlinkVehicle("udpout:14550").start()
+    with pytest.raises(MavlinkLinkError, match="could not open port /dev/ttyNOPE"):
+        MavlinkVehicle("/dev/ttyNOPE,57600").start()
