@@ -4,16 +4,16 @@
 // same error codes, so the browser and the headless agent agree on every
 // frame (tests/js/protocol.test.mjs runs both on protocol/examples/).
 //
-// Why a JSON parser of our own: JSON.parse cannot tell 3 from 3.0, loses
-// integers above 2**53 and has no depth limit, and Python's json differs on
-// all three. Numbers are kept as their source text until a field decides
+// Why a JSON parser of our own: JSON.parse cannot tell 3 from 3.0 (an int
+// field refuses 3.0), loses integers above 2**53 and has no depth limit,
+// and Python's json differs on all three. Numbers are kept as their source text until a field decides
 // what it needs.
 //
-// Python's validation is pydantic's "lax" mode, so fields coerce the way
-// pydantic does: an int field takes 3, 3.0, true and "3"; a float field
-// takes ints, bools and numeric strings; a bool field takes 0/1 and
-// "yes"/"off"/... The coercions below are written from pydantic-core's
-// documented conversion table and checked against Python by the tests.
+// Python validates in pydantic's strict JSON mode, so no field coerces: an
+// int field takes a JSON integer only (not 3.0, "3" or true), a float field
+// any JSON number, a bool field only true/false. pydantic re-reads the text
+// as UTF-8, so a lone surrogate escape ("\ud800") anywhere makes the frame
+// invalid (bad_message, after the version and type checks).
 
 export const PROTOCOL_VERSION = 1;
 export const SUPPORTED_VERSIONS = Object.freeze([1]);
@@ -70,9 +70,13 @@ const MAX_INT_DIGITS = 4300;
 
 class JsonSyntaxError extends Error {}
 
+// With the u flag a surrogate class matches only unpaired halves.
+const LONE_SURROGATE = /[\uD800-\uDFFF]/u;
+
 function parseJson(text) {
   let i = 0;
   const n = text.length;
+  let loneSurrogate = false;
   const fail = (what) => {
     throw new JsonSyntaxError(`${what} at char ${i}`);
   };
@@ -138,7 +142,12 @@ function parseJson(text) {
     for (;;) {
       if (i >= n) fail("unterminated string");
       const c = text.charCodeAt(i);
-      if (c === 0x22) { out += text.slice(start, i); i++; return out; }
+      if (c === 0x22) {
+        out += text.slice(start, i);
+        i++;
+        if (LONE_SURROGATE.test(out)) loneSurrogate = true;
+        return out;
+      }
       if (c < 0x20) fail("invalid control character");
       if (c === 0x5c) {
         out += text.slice(start, i);
@@ -168,7 +177,7 @@ function parseJson(text) {
   const v = value(0);
   ws();
   if (i !== n) fail("extra data");
-  return v;
+  return { value: v, loneSurrogate };
 }
 
 // --- pydantic-style field validators ---------------------------------------
@@ -179,38 +188,16 @@ const isObj = (v) => v !== null && typeof v === "object" && !Array.isArray(v) &&
 const typeName = (v) =>
   v === null ? "null" : v instanceof JNum ? "number" : Array.isArray(v) ? "array" : typeof v;
 
-const INT_STR = /^[+-]?[0-9]+(?:_[0-9]+)*(?:\.0+)?$/;
-const FLOAT_STR = /^[+-]?(?:[0-9]+(?:_[0-9]+)*(?:\.(?:[0-9]+(?:_[0-9]+)*)?)?|\.[0-9]+(?:_[0-9]+)*)(?:[eE][+-]?[0-9]+)?$/;
-
-/** The integer value of `v` as a BigInt under pydantic's lax int rules, or throw. */
+/** The integer value of `v` as a BigInt: a JSON integer only (strict: not 3.0, "3" or true). */
 function toBigInt(v) {
-  if (typeof v === "boolean") return v ? 1n : 0n;
-  if (v instanceof JNum) {
-    if (v.isInt) return BigInt(v.text);
-    const f = Number(v.text);
-    if (!Number.isFinite(f) || !Number.isInteger(f) || Math.abs(f) >= 2 ** 63) {
-      throw new Invalid(`${v.text} is not a valid integer`);
-    }
-    return BigInt(f);
-  }
-  if (typeof v === "string") {
-    const s = v.trim();
-    if (!INT_STR.test(s)) throw new Invalid(`${JSON.stringify(v)} is not a valid integer`);
-    return BigInt(s.replace(/\..*$/, "").replaceAll("_", ""));
-  }
-  throw new Invalid(`expected an integer, got ${typeName(v)}`);
+  if (v instanceof JNum && v.isInt) return BigInt(v.text);
+  throw new Invalid(`expected an integer, got ${v instanceof JNum ? v.text : typeName(v)}`);
 }
 
-/** The float value of `v` under pydantic's lax float rules (finite only), or throw. */
+/** The value of a JSON number (integer or not), finite only; nothing else is a float. */
 function toFloat(v) {
-  let f;
-  if (typeof v === "boolean") f = v ? 1 : 0;
-  else if (v instanceof JNum) f = Number(v.text);
-  else if (typeof v === "string") {
-    const s = v.trim();
-    if (!FLOAT_STR.test(s)) throw new Invalid(`${JSON.stringify(v)} is not a valid number`);
-    f = Number(s.replaceAll("_", ""));
-  } else throw new Invalid(`expected a number, got ${typeName(v)}`);
+  if (!(v instanceof JNum)) throw new Invalid(`expected a number, got ${typeName(v)}`);
+  const f = Number(v.text);
   if (!Number.isFinite(f)) throw new Invalid("number must be finite");
   return f;
 }
@@ -230,24 +217,10 @@ const float = ({ gt = null, ge = null, le = null } = {}) => (v) => {
   return f;
 };
 
-const BOOL_STRINGS = new Map([
-  ["0", false], ["off", false], ["f", false], ["false", false], ["n", false], ["no", false],
-  ["1", true], ["on", true], ["t", true], ["true", true], ["y", true], ["yes", true],
-]);
-
 const bool = () => (v) => {
   if (typeof v === "boolean") return v;
-  if (v instanceof JNum) {
-    const f = Number(v.text);
-    if (f === 0) return false;
-    if (f === 1) return true;
-  } else if (typeof v === "string" && BOOL_STRINGS.has(v.toLowerCase())) {
-    return BOOL_STRINGS.get(v.toLowerCase());
-  }
   throw new Invalid(`expected a boolean, got ${typeName(v)}`);
 };
-
-const LONE_SURROGATE = /[\uD800-\uDFFF]/u;
 
 const codePoints = (s) => {
   let k = 0;
@@ -257,8 +230,6 @@ const codePoints = (s) => {
 
 const str = ({ min = null, max = null, pattern = null } = {}) => (v) => {
   if (typeof v !== "string") throw new Invalid(`expected a string, got ${typeName(v)}`);
-  // pydantic-core holds strings as UTF-8 and refuses a lone surrogate ("\ud800").
-  if (LONE_SURROGATE.test(v)) throw new Invalid("string has a lone surrogate");
   const len = codePoints(v); // Python counts code points, JS's .length counts UTF-16 units
   if (min !== null && len < min) throw new Invalid(`string shorter than ${min}`);
   if (max !== null && len > max) throw new Invalid(`string longer than ${max}`);
@@ -459,8 +430,9 @@ export function parseMessage(text) {
     throw new ProtocolError("too_large", `frame of ${nBytes} bytes > ${MAX_MESSAGE_BYTES}`);
   }
   let obj;
+  let loneSurrogate;
   try {
-    obj = parseJson(text);
+    ({ value: obj, loneSurrogate } = parseJson(text));
   } catch (e) {
     if (e instanceof JsonSyntaxError) throw new ProtocolError("bad_json", `not JSON: ${e.message}`);
     throw e;
@@ -495,6 +467,7 @@ export function parseMessage(text) {
     );
   }
   try {
+    if (loneSurrogate) throw new Invalid("a string holds a lone surrogate: not valid UTF-8");
     return MESSAGE_MODELS[type](obj);
   } catch (e) {
     if (e instanceof Invalid) throw new ProtocolError("bad_message", `invalid ${type}: ${e.message}`, seq);

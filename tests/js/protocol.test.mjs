@@ -77,9 +77,18 @@ test("every valid example parses and every invalid one is refused", () => {
   for (const f of exampleFiles("valid")) {
     assert.doesNotThrow(() => P.parseMessage(readFileSync(f, "utf8")), f);
   }
+  const expectedPath = join(root, "protocol", "examples", "invalid", "EXPECTED.json");
+  const expected = existsSync(expectedPath) ? JSON.parse(readFileSync(expectedPath, "utf8")) : {};
   for (const f of exampleFiles("invalid")) {
-    assert.throws(() => P.parseMessage(readFileSync(f, "utf8")), P.ProtocolError, f);
+    if (f === expectedPath) continue;
+    const name = f.slice(f.lastIndexOf("/") + 1);
+    assert.throws(
+      () => P.parseMessage(readFileSync(f, "utf8")),
+      (e) => e instanceof P.ProtocolError && (expected[name] === undefined || e.code === expected[name]),
+      `${name}: expected ${expected[name] ?? "a ProtocolError"}`,
+    );
   }
+  assert.ok(exampleFiles("valid").length > 0, "no valid examples found");
 });
 
 test("the display's own messages are valid and round-trip", () => {

@@ -42,8 +42,10 @@ def test_protocol_and_render_js_under_node(tmp_path: Path) -> None:
     proc = subprocess.run(
         [node, "--test", *files], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
     )
-    tail = (proc.stdout + proc.stderr)[-6000:]
-    assert proc.returncode == 0, tail
+    tail = (proc.stdout + proc.stderr)[-3000:]
+    # The failing tests' own reports, not just the summary at the end.
+    failures = [block for block in proc.stdout.split("# Subtest:") if "\nnot ok " in block]
+    assert proc.returncode == 0, "\n".join(f[:3000] for f in failures[:3]) + tail
     # node --test prints "# pass N" / "# fail 0": make sure tests really ran.
     passed = [line for line in proc.stdout.splitlines() if line.startswith("# pass ")]
     assert passed and int(passed[-1].split()[-1]) >= 80, tail
