@@ -1,0 +1,134 @@
+"""Real station server on 127.0.0.1:0 and the real headless agent, in-process."""
+
+import asyncio
+
+import numpy as np
+import pytest
+from transport_helpers import SMALL_SCREEN
+
+from dynmarker.markers.render import render
+from dynmarker.markers.specs import ArucoBoard, Blank, WhyCon
+
+
+def spec_for(k: int):
+    kinds = k % 3
+    if kinds == 0:
+        return WhyCon(outer_diameter_mm=40 + k % 50, inner_diameter_mm=20)
+    if kinds == 1:
+        return ArucoBoard(ids=(k % 50,), marker_length_mm=30 + k % 40)
+    return ArucoBoard(
+        ids=(k % 46, k % 46 + 1, k % 46 + 2, k % 46 + 3),
+        cols=2,
+        rows=2,
+        marker_length_mm=20,
+        separation_mm=4,
+        rotation_deg=(k * 7) % 360,
+    )
+
+
+async def test_200_changes_displayed_in_order_and_framebuffer_matches_renderer(
+    make_station, run_agent
+):
+    station = await make_station()
+    agent, _ = await run_agent(station.url(), refresh_hz=0)
+    await station.hub.wait_for_display(5.0)
+    records = []
+    for k in range(200):
+        config_id = station.hub.show(spec_for(k))
+        rec = await station.hub.wait_displayed(config_id, 5.0)
+        assert np.array_equal(agent.framebuffer, render(spec_for(k), SMALL_SCREEN)), k
+        records.append(rec)
+    assert [r.config_id for r in records] == list(range(1, 201))
+    assert [r.seq for r in records] == sorted(r.seq for r in records)
+    assert [f.config_id for f in agent.displayed_log] == list(range(1, 201))
+    for r in records:
+        assert r.t0_s <= r.tc_s and r.d_mu_s == pytest.approx(r.tc_s - r.t0_s)
+        # tb lies between send and ack, up to the clock estimate's error bound.
+        assert r.t0_s - r.clock_rtt_s / 2 - 1e-4 <= r.tb_s <= r.tc_s + r.clock_rtt_s / 2 + 1e-4
+        assert r.retransmits == 0
+
+
+async def test_agent_clock_ahead_by_123_4_ms_is_estimated_within_1_ms(make_station, run_agent):
+    station = await make_station()
+    await run_agent(station.url(), clock_offset_s=0.1234)
+    info = await station.hub.wait_for_display(5.0)
+    await asyncio.sleep(0.3)  # the ping burst
+    (info,) = station.hub.displays()
+    assert abs(info.clock_offset_s - 0.1234) < 0.001
+    config_id = station.hub.show(spec_for(1))
+    rec = await station.hub.wait_displayed(config_id, 5.0)
+    assert abs(rec.clock_offset_s - 0.1234) < 0.001
+
+
+async def test_60hz_agent_presents_on_its_vsync_grid(make_station, run_agent):
+    station = await make_station()
+    agent, _ = await run_agent(station.url(), refresh_hz=60)
+    await station.hub.wait_for_display(5.0)
+    for k in range(5):
+        cid = station.hub.show(spec_for(k))
+        rec = await station.hub.wait_displayed(cid, 5.0)
+        assert 0 <= rec.d_ms_s < 0.1
+    for f in agent.displayed_log:
+        phase = (f.t_display_s * 60) % 1.0
+        assert min(phase, 1 - phase) < 0.3  # presented just after a tick, not anywhere
+
+
+async def test_reconnect_gets_current_config_again(make_station, run_agent):
+    station = await make_station()
+    agent, _ = await run_agent(station.url(), refresh_hz=0, delays=lambda: iter([0.05] * 100))
+    await station.hub.wait_for_display(5.0)
+    cid = station.hub.show(Blank())
+    cid = station.hub.show(spec_for(3))
+    await station.hub.wait_displayed(cid, 5.0)
+    (conn,) = station.hub.connections.values()
+    conn.close(1011, "test drops the display")
+    await asyncio.sleep(0.05)
+    agent.framebuffer[:] = 0  # forget the screen: the re-sent show must redraw it
+    await station.hub.wait_for_display(5.0)
+    for _ in range(100):
+        if len(agent.displayed_log) >= 3:
+            break
+        await asyncio.sleep(0.02)
+    assert agent.n_connections == 2
+    assert agent.displayed_log[-1].config_id == cid
+    assert np.array_equal(agent.framebuffer, render(spec_for(3), SMALL_SCREEN))
+    assert len([r for r in station.hub.records if r.config_id == cid]) == 2
+
+
+async def test_agent_reconnects_after_station_restart(make_station, run_agent):
+    from dynmarker.transports.display_hub import DisplayHub
+    from dynmarker.transports.server import make_app, start_server
+
+    station = await make_station()
+    agent, _ = await run_agent(station.url(), refresh_hz=0, delays=lambda: iter([0.05] * 1000))
+    await station.hub.wait_for_display(5.0)
+    port = station.port
+    await station.runner.cleanup()
+    await asyncio.sleep(0.2)  # agent retries against a closed port meanwhile
+    hub2 = DisplayHub()
+    runner2, _ = await start_server(make_app(hub2, web_routes=False), "127.0.0.1", port)
+    try:
+        await hub2.wait_for_display(5.0)
+        cid = hub2.show(spec_for(2))
+        await hub2.wait_displayed(cid, 5.0)
+        assert agent.n_connections == 2
+    finally:
+        await runner2.cleanup()
+
+
+async def test_dump_dir_gets_one_png_per_displayed_frame(make_station, run_agent, tmp_path):
+    import cv2
+
+    station = await make_station()
+    agent, _ = await run_agent(station.url(), refresh_hz=0, dump_dir=tmp_path)
+    await station.hub.wait_for_display(5.0)
+    for k in range(3):
+        await station.hub.wait_displayed(station.hub.show(spec_for(k)), 5.0)
+    for _ in range(50):
+        if len(list(tmp_path.glob("*.png"))) == 3:
+            break
+        await asyncio.sleep(0.02)
+    files = sorted(tmp_path.glob("*.png"))
+    assert [f.name.split("_config")[1] for f in files] == ["1.png", "2.png", "3.png"]
+    img = cv2.imread(str(files[2]), cv2.IMREAD_GRAYSCALE)
+    assert np.array_equal(img, render(spec_for(2), SMALL_SCREEN))
