@@ -381,7 +381,12 @@ class _Parts:
 
     @staticmethod
     def _model_used(det: Detection):
-        return det.extra.get("model_id", det.config_id)
+        """The config whose model the detector measured the pose with (None: unknown)."""
+        if "model_id" in det.extra:  # WhyCon
+            return det.extra["model_id"]
+        if det.config_id is None and det.extra.get("tied_configs"):
+            return min(det.extra["tied_configs"])  # ArUco computes ties with the lowest id
+        return det.config_id
 
     def _detect(self, image, specs: dict, t_capture_s: float) -> Detection | None:
         whycon = {k: s.model_3d() for k, s in specs.items() if isinstance(s, WhyCon)}

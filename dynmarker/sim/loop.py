@@ -81,6 +81,8 @@ class LandingRecorder:
         self.video = None
         self._last_progress_s = -math.inf
         self._status: dict = {}
+        #: Subtracted from every station time recorded (real time: the run's start).
+        self.t_offset_s = 0.0
 
     def open_video(self, run_dir: Path, fps: float, camera) -> None:
         from dynmarker.sim.video import FrameVideo
@@ -88,6 +90,7 @@ class LandingRecorder:
         self.video = FrameVideo(run_dir / "camera", fps, camera)
 
     def on_sent(self, cmd, seq: int, t0_s: float) -> None:
+        t0_s -= self.t_offset_s
         self.metrics.changes[cmd.config_id] = ChangeRecord(cmd.config_id, cmd.model_spec.kind, t0_s)
         self.log.write(
             "show",
@@ -100,19 +103,21 @@ class LandingRecorder:
         )
 
     def on_displayed(self, ev: ShowDisplayed, tb_true_s: float | None) -> None:
+        off = self.t_offset_s
         self.metrics.marker_changes_displayed += 1
+        tb_true = None if tb_true_s is None else tb_true_s - off
         ch = self.metrics.changes.get(ev.config_id)
         if ch is not None:
-            ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s, ev.tc_s, tb_true_s
+            ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s - off, ev.tc_s - off, tb_true
         self.log.write(
             "change",
-            ev.tc_s,
+            ev.tc_s - off,
             seq=ev.seq,
             config_id=ev.config_id,
-            t0_s=ev.t0_s,
-            tb_s=ev.tb_s,
-            tc_s=ev.tc_s,
-            tb_true_s=tb_true_s,
+            t0_s=ev.t0_s - off,
+            tb_s=ev.tb_s - off,
+            tc_s=ev.tc_s - off,
+            tb_true_s=tb_true,
             d_ms_s=ev.d_ms_s,
             d_mu_s=ev.d_mu_s,
             clock_offset_s=ev.clock_offset_s,
@@ -133,6 +138,9 @@ class LandingRecorder:
         T_world_marker: np.ndarray,
         T_body_cam: np.ndarray,
     ) -> FrameTruth:
+        off = self.t_offset_s
+        t_ready_s, t_capture_est_s = res.t_s - off, res.t_capture_s - off
+        t_capture_true_s -= off
         yaw_true = yaw_of_R_cam_marker_deg(T_cam_marker_true[:3, :3])
         est_p = None
         est_yaw = None
@@ -147,8 +155,8 @@ class LandingRecorder:
         wrong = res.config_id is not None and res.config_id != config_on_screen
         f = FrameTruth(
             t_capture_s=t_capture_true_s,
-            t_capture_est_s=res.t_capture_s,
-            t_ready_s=res.t_s,
+            t_capture_est_s=t_capture_est_s,
+            t_ready_s=t_ready_s,
             config_on_screen=config_on_screen,
             family_on_screen=family_on_screen,
             paired_config=res.config_id,
@@ -166,9 +174,9 @@ class LandingRecorder:
         if self.options.log_frames:
             self.log.write(
                 "frame",
-                res.t_s,
+                t_ready_s,
                 t_capture_s=t_capture_true_s,
-                t_capture_est_s=res.t_capture_s,
+                t_capture_est_s=t_capture_est_s,
                 on_screen=config_on_screen,
                 family_on_screen=family_on_screen,
                 candidates=list(res.candidates),
@@ -191,15 +199,15 @@ class LandingRecorder:
             text = f"t={res.t_s:5.1f}s z={p_world_m[2]:4.2f}m {res.phase} {res.family or '-'}"
             self.video.add(image, dets, text)
         self._status = {
-            "t_s": res.t_s,
+            "t_s": t_ready_s,
             "z_m": float(p_world_m[2]),
             "xy_error_m": float(math.hypot(p_world_m[0], p_world_m[1])),
             "yaw_error_deg": yaw_true,
             "family": family_on_screen,
             "phase": res.phase,
         }
-        if self.options.progress is not None and res.t_s - self._last_progress_s >= 1.0:
-            self._last_progress_s = res.t_s
+        if self.options.progress is not None and t_ready_s - self._last_progress_s >= 1.0:
+            self._last_progress_s = t_ready_s
             self.options.progress(dict(self._status))
         return f
 

@@ -21,9 +21,16 @@ Frames (all right-handed, metres, radians):
 
 Velocity commands are in the body frame (FLU) plus a yaw rate; an inner loop
 tracks them to first order with a time constant, after saturating them to the
-vehicle's limits. Wind is a seeded Ornstein–Uhlenbeck gust velocity added to
-the tracked velocity (the inner loop does not see it, as a velocity loop on a
-real drone reacts to it only through the outer, visual loop).
+vehicle's limits. Wind is a seeded Ornstein–Uhlenbeck gust velocity around a
+steady mean. The autopilot's velocity loop measures ground velocity and
+rejects wind with the same time constant, so what moves the vehicle is the
+part of the wind the loop has not caught up with yet (the wind minus its
+low-pass at ``tau_s``): a steady wind is rejected, gusts leak through.
+
+``land()`` is the autopilot's landing mode, which the station hands over to
+at the touchdown height: straight down, holding the horizontal position where
+it began with the autopilot's own position estimate (gain 1/s, its error
+``land_hold_noise_m``), no more visual steering.
 """
 
 from __future__ import annotations
@@ -59,6 +66,8 @@ class VehicleParams:
     max_speed_xy_mps: float = 1.0
     max_speed_z_mps: float = 0.5
     max_yaw_rate_radps: float = math.radians(60.0)
+    land_speed_mps: float = 0.3
+    land_hold_gain: float = 1.0  # 1/s, the landing mode's horizontal position hold
     t_body_cam_m: tuple[float, float, float] = (0.04, 0.0, 0.06)
     R_body_cam: np.ndarray = field(default_factory=lambda: R_BODY_CAM_DOWN.copy())
 
@@ -145,6 +154,9 @@ class Vehicle:
         self._cmd = VelocityCommand.hover()
         std = self.wind.gust_std_mps
         self._gust = np.array([std, std, self.wind.gust_std_z_mps]) * self._rng.standard_normal(3)
+        # What the velocity loop has already compensated of the wind (starts caught up).
+        self._wind_rejected = self.wind_world_mps.copy()
+        self._land_hold_xy: np.ndarray | None = None
         self.t_s = 0.0
         self.touchdown_t_s: float | None = None
         self.landed = False
@@ -162,11 +174,12 @@ class Vehicle:
             return
         self._cmd = cmd
 
-    def land(self, speed_mps: float = 0.3) -> None:
-        """The autopilot's landing mode: straight down at ``speed_mps``, no more steering."""
-        if not speed_mps > 0:
-            raise ValueError(f"speed_mps must be > 0, got {speed_mps}")
-        self._cmd = VelocityCommand((0.0, 0.0, -float(speed_mps)), 0.0)
+    def land(self) -> None:
+        """The autopilot's landing mode: straight down, holding the horizontal position."""
+        if self.landing_mode:
+            return
+        self._cmd = VelocityCommand((0.0, 0.0, -self.params.land_speed_mps), 0.0)
+        self._land_hold_xy = self.state.p_world_m[:2].copy()
         self.landing_mode = True
 
     def disarm(self) -> None:
@@ -200,13 +213,17 @@ class Vehicle:
             return
         p = self.params
         v_cmd, r_cmd = self._saturated_command_world()
+        if self._land_hold_xy is not None:
+            v_cmd[:2] = p.land_hold_gain * (self._land_hold_xy - s.p_world_m[:2])
         # Exact discretisation of the first-order lag, so any step is stable.
         a = 1.0 - math.exp(-dt_s / p.tau_s)
         a_yaw = 1.0 - math.exp(-dt_s / p.tau_yaw_s)
         s.v_world_mps += a * (v_cmd - s.v_world_mps)
         s.yaw_rate_radps += a_yaw * (r_cmd - s.yaw_rate_radps)
         self._step_wind(dt_s)
-        v_total = s.v_world_mps + self.wind_world_mps
+        wind = self.wind_world_mps
+        self._wind_rejected += a * (wind - self._wind_rejected)
+        v_total = s.v_world_mps + (wind - self._wind_rejected)
         if s.on_ground:
             # Standing on the ground: wind does not slide the vehicle, only a
             # climb command lifts it off.
@@ -248,6 +265,8 @@ class Vehicle:
 
     def velocity_cam_mps(self) -> np.ndarray:
         """Camera velocity (with wind) expressed in the camera frame, for motion blur, (3,)."""
-        v_world = self.state.v_world_mps + (0 if self.state.on_ground else self.wind_world_mps)
+        v_world = self.state.v_world_mps
+        if not self.state.on_ground:
+            v_world = v_world + (self.wind_world_mps - self._wind_rejected)
         R_world_cam = self.T_world_cam[:3, :3]
         return R_world_cam.T @ v_world

@@ -1,0 +1,204 @@
+"""``dynmarker-station sim``: a simulated landing on a dynamic marker, no hardware.
+
+By default the real protocol runs: the station's aiohttp server on 127.0.0.1
+(ephemeral port) and a real headless display agent (``dynmarker-display``)
+as a subprocess, in real time. ``--mode fast`` runs the same pipeline and
+world on a virtual clock with the protocol sessions over a virtual network.
+Writes a run folder (``runs/<timestamp>/``, or ``--out``): ``log.jsonl``,
+``summary.json``, ``landing.png`` and with ``--video`` the camera video.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from dynmarker.sim.scenarios import SCENARIOS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mode", choices=("realtime", "fast"), default="realtime")
+    parser.add_argument("--scenario", choices=tuple(SCENARIOS), default="default")
+    parser.add_argument(
+        "--seed", type=int, default=None, help="Monte Carlo instance (default: the scenario as is)"
+    )
+    parser.add_argument(
+        "--screen", choices=("laptop", "tablet", "phone", "paper-13.1"), default=None
+    )
+    parser.add_argument("--camera", choices=("640x480", "1280x720", "320x240"), default=None)
+    parser.add_argument(
+        "--strategy",
+        choices=("dynamic", "static_aruco", "static_whycon"),
+        default="dynamic",
+        help="dynamic marker, or a static baseline",
+    )
+    parser.add_argument(
+        "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
+    )
+    banks = parser.add_mutually_exclusive_group()
+    banks.add_argument("--id-banks", dest="id_banks", action="store_true", default=True)
+    banks.add_argument("--no-id-banks", dest="id_banks", action="store_false")
+    parser.add_argument("--display", choices=("headless", "web"), default="headless")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
+    parser.add_argument("--max-time-s", type=float, default=None)
+    parser.add_argument("--start-height-m", type=float, default=None)
+    parser.add_argument("--start-offset-m", type=float, default=None)
+    parser.add_argument("--start-yaw-deg", type=float, default=None)
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default runs/<time>/)")
+    parser.add_argument("--video", action="store_true", help="write the camera video")
+    parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no live progress")
+
+
+def scenario_from_args(args: argparse.Namespace):
+    sc = SCENARIOS[args.scenario]
+    if args.seed is not None:
+        sc = sc.sample(args.seed)
+    over = {}
+    for name, field in (
+        ("screen", "screen"),
+        ("camera", "camera"),
+        ("max_time_s", "max_time_s"),
+        ("start_height_m", "start_height_m"),
+        ("start_offset_m", "start_offset_m"),
+        ("start_yaw_deg", "start_yaw_deg"),
+    ):
+        v = getattr(args, name, None)
+        if v is not None:
+            over[field] = v
+    if over.get("start_height_m") is not None and over["start_height_m"] <= 0:
+        raise ValueError(f"--start-height-m must be > 0, got {over['start_height_m']}")
+    if over.get("max_time_s") is not None and not over["max_time_s"] > 0:
+        raise ValueError(f"--max-time-s must be > 0, got {over['max_time_s']}")
+    return sc.with_overrides(**over) if over else sc
+
+
+class Progress:
+    """One status line per second on stderr (a terminal gets it updated in place)."""
+
+    def __init__(self, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+
+    def __call__(self, st: dict) -> None:
+        line = (
+            f"t={st['t_s']:6.1f}s  z={st['z_m']:5.2f} m  xy err={100 * st['xy_error_m']:5.1f} cm  "
+            f"yaw={st['yaw_error_deg']:6.1f}°  marker={st['family'] or '-':11s}  {st['phase']}"
+        )
+        if self.tty:
+            self.stream.write("\r" + line + "   ")
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def format_summary(s: dict) -> str:
+    d = s.get("delays_ms", {})
+    h_aruco = s.get("first_aruco_pose_height_m")
+
+    def ms(key: str) -> str:
+        v = d.get(key)
+        return "-" if v is None else f"{v:.1f}"
+
+    lines = [
+        f"{'LANDED' if s['landed'] else 'NOT LANDED'} in {s['duration_s']:.1f} s "
+        f"({s['mode']} mode, {s['strategy']}, scenario {s['scenario']})",
+        f"  final position error  {s['final_error_cm']:.1f} cm",
+        f"  final yaw error       {s['yaw_error_deg']:.1f} deg",
+        f"  marker changes        {s['marker_changes']} (switch distance "
+        f"{s['switch_distance_m']:.2f} m; first ArUco pose at "
+        f"{'-' if h_aruco is None else h_aruco} m)",
+        f"  frames                {s['frames']} ({s['frames_with_pose']} with a pose, "
+        f"{s['invalidated_frames']} invalidated, {s['wrong_model_poses']} wrong-model poses)",
+        f"  delays (mean, ms)     d_ms {ms('d_ms_mean')}  d_mu {ms('d_mu_mean')}  "
+        f"d_cp {ms('d_cp_mean')}  d_cl {ms('d_cl_mean')}  d_diff {ms('d_diff_mean')}",
+    ]
+    if s.get("run_dir"):
+        lines.append(f"  run folder            {s['run_dir']}")
+    return "\n".join(lines)
+
+
+def write_plot(run_dir: Path, result) -> Path | None:
+    from dynmarker.sim.plot import landing_figure
+
+    frames = result.metrics.frames
+    if not frames:
+        return None
+    est = [f for f in frames if f.est_p_world_m is not None]
+    return landing_figure(
+        run_dir / "landing.png",
+        [f.t_capture_s for f in frames],
+        [f.p_world_m for f in frames],
+        [f.yaw_error_deg for f in frames],
+        [f.family_on_screen for f in frames],
+        est_t_s=[f.t_capture_s for f in est],
+        est_p_world_m=[f.est_p_world_m for f in est] if est else None,
+        est_yaw_error_deg=[f.est_yaw_error_deg for f in est],
+        title=f"simulated landing ({result.summary['strategy']}, {result.summary['mode']} mode)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from dynmarker.pipeline import PipelineConfig
+    from dynmarker.sim.loop import SimOptions
+    from dynmarker.sim.runlog import default_run_dir
+
+    try:
+        sc = scenario_from_args(args)
+    except ValueError as exc:
+        print(f"dynmarker-station sim: {exc}", file=sys.stderr)
+        return 2
+    run_dir = args.out if args.out is not None else default_run_dir()
+    progress = None if (args.quiet or args.json) else Progress()
+    options = SimOptions(
+        pipeline=PipelineConfig(strategy=args.strategy, timing=args.timing, id_banks=args.id_banks),
+        run_dir=run_dir,
+        video=args.video,
+        progress=progress,
+    )
+    if args.mode == "fast":
+        if args.display == "web":
+            print("dynmarker-station sim: --display web needs --mode realtime", file=sys.stderr)
+            return 2
+        from dynmarker.sim.loop import run_fast
+
+        result = run_fast(sc, options)
+    else:
+        from dynmarker.sim.realtime import RealtimeError, run_realtime
+
+        try:
+            result = run_realtime(sc, options, display=args.display, host=args.host, port=args.port)
+        except RealtimeError as exc:
+            if progress is not None:
+                progress.done()
+            print(f"dynmarker-station sim: {exc}", file=sys.stderr)
+            return 1
+    if progress is not None:
+        progress.done()
+    summary = result.summary
+    summary["run_dir"] = str(run_dir)
+    if not args.no_plot:
+        png = write_plot(Path(run_dir), result)
+        summary["plot"] = None if png is None else str(png)
+    (Path(run_dir) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary, allow_nan=False, default=_nan_free))
+    else:
+        print(format_summary(summary))
+    return 0 if summary["landed"] else 1
+
+
+def _nan_free(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return str(v)

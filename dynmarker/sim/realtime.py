@@ -1,0 +1,424 @@
+"""The closed loop in real time: real WebSockets, a real display, the same pipeline and world.
+
+The station's aiohttp application (``transports.server.make_app``) listens on
+127.0.0.1 with an ephemeral port; a real headless display agent
+(``dynmarker-display``) is started as a subprocess and connects to it (or,
+with ``display="web"``, the URL is printed and a browser page is awaited).
+Station time is ``time.monotonic()``.
+
+What the camera sees is what the display acknowledged as displayed, at the
+instant it said (its presented time mapped into station time): each
+``ShowDisplayed`` goes into the ``DisplayHistory``. A frame captured at t is
+rendered ``render_after_s`` later (the acks of what was on screen at t have
+arrived by then; the video latency is longer still), with the history's
+frame at t, and reaches the pipeline at t + video latency.
+
+Blocking work never runs on the event loop: rendering runs in one worker
+thread, the pipeline (detection, control) in another, and every call into
+the pipeline — frames, display events, sent shows — goes through that one
+worker in order, so the pipeline needs no locks. If the pipeline is still
+busy when a frame arrives, the older waiting frame is dropped (drop-oldest,
+as a real camera reader does).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
+from dynmarker.sim.loop import LandingRecorder, SimOptions, SimResult, build_world
+from dynmarker.sim.runlog import RunLog
+from dynmarker.sim.scenarios import Scenario
+from dynmarker.sim.vehicle import VelocityCommand
+from dynmarker.sim.world import DisplayHistory
+
+
+class RealtimeError(RuntimeError):
+    """The real-time run could not start or lost its display."""
+
+
+def display_agent_command(
+    url: str, screen: ScreenGeometry, refresh_hz: float = 60.0, clock_offset_s: float = 0.0
+) -> list[str]:
+    """How to start the headless agent for ``screen``: ``dynmarker-display`` when its
+    CLI is installed, else the same agent class run by this Python."""
+    import importlib.util
+
+    if importlib.util.find_spec("dynmarker.transports.display_agent_cli") is not None:
+        exe = Path(sys.executable).with_name("dynmarker-display")
+        found = str(exe) if exe.exists() else shutil.which("dynmarker-display")
+        prefix = (
+            [found]
+            if found
+            else [
+                sys.executable,
+                "-c",
+                "import sys; from dynmarker.cli import display_main; sys.exit(display_main())",
+            ]
+        )
+        return [
+            *prefix,
+            "--url",
+            url,
+            "--screen",
+            f"{screen.width_px}x{screen.height_px}",
+            "--ppmm",
+            repr(screen.px_per_mm),
+            "--refresh-hz",
+            repr(refresh_hz),
+            "--clock-offset-s",
+            repr(clock_offset_s),
+            "--no-reconnect",
+        ]
+    code = (
+        "import asyncio, sys\n"
+        "from dynmarker.markers.screen import ScreenGeometry\n"
+        "from dynmarker.transports.display_agent import DisplayAgent\n"
+        "s = ScreenGeometry.model_validate_json(sys.argv[2])\n"
+        "asyncio.run(DisplayAgent(sys.argv[1], screen=s, refresh_hz=float(sys.argv[3])).run())\n"
+    )
+    return [sys.executable, "-c", code, url, screen.model_dump_json(), repr(refresh_hz)]
+
+
+class RealtimeSim:
+    """One landing in real time against a real display over WebSockets."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        options: SimOptions,
+        *,
+        display: str = "headless",
+        host: str = "127.0.0.1",
+        port: int = 0,
+        connect_timeout_s: float = 20.0,
+        render_after_s: float = 0.03,
+    ) -> None:
+        self.scenario = scenario
+        self.options = options
+        self.display_kind = display
+        self.host = host
+        self.port = port
+        self.connect_timeout_s = connect_timeout_s
+        self.render_after_s = min(render_after_s, 0.8 * scenario.video_latency_s)
+        (
+            self.camera,
+            self.screen,
+            self.T_world_marker,
+            self.vehicle,
+            self.rig,
+            self.pipeline,
+        ) = build_world(scenario, options)
+        self.log = RunLog(options.run_dir)
+        self.recorder = LandingRecorder(scenario, self.rig, self.log, options)
+        if options.video and options.run_dir is not None:
+            self.recorder.open_video(options.run_dir, scenario.camera_fps, self.camera)
+        self.history: DisplayHistory | None = None
+        self._rng = np.random.default_rng([scenario.seed, 0x7E])
+        self._render_pool = ThreadPoolExecutor(1, thread_name_prefix="sim-render")
+        self._pipe_pool = ThreadPoolExecutor(1, thread_name_prefix="station-pipeline")
+        self._agent: subprocess.Popen | None = None
+        self._t0 = 0.0
+        self._done = asyncio.Event()
+        self._waiting_frame: tuple | None = None
+        self._pipeline_busy = False
+        self.n_frames_dropped = 0
+        self.n_late_acks = 0
+        self._unsent: list = []
+        self.url = ""
+
+    # --- time ---------------------------------------------------------------
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    # --- the run -------------------------------------------------------------
+
+    async def run(self) -> SimResult:
+        from dynmarker.sim.station_link import StationLink
+
+        wall0 = time.perf_counter()
+        self._t0 = self.now()
+        self.recorder.t_offset_s = self._t0
+        link = StationLink(self.host, self.port, self._on_events, self.now)
+        await link.start()
+        self.link = link
+        self.url = link.display_url
+        try:
+            await self._connect_display(link)
+            self.vehicle.t_s = 0.0
+            tasks = [
+                asyncio.create_task(self._physics(), name="sim-physics"),
+                asyncio.create_task(self._camera(), name="sim-camera"),
+            ]
+            try:
+                await asyncio.wait_for(self._done.wait(), self.scenario.max_time_s)
+            except TimeoutError:
+                pass
+            finally:
+                for t in tasks:
+                    t.cancel()
+                for t in tasks:
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await t
+                # Let the pipeline worker finish what it has.
+                await asyncio.get_running_loop().run_in_executor(self._pipe_pool, lambda: None)
+        finally:
+            await link.stop()
+            self._stop_agent()
+            self._render_pool.shutdown(wait=True)
+            self._pipe_pool.shutdown(wait=True)
+        wall = time.perf_counter() - wall0
+        t_end = self.now() - self._t0
+        extra = {
+            "mode": "realtime",
+            "display": self.display_kind,
+            "scenario": self.scenario.name,
+            "seed": self.scenario.seed,
+            "strategy": self.options.pipeline.strategy,
+            "timing": self.options.pipeline.timing,
+            "id_banks": self.options.pipeline.id_banks,
+            "camera": self.scenario.camera,
+            "screen": self.scenario.screen,
+            "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
+            "frames_dropped": self.n_frames_dropped,
+            "late_acks": self.n_late_acks,
+            "display_url": self.url,
+            "wall_s": round(wall, 3),
+        }
+        T_final = self.rig.T_cam_marker(self.vehicle.T_world_cam)
+        summary = self.recorder.finish(self.vehicle, self.T_world_marker, t_end, extra, T_final)
+        self.log.write_summary(summary)
+        self.log.close()
+        return SimResult(summary, self.recorder.metrics, self.log, wall)
+
+    async def _connect_display(self, link) -> None:
+        if self.display_kind == "headless":
+            cmd = display_agent_command(
+                link.agent_url, self.screen, self.scenario.display_refresh_hz
+            )
+            env = dict(os.environ)
+            self._agent = subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
+            )
+        else:
+            print(f"open the display page: {link.display_url}", file=sys.stderr, flush=True)
+        deadline = self.now() + (self.connect_timeout_s if self.display_kind == "headless" else 600)
+        while not link.connected:
+            if self._agent is not None and self._agent.poll() is not None:
+                stderr = self._agent.stderr
+                err = stderr.read().decode(errors="replace") if stderr else ""
+                raise RealtimeError(
+                    f"the headless display agent exited with code {self._agent.returncode}: "
+                    f"{err.strip()[-500:]}"
+                )
+            if self.now() > deadline:
+                raise RealtimeError(
+                    f"no display connected to {link.display_url} within "
+                    f"{self.connect_timeout_s:g} s"
+                )
+            await asyncio.sleep(0.02)
+        self.history = DisplayHistory(link.screen or self.screen)
+        if link.screen is not None and link.screen != self.screen:
+            raise RealtimeError(
+                f"the display's screen {link.screen} is not the simulated screen {self.screen}"
+            )
+        self._started = False
+        await self._send_shows_async(await self._pipe(self.pipeline.start, self.now()))
+
+    def _stop_agent(self) -> None:
+        if self._agent is None:
+            return
+        if self._agent.poll() is None:
+            self._agent.terminate()
+            try:
+                self._agent.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self._agent.kill()
+                self._agent.wait(timeout=5)
+        if self._agent.stderr is not None:
+            self._agent.stderr.close()
+
+    async def _pipe(self, fn, *args):
+        return await asyncio.get_running_loop().run_in_executor(self._pipe_pool, fn, *args)
+
+    # --- display events --------------------------------------------------------
+
+    def _on_events(self, events: list) -> None:
+        """Called on the event loop by the station link with every session event."""
+        loop = asyncio.get_running_loop()
+        for ev in events:
+            if isinstance(ev, ShowDisplayed) and self.history is not None:
+                spec = self.link.spec_of_config(ev.config_id)
+                if spec is not None:
+                    self.history.add(ev.tb_s, ev.config_id, spec)
+                    if self.now() - ev.tb_s > self.render_after_s:
+                        self.n_late_acks += 1
+                self.recorder.on_displayed(ev, ev.tb_s)
+            if isinstance(ev, DisplayConnected):
+                continue
+            loop.run_in_executor(self._pipe_pool, self.pipeline.on_display_event, ev)
+        if self.link.connected and self._unsent:
+            pending, self._unsent = self._unsent, []
+            self._send_shows(pending)
+
+    def _send_shows(self, cmds) -> None:
+        loop = asyncio.get_running_loop()
+        for cmd in cmds:
+            if not self.link.connected:
+                self._unsent.append(cmd)
+                continue
+            t0 = self.now()
+            seq = self.link.show(cmd.config_id, cmd.displayed_spec)
+            self.recorder.on_sent(cmd, seq, t0)
+            loop.run_in_executor(self._pipe_pool, self.pipeline.on_show_sent, cmd, seq, t0)
+
+    async def _send_shows_async(self, cmds) -> None:
+        self._send_shows(cmds)
+
+    # --- physics and camera ------------------------------------------------------
+
+    async def _physics(self) -> None:
+        dt = 1.0 / self.options.physics_hz
+        t_next = self.now()
+        t_sim = 0.0
+        while True:
+            # Catch up in fixed steps with the real clock (a late tick runs several).
+            now = self.now() - self._t0
+            while t_sim + dt <= now:
+                self.vehicle.step(dt)
+                t_sim += dt
+            v = self.vehicle
+            if v.touchdown_t_s is not None:
+                v.disarm()
+                if t_sim >= v.touchdown_t_s + self.options.after_touchdown_s:
+                    self._done.set()
+                    return
+            t_next += dt
+            await asyncio.sleep(max(0.0, t_next - self.now()))
+
+    async def _camera(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.scenario.camera_fps
+        t_next = self.now()
+        while True:
+            t_capture = self.now()
+            if not self.vehicle.landed:
+                snap = self._snapshot(t_capture)
+                loop.call_later(self.render_after_s, self._render_frame, snap)
+            t_next += period
+            await asyncio.sleep(max(0.0, t_next - self.now()))
+
+    def _snapshot(self, t_capture: float) -> dict:
+        v = self.vehicle
+        T_world_cam = v.T_world_cam
+        w_cam = v.params.R_body_cam.T @ np.array([0.0, 0.0, v.state.yaw_rate_radps])
+        return {
+            "t": t_capture,
+            "T_world_cam": T_world_cam,
+            "v_cam": v.velocity_cam_mps(),
+            "w_cam": w_cam,
+            "p_world_m": v.state.p_world_m - self.T_world_marker[:3, 3],
+        }
+
+    def _render_frame(self, snap: dict) -> None:
+        assert self.history is not None
+        shown = self.history.at(snap["t"])
+        loop = asyncio.get_running_loop()
+        fut = loop.run_in_executor(
+            self._render_pool,
+            self.rig.capture,
+            snap["T_world_cam"],
+            shown.framebuffer,
+            snap["v_cam"],
+            snap["w_cam"],
+        )
+        sc = self.scenario
+        jitter = abs(float(self._rng.normal(0.0, sc.video_jitter_s)))
+        t_arrive = snap["t"] + sc.video_latency_s + jitter
+        truth = {
+            "t_capture_true_s": snap["t"],
+            "T_cam_marker_true": self.rig.T_cam_marker(snap["T_world_cam"]),
+            "p_world_m": snap["p_world_m"],
+            "config_on_screen": shown.config_id,
+            "family_on_screen": None if shown.config_id is None else shown.spec.kind,
+        }
+
+        def rendered(f: asyncio.Future) -> None:
+            if f.cancelled() or f.exception() is not None or self._done.is_set():
+                return
+            delay = max(0.0, t_arrive - self.now())
+            loop.call_later(delay, self._frame_arrived, f.result(), t_arrive, truth)
+
+        fut.add_done_callback(rendered)
+
+    def _frame_arrived(self, image: np.ndarray, t_arrive: float, truth: dict) -> None:
+        if self._done.is_set():
+            return
+        if self._pipeline_busy:
+            if self._waiting_frame is not None:
+                self.n_frames_dropped += 1
+            self._waiting_frame = (image, t_arrive, truth)
+            return
+        self._start_processing(image, t_arrive, truth)
+
+    def _start_processing(self, image, t_arrive, truth) -> None:
+        self._pipeline_busy = True
+        t_capture_est = t_arrive - self.scenario.video_latency_s
+        fut = asyncio.get_running_loop().run_in_executor(
+            self._pipe_pool, self._process, image, t_capture_est
+        )
+        fut.add_done_callback(lambda f: self._processed(f, image, truth))
+
+    def _process(self, image, t_capture_est):
+        return self.pipeline.process_frame(image, t_capture_est, self.now())
+
+    def _processed(self, fut: asyncio.Future, image, truth) -> None:
+        self._pipeline_busy = False
+        if fut.cancelled():
+            return
+        exc = fut.exception()
+        if exc is not None:
+            self._done.set()
+            raise exc
+        res = fut.result()
+        self._send_shows(res.shows)
+        self.recorder.on_frame(
+            res,
+            image=image if self.recorder.video is not None else None,
+            T_world_marker=self.T_world_marker,
+            T_body_cam=self.vehicle.params.T_body_cam,
+            **truth,
+        )
+        cmd = VelocityCommand(tuple(float(v) for v in res.v_body_mps), float(res.yaw_rate_radps))
+        loop = asyncio.get_running_loop()
+        if res.land:
+            loop.call_later(self.scenario.command_latency_s, self.vehicle.land)
+        else:
+            loop.call_later(self.scenario.command_latency_s, self.vehicle.command, cmd)
+        if self._waiting_frame is not None:
+            waiting, self._waiting_frame = self._waiting_frame, None
+            self._start_processing(*waiting)
+
+
+def run_realtime(
+    scenario: Scenario,
+    options: SimOptions | None = None,
+    *,
+    display: str = "headless",
+    host: str = "127.0.0.1",
+    port: int = 0,
+) -> SimResult:
+    sim = RealtimeSim(scenario, options or SimOptions(), display=display, host=host, port=port)
+    return asyncio.run(sim.run())
