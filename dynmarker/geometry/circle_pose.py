@@ -126,13 +126,13 @@ def ellipse_center(C: np.ndarray) -> np.ndarray:
 
 def sampson_distances(C: np.ndarray, points: np.ndarray) -> np.ndarray:
     """First-order geometric distance of each point (N, 2) to the conic, same units."""
-    C = _check_conic(C)
+    (a, b, d), (_, c, e), (_, _, f) = _check_conic(C).tolist()
     p = np.asarray(points, dtype=np.float64)
-    X = np.column_stack([p, np.ones(len(p))])
-    CX = X @ C
-    alg = np.sum(CX * X, axis=1)
-    grad = 2.0 * np.hypot(CX[:, 0], CX[:, 1])
-    return alg / np.maximum(grad, 1e-300)
+    x, y = p[:, 0], p[:, 1]
+    gx = a * x + b * y + d  # half the gradient of x^T C x
+    gy = b * x + c * y + e
+    alg = x * gx + y * gy + d * x + e * y + f
+    return alg / np.maximum(2.0 * np.hypot(gx, gy), 1e-300)
 
 
 def _cone_eigen(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -155,44 +155,66 @@ def candidate_normals(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a * V[:, 0] + b * V[:, 2], -a * V[:, 0] + b * V[:, 2]
 
 
-def _unit_perpendiculars(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) completing the unit vector n to an orthonormal basis."""
-    nx, ny, nz = float(n[0]), float(n[1]), float(n[2])
-    # u = n x e, with e the axis least aligned with n (written out: np.cross is slow).
-    if abs(nx) < 0.9:
-        ux, uy, uz = 0.0, nz, -ny  # n x (1, 0, 0)
-    else:
-        ux, uy, uz = -nz, 0.0, nx  # n x (0, 1, 0)
-    s = math.sqrt(ux * ux + uy * uy + uz * uz)
-    ux, uy, uz = ux / s, uy / s, uz / s
-    v = (ny * uz - nz * uy, nz * ux - nx * uz, nx * uy - ny * ux)
-    return np.array([ux, uy, uz]), np.array(v)
+def plane_cuts(
+    C: np.ndarray, normals_cam: np.ndarray, *, C_inv: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut the cone ``C`` (3, 3) with the planes of k normals (k, 3) at unit distance.
 
+    Returns the normals oriented away from the camera (k, 3), the centre
+    rays of the cuts (k, 3) with z = 1 (the pole of each plane's vanishing
+    line, i.e. the perspective-corrected centre) and the cuts' radii on the
+    planes n.x = 1 (k,) (area-equivalent; exact for a circle's true plane).
 
-def plane_cut(C: np.ndarray, normal_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Cut the cone ``C`` (3, 3) with the plane of this normal at unit distance.
-
-    Returns the normal oriented away from the camera (3,), the centre of the
-    cut on the plane n.x = 1 (3,) (the pole of the vanishing line), and the
-    cut's area-equivalent radius there (exact for the true plane of a circle).
+    With s = n^T C^-1 n, the pole is C^-1 n, and the restriction of C to the
+    plane through it has determinant det(C) s and constant term 1/s, so
+    r^2 = 1 / (|s| sqrt(det(C) s)). ``C_inv``: C's inverse, if known.
+    Raises ValueError when a plane does not cut the cone in an ellipse.
     """
-    n = np.asarray(normal_cam, dtype=np.float64).ravel()
-    n = n / math.sqrt(float(n @ n))
-    c_dir = np.linalg.solve(C, n)
-    if c_dir[2] < 0:
-        c_dir = -c_dir
-    if float(n @ c_dir) < 0:
-        n = -n
-    c1 = c_dir / float(n @ c_dir)
-    u, v = _unit_perpendiculars(n)
-    Cu, Cv = C @ u, C @ v
-    # The conic restricted to the plane, about the pole (so no linear term).
-    m00, m01, m11 = float(u @ Cu), float(u @ Cv), float(v @ Cv)
-    k = float(c1 @ C @ c1)
-    det = m00 * m11 - m01 * m01
-    if det <= 0 or k * m00 >= 0:
-        raise ValueError("the plane does not cut the cone in an ellipse")
-    return n, c1, math.sqrt(abs(k) / math.sqrt(det))
+    # Plain floats: for 3x3 matrices and two normals, numpy's per-call cost
+    # is most of the time (the detector calls this twice per frame).
+    (a, b, c), (_, d, e), (_, _, f) = np.asarray(C, dtype=np.float64).tolist()
+    if C_inv is None:
+        # Adjugate of the symmetric matrix [[a b c] [b d e] [c e f]].
+        A, B, Cc = d * f - e * e, c * e - b * f, b * e - c * d
+        D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * A + b * B + c * Cc
+        if det == 0:
+            raise ValueError("degenerate conic (determinant 0)")
+        inv = (
+            (A / det, B / det, Cc / det),
+            (B / det, D / det, E / det),
+            (Cc / det, E / det, F / det),
+        )
+    else:
+        inv = np.asarray(C_inv, dtype=np.float64).tolist()
+        det = float(np.linalg.det(C))
+    out_n, out_r, out_rad = [], [], []
+    for n in np.asarray(normals_cam, dtype=np.float64).reshape(-1, 3).tolist():
+        k = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        n0, n1, n2 = n[0] / k, n[1] / k, n[2] / k
+        p0 = inv[0][0] * n0 + inv[0][1] * n1 + inv[0][2] * n2
+        p1 = inv[1][0] * n0 + inv[1][1] * n1 + inv[1][2] * n2
+        p2 = inv[2][0] * n0 + inv[2][1] * n1 + inv[2][2] * n2
+        s = p0 * n0 + p1 * n1 + p2 * n2
+        ds = det * s
+        if ds <= 0 or p2 == 0:
+            raise ValueError("a plane does not cut the cone in an ellipse")
+        ray = (p0 / p2, p1 / p2, 1.0)
+        if n0 * ray[0] + n1 * ray[1] + n2 < 0:
+            n0, n1, n2 = -n0, -n1, -n2
+        out_n.append((n0, n1, n2))
+        out_r.append(ray)
+        out_rad.append(1.0 / math.sqrt(abs(s) * math.sqrt(ds)))
+    return np.array(out_n), np.array(out_r), np.array(out_rad)
+
+
+def plane_cut(
+    C: np.ndarray, normal_cam: np.ndarray, *, C_inv: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """One plane of ``plane_cuts``: oriented normal (3,), centre on n.x = 1 (3,), radius."""
+    N, rays, r = plane_cuts(C, normal_cam, C_inv=C_inv)
+    n, ray = N[0], rays[0]
+    return n, ray / float(n @ ray), float(r[0])
 
 
 def circle_poses_from_conic(C: np.ndarray, radius_m: float) -> tuple[CirclePose, CirclePose]:
@@ -235,17 +257,21 @@ def rotation_from_normal(normal_cam: np.ndarray) -> np.ndarray:
     n = np.asarray(normal_cam, dtype=np.float64).ravel()
     if n.shape != (3,):
         raise ValueError(f"normal_cam: expected shape (3,), got {n.shape}")
-    n = n / np.linalg.norm(n)
-    axis = np.array([-n[1], n[0], 0.0])  # z x n
-    s = math.hypot(n[0], n[1])
-    c = float(n[2])
+    k = math.sqrt(float(n @ n))
+    nx, ny, nz = float(n[0]) / k, float(n[1]) / k, float(n[2]) / k
+    s = math.hypot(nx, ny)  # sin of the tilt; the axis is z x n = (-ny, nx, 0) / s
     if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        return np.diag([1.0, -1.0, -1.0])  # facing away: turn half a turn about x
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+        return np.eye(3) if nz > 0 else np.diag([1.0, -1.0, -1.0])  # away: half turn about x
+    # Rodrigues about the unit axis (kx, ky, 0), cos = nz, sin = s, written out.
+    kx, ky = -ny / s, nx / s
+    v = 1.0 - nz
+    return np.array(
+        [
+            [1.0 - v * ky * ky, v * kx * ky, s * ky],
+            [v * kx * ky, 1.0 - v * kx * kx, -s * kx],
+            [-s * ky, s * kx, nz],
+        ]
+    )
 
 
 def ellipse_axes(C: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -259,3 +285,26 @@ def ellipse_axes(C: np.ndarray) -> tuple[np.ndarray, float, float]:
         raise ValueError("conic is not a real ellipse")
     semi = np.sqrt(-f0 / mu)
     return c, float(semi.max()), float(semi.min())
+
+
+def conic_from_ellipse(
+    center: tuple[float, float], semi_axes: tuple[float, float], angle_rad: float
+) -> np.ndarray:
+    """Conic (3, 3), unit norm, of the ellipse with this centre, semi-axes (a, b) and angle.
+
+    ``angle_rad`` turns the first axis from the x axis (as OpenCV's RotatedRect).
+    """
+    a, b = float(semi_axes[0]), float(semi_axes[1])
+    if not (a > 0 and b > 0):
+        raise ValueError(f"semi_axes must be positive, got {semi_axes}")
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    ia, ib = 1.0 / (a * a), 1.0 / (b * b)
+    A00 = c * c * ia + s * s * ib
+    A01 = c * s * (ia - ib)
+    A11 = s * s * ia + c * c * ib
+    x, y = float(center[0]), float(center[1])
+    g0 = -(A00 * x + A01 * y)
+    g1 = -(A01 * x + A11 * y)
+    f = A00 * x * x + 2 * A01 * x * y + A11 * y * y - 1.0
+    C = np.array([[A00, A01, g0], [A01, A11, g1], [g0, g1, f]])
+    return C / np.linalg.norm(C)

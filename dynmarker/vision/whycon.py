@@ -67,13 +67,11 @@ import numpy as np
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.circle_pose import (
     candidate_normals,
-    ellipse_axes,
-    fit_ellipse_conic,
-    plane_cut,
+    conic_from_ellipse,
+    plane_cuts,
     rotation_from_normal,
     sampson_distances,
 )
-from dynmarker.geometry.transforms import make_T
 from dynmarker.markers.specs import WhyConModel
 from dynmarker.vision.results import Detection
 
@@ -106,6 +104,8 @@ class _Found:
     threshold_next: int
     n_outer_points: int
     outer_px: float  # geometric mean of the bounding box sides, pixels
+    outer_semi_axes_px: tuple[float, float]  # major, minor; undistorted pixels
+    outer_center_px: tuple[float, float]  # the outer ellipse's centre, undistorted pixels
 
 
 class WhyConDetector:
@@ -137,6 +137,8 @@ class WhyConDetector:
       first (bounds the time on busy textures).
     * ``gamma``: the encoding gamma of the 8-bit images (2.2 for ordinary
       cameras, 1.0 for linear raw output).
+    * ``coarse``: a whole-frame search first looks for candidates at half
+      resolution (faster for rings from ~12 px), then at full resolution.
     """
 
     def __init__(
@@ -155,6 +157,7 @@ class WhyConDetector:
         concentric_margin_px: float = 0.05,
         max_candidates: int = 16,
         gamma: float = 2.2,
+        coarse: bool = True,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -180,6 +183,7 @@ class WhyConDetector:
         if not 0.2 <= gamma <= 5.0:
             raise ValueError(f"gamma must be in [0.2, 5], got {gamma}")
         self.gamma = float(gamma)
+        self.coarse = bool(coarse)
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
         self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
@@ -266,9 +270,8 @@ class WhyConDetector:
         return self._search_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios)
 
     def _search_frame(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
-        H, W = img.shape
+        found = self._search_frame_at(img, self._threshold, ratios)
         tried = {self._threshold}
-        found = self._search_region(img, 0, 0, W, H, self._threshold, ratios)
         tries = 1
         for _ in range(len(_THRESHOLDS)):
             if found is not None or tries >= self.thresholds_per_frame:
@@ -279,10 +282,60 @@ class WhyConDetector:
                 continue
             tried.add(t)
             tries += 1
-            found = self._search_region(img, 0, 0, W, H, t, ratios)
+            found = self._search_frame_at(img, t, ratios)
             if found is None:
                 self._threshold = t
         return found
+
+    def _search_frame_at(self, img: np.ndarray, thr: int, ratios: np.ndarray) -> _Found | None:
+        """The whole frame at one threshold: half resolution first, then full."""
+        H, W = img.shape
+        if self.coarse:
+            found = self._search_coarse(img, thr, ratios)
+            if found is not None:
+                return found
+        return self._search_region(img, 0, 0, W, H, thr, ratios)
+
+    def _search_coarse(self, img: np.ndarray, thr: int, ratios: np.ndarray) -> _Found | None:
+        """Candidates on a 2x downscaled frame, each verified in a full-resolution window.
+
+        Labelling a quarter of the pixels is ~4x cheaper; rings from ~12 px
+        keep their hole at half resolution. The verification is the same
+        window search as tracking, so the result is the full-frame one.
+        """
+        H, W = img.shape
+        small = cv2.resize(img, (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+        _, dark = cv2.threshold(small, thr, 255, cv2.THRESH_BINARY_INV)
+        n, _, stats, cents = cv2.connectedComponentsWithStats(dark, connectivity=8)
+        if n <= 1:
+            return None
+        st = stats[1:]
+        bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
+        hh, ww = small.shape
+        ok = (bw >= 5) & (bh >= 5) & (bx > 0) & (by > 0) & (bx + bw < ww) & (by + bh < hh)
+        ok &= area < 0.85 * bw * bh
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return None
+        c = cents[1:][idx]
+        cxi = np.rint(c[:, 0]).astype(np.intp)
+        cyi = np.rint(c[:, 1]).astype(np.intp)
+        idx = idx[dark[cyi, cxi] == 0]
+        for i in idx[np.argsort(-area[idx], kind="stable")][: self.max_candidates]:
+            x0, y0, w, h = 2 * int(bx[i]), 2 * int(by[i]), 2 * int(bw[i]), 2 * int(bh[i])
+            m = max(6, int(math.ceil(0.25 * max(w, h))))
+            found = self._search_region(
+                img,
+                max(0, x0 - m),
+                max(0, y0 - m),
+                min(W, x0 + w + m),
+                min(H, y0 + h + m),
+                thr,
+                ratios,
+            )
+            if found is not None:
+                return found
+        return None
 
     def _search_region(
         self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: np.ndarray
@@ -355,26 +408,32 @@ class WhyConDetector:
         slack = self.accept_ratio_tolerance + 1.5 / max(diam, 1.0)
         if np.min(np.abs(ratios - rho_bin)) > slack:
             return self._reject("area_ratio")
-        filled = ring | inner
-        if not _round_enough(filled, bw, bh, diam):
+        # Roundness, part 1 (as the original): an ellipse fills pi/4 of its
+        # bounding box, less when turned (down to ~0.63 at 60 degrees of tilt).
+        lo, hi = 0.55 - 1.0 / diam, 0.86 + 1.0 / diam
+        if not lo < (ring_area + inner_area) / (bw * bh) < hi:
             return self._reject("round_outer")
-        if not _round_enough(inner, iw, ih, math.sqrt(iw * ih)):
+        di = math.sqrt(iw * ih)
+        if not lo - 1.0 / di < inner_area / (iw * ih) < hi + 1.0 / di:
             return self._reject("round_inner")
         # Black and white levels in linear light, robust to noise and to blur
         # of small rings: a low percentile of the ring, a high one of the disk
         # and of the surround.
         lin = self._lin
-        black = float(lin[_percentile_u8(G[ring], 0.1)])
-        white = 0.5 * float(
-            lin[_percentile_u8(G[inner], 0.9)] + lin[_percentile_u8(G[~filled], 0.9)]
-        )
+        g_out, g_ring, g_inner = _region_percentiles(G, ring, inner)
+        black = float(lin[g_ring])
+        white = 0.5 * float(lin[g_inner] + lin[g_out])
         if self._enc(white) - self._enc(black) < self.min_contrast:
             return self._reject("contrast")
 
         # Stage 2: re-segment where the edges are unbiased (half-way in linear
         # light between black and white) and take sub-pixel crossings there.
         t2 = min(max(int(math.floor(self._enc(0.5 * (black + white)))), 1), 253)
-        if t2 != thr:
+        # Within a couple of grey levels the search threshold is as good (and
+        # tracking, which searches at the last frame's level, skips the work).
+        if abs(t2 - thr) <= 2:
+            t2 = thr
+        else:
             m = 2
             hh, ww = sub.shape
             qx0, qy0 = max(0, bx - m), max(0, by - m)
@@ -389,7 +448,7 @@ class WhyConDetector:
             k2 = int(np.argmax(counts))
             if counts[k2] == 0:
                 return self._reject("stage2_ring")
-            x2, y2, w2, h2, _a2 = (int(v) for v in st2[k2])
+            x2, y2, w2, h2, ring_area = (int(v) for v in st2[k2])
             H2, W2 = G2.shape
             if (x2 == 0 and qx0 > 0) or (y2 == 0 and qy0 > 0):
                 return self._reject("stage2_grew")
@@ -402,30 +461,37 @@ class WhyConDetector:
                 return self._reject("stage2_inner")
             ring = lab2 == k2
             inner = seg2[0]
+            inner_area = seg2[1][4]
             G = G2
             rx0, ry0 = qx0, qy0
             bx, by, bw, bh = qx0 + x2, qy0 + y2, w2, h2
-            filled = ring | inner
         level = 0.5 * (float(lin[t2]) + float(lin[t2 + 1]))
-        L = lin[G]
-        po = _crossings(L, ring, ~filled, level)
-        pi = _crossings(L, ring, inner, level)
+        po, pi = _ring_crossings(lin[G], ring, inner, level)
         if len(po) < 10 or len(pi) < 6:
             return self._reject("few_points")
         po += (rx0 + ox, ry0 + oy)
         pi += (rx0 + ox, ry0 + oy)
-        no = self._normalise(po)
-        ni = self._normalise(pi)
         try:
-            Co = fit_ellipse_conic(no)
-            Ci = fit_ellipse_conic(ni)
+            Co_px, uo, (ao, bo), ctr_o = self._fit_undistorted(po)
+            Ci_px, _, (ai, bi), _ = self._fit_undistorted(pi)
         except ValueError:
             return self._reject("fit")
-        rms = float(np.sqrt(np.mean(sampson_distances(Co, no) ** 2))) * self._f_px
+        rms = float(np.sqrt(np.mean(sampson_distances(Co_px, uo) ** 2)))
         if rms > self.max_fit_rms_px + 0.01 * diam:
             return self._reject("fit_rms")
+        # Roundness, part 2: the pixel counts against the fitted ellipses' areas.
+        tol = 0.1 + 2.0 / diam
+        if abs(math.pi * ao * bo / (ring_area + inner_area) - 1.0) > tol:
+            return self._reject("area_outer")
+        if abs(math.pi * ai * bi / inner_area - 1.0) > tol + 2.0 / di:
+            return self._reject("area_inner")
+        # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
+        Co = self._K.T @ Co_px @ self._K
+        Ci = self._K.T @ Ci_px @ self._K
+        Co /= np.linalg.norm(Co)
+        Ci /= np.linalg.norm(Ci)
         bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
-        return _Found(bbox, Co, Ci, rms, t2, len(po), math.sqrt(bw * bh))
+        return _Found(bbox, Co, Ci, rms, t2, len(po), math.sqrt(bw * bh), (ao, bo), ctr_o)
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
@@ -435,19 +501,29 @@ class WhyConDetector:
         """Linear light in [0, 1] -> 8-bit grey value (float), the camera's encoding."""
         return 255.0 * max(0.0, min(1.0, lin)) ** (1.0 / self.gamma)
 
-    def _normalise(self, pts_px: np.ndarray) -> np.ndarray:
-        """Pixel points (N, 2) -> undistorted normalised coordinates (N, 2)."""
-        if not self._has_dist:
-            return (pts_px - (self.camera.cx, self.camera.cy)) / (self.camera.fx, self.camera.fy)
-        out = cv2.undistortPoints(
-            pts_px.reshape(-1, 1, 2).astype(np.float64),
-            self._K,
-            self._dist,
-            R=np.eye(3),
-            P=np.eye(3),
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10),
-        )
-        return out.reshape(-1, 2)
+    def _fit_undistorted(
+        self, pts_px: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, tuple[float, float], tuple[float, float]]:
+        """Ellipse through distorted pixel points (N, 2), in undistorted pixel coordinates.
+
+        Returns the conic (3, 3), the undistorted points (N, 2), the semi-axes
+        (major, minor) and the centre, all in undistorted pixels. OpenCV's
+        direct least-squares fit (Fitzgibbon's method; the pure numpy
+        ``fit_ellipse_conic`` gives the same to 1e-5 px but costs 3x more).
+        """
+        if self._has_dist:
+            # 5 fixed-point iterations (OpenCV's default): < 3e-4 px at the
+            # corners of the preset lenses.
+            pts = cv2.undistortPoints(
+                pts_px.reshape(-1, 1, 2), self._K, self._dist, P=self._K
+            ).reshape(-1, 2)
+        else:
+            pts = pts_px
+        (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts.astype(np.float32))
+        if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h)):
+            raise ValueError("no ellipse fits")
+        C = conic_from_ellipse((cx, cy), (w / 2.0, h / 2.0), math.radians(ang))
+        return C, pts, (max(w, h) / 2.0, min(w, h) / 2.0), (cx, cy)
 
     def _to_px(self, rays: np.ndarray) -> np.ndarray:
         """Rays (N, 3) -> distorted pixel coordinates (N, 2)."""
@@ -469,14 +545,16 @@ class WhyConDetector:
         t_capture_s: float,
     ) -> Detection | None:
         try:
-            sols = []
-            for n in candidate_normals(f.C_outer):
-                n, c1o, r1o = plane_cut(f.C_outer, n)
-                _, c1i, r1i = plane_cut(f.C_inner, n)
-                sols.append((n, c1o / c1o[2], r1o, c1i / c1i[2], r1i))
+            N = np.stack(candidate_normals(f.C_outer))
+            N, rays_o, r_o = plane_cuts(f.C_outer, N)
+            _, rays_i, r_i = plane_cuts(f.C_inner, N)
         except (ValueError, np.linalg.LinAlgError):
             return self._reject("pose")
-        (na, ca, roa, cia, ria), (nb, cb, rob, cib, rib) = sols
+        na, nb = N
+        ca, cb = rays_o
+        roa, rob = float(r_o[0]), float(r_o[1])
+        cia, cib = rays_i
+        ria = float(r_i[0])
         ratio = ria / roa
         err = np.abs(ratios - ratio)
         order = np.argsort(err)
@@ -502,9 +580,8 @@ class WhyConDetector:
         cos_ab = float(na @ nb)
         if cos_ab > math.cos(math.radians(0.05)):
             primary_a, rule = True, "none"
-        elif (
-            abs(disc_a - disc_b) > self.concentric_margin_px
-            and 3.0 * min(disc_a, disc_b) < max(disc_a, disc_b)
+        elif abs(disc_a - disc_b) > self.concentric_margin_px and 3.0 * min(disc_a, disc_b) < max(
+            disc_a, disc_b
         ):
             primary_a, rule = disc_a < disc_b, "concentric"
         elif (
@@ -524,22 +601,29 @@ class WhyConDetector:
         else:
             n_p, ray_p, r_p, n_q, ray_q, r_q = nb, cb, rob, na, ca, roa
         # The cut at unit plane distance has radius r: scale to the model's radius.
-        c = ray_p / float(n_p @ ray_p) * (radius_m / r_p)
-        c_alt = ray_q / float(n_q @ ray_q) * (radius_m / r_q)
+        c = ray_p * (radius_m / (r_p * float(n_p @ ray_p)))
+        c_alt = ray_q * (radius_m / (r_q * float(n_q @ ray_q)))
 
         off = np.asarray(model.center_marker_m, dtype=np.float64)
         R = rotation_from_normal(n_p)
         R_alt = rotation_from_normal(n_q)
-        T = make_T(R, c - R @ off)
-        T_alt = make_T(R_alt, c_alt - R_alt @ off)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = c - R @ off
+        T_alt = np.eye(4)
+        T_alt[:3, :3] = R_alt
+        T_alt[:3, 3] = c_alt - R_alt @ off
 
-        _, semi_major, semi_minor = ellipse_axes(f.C_outer)
-        e_c = np.append(_conic_center(f.C_outer), 1.0)
+        semi_major, semi_minor = f.outer_semi_axes_px
+        ex, ey = f.outer_center_px
+        e_c = np.array(
+            [(ex - self.camera.cx) / self.camera.fx, (ey - self.camera.cy) / self.camera.fy, 1.0]
+        )
         # With a drawing aid: the circle's outline, 24 points.
         pts = np.concatenate([np.stack([ray_p, ray_q, e_c]), _OUTLINE @ R.T * radius_m + c])
         px = self._to_px(pts)
         quality = max(0.0, 1.0 - f.fit_rms_px / (self.max_fit_rms_px + 1e-9))
-        quality *= min(1.0, semi_major * self._f_px / 10.0)
+        quality *= min(1.0, semi_major / 10.0)
 
         self._prev_normal = n_p.copy()
         self._prev_t_s = float(t_capture_s)
@@ -555,7 +639,7 @@ class WhyConDetector:
             image_points_px=px[3:],
             T_cam_marker_alt=T_alt,
             diameter_ratio=ratio,
-            outer_diameter_px=2.0 * semi_major * self._f_px,
+            outer_diameter_px=2.0 * semi_major,
             extra={
                 "center_px": px[0],
                 "center_px_alt": px[1],
@@ -568,14 +652,10 @@ class WhyConDetector:
                 "threshold": f.threshold_next,
                 "bbox_px": f.bbox,
                 "model_id": ids[best],
-                "minor_diameter_px": 2.0 * semi_minor * self._f_px,
+                "minor_diameter_px": 2.0 * semi_minor,
                 "n_edge_points": f.n_outer_points,
             },
         )
-
-
-def _conic_center(C: np.ndarray) -> np.ndarray:
-    return np.linalg.solve(C[:2, :2], -C[:2, 2])
 
 
 def _inner_disk(
@@ -599,50 +679,43 @@ def _inner_disk(
     return blab == li, (ix, iy, iw, ih, area), (float(bcent[li][0]), float(bcent[li][1]))
 
 
-def _round_enough(mask: np.ndarray, bw: int, bh: int, diam: float) -> bool:
-    """Is the filled segment an ellipse? Its pixel count and bounding box vs its moments."""
-    m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
-    m00 = m["m00"]
-    if m00 <= 0:
-        return False
-    cxx, cyy, cxy = m["mu20"] / m00, m["mu02"] / m00, m["mu11"] / m00
-    det = cxx * cyy - cxy * cxy
-    if det <= 0:
-        return False
-    # A filled ellipse of semi-axes a, b: covariance eigenvalues a^2/4, b^2/4.
-    area_pred = 4.0 * math.pi * math.sqrt(det)
-    tol = 0.12 + 2.0 / max(diam, 1.0)
-    if abs(area_pred / m00 - 1.0) > tol:
-        return False
-    # Its bounding box is 4 sqrt(cov_xx) wide (a pixel adds ~1 to a digital width).
-    w_pred, h_pred = 4.0 * math.sqrt(cxx), 4.0 * math.sqrt(cyy)
-    return abs(w_pred + 0.5 - bw) <= tol * bw + 1.0 and abs(h_pred + 0.5 - bh) <= tol * bh + 1.0
+def _ring_crossings(
+    L: np.ndarray, ring: np.ndarray, inner: np.ndarray, level: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
 
-
-def _crossings(G: np.ndarray, a: np.ndarray, b: np.ndarray, level: float) -> np.ndarray:
-    """Sub-pixel points (N, 2) where ``level`` is crossed between 4-neighbours in a and b.
-
-    ``G`` float grey (h, w); ``a`` dark side mask, ``b`` bright side mask.
-    Coordinates are pixel centres (x, y) of the ROI. The crossing is
-    interpolated linearly between the two pixel values, in either order.
+    Every 4-neighbour pair with exactly one ring pixel straddles the boundary
+    (a dark neighbour would belong to the ring); ``level`` is crossed between
+    the two values of ``L`` (linear light), interpolated linearly. The pair
+    is on the inner boundary when its other pixel is in ``inner``.
     """
-    hm = (a[:, :-1] & b[:, 1:]) | (b[:, :-1] & a[:, 1:])
-    vm = (a[:-1, :] & b[1:, :]) | (b[:-1, :] & a[1:, :])
-    hy, hx = np.nonzero(hm)
-    vy, vx = np.nonzero(vm)
-    g0 = G[hy, hx]
-    th = (level - g0) / (G[hy, hx + 1] - g0)
-    g0 = G[vy, vx]
-    tv = (level - g0) / (G[vy + 1, vx] - g0)
-    out = np.empty((hy.size + vy.size, 2))
-    out[: hy.size, 0] = hx + th
-    out[: hy.size, 1] = hy
-    out[hy.size :, 0] = vx
-    out[hy.size :, 1] = vy + tv
-    return out
+    hy, hx = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
+    vy, vx = np.nonzero(ring[:-1, :] ^ ring[1:, :])
+    g0 = L[hy, hx]
+    xh = hx + (level - g0) / (L[hy, hx + 1] - g0)
+    g0 = L[vy, vx]
+    yv = vy + (level - g0) / (L[vy + 1, vx] - g0)
+    # The non-ring member of each pair: x + 1 when the ring pixel is on the left.
+    hin = inner[hy, hx + ring[hy, hx]]
+    vin = inner[vy + ring[vy, vx], vx]
+    n_h, n_v = hy.size, vy.size
+    pts = np.empty((n_h + n_v, 2))
+    pts[:n_h, 0] = xh
+    pts[:n_h, 1] = hy
+    pts[n_h:, 0] = vx
+    pts[n_h:, 1] = yv
+    is_inner = np.concatenate([hin, vin])
+    return pts[~is_inner], pts[is_inner]
 
 
-def _percentile_u8(values: np.ndarray, q: float) -> int:
-    """The q-quantile (0..1) of uint8 values, by histogram (much cheaper than np.percentile)."""
-    cum = np.cumsum(np.bincount(values, minlength=256))
-    return int(np.searchsorted(cum, q * cum[-1]))
+def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> tuple[int, int, int]:
+    """Grey levels: 90th percentile outside, 10th of the ring, 90th of the inner disk.
+
+    One histogram over (region, grey value): far cheaper than np.percentile.
+    """
+    code = ring.astype(np.intp) + 2 * inner
+    hist = np.bincount((code * 256 + G).ravel(), minlength=3 * 256).reshape(3, 256)
+    cum = np.cumsum(hist, axis=1)
+    q = np.array([0.9, 0.1, 0.9]) * cum[:, -1]
+    idx = (cum < q[:, None]).sum(axis=1)
+    return int(idx[0]), int(idx[1]), int(idx[2])
