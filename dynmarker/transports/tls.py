@@ -30,18 +30,19 @@ _VALID_DAYS = 825  # Apple's limit for a server certificate's lifetime
 def station_addresses(bind_host: str | None = None) -> list[str]:
     """Addresses a tablet may use to reach this machine, best first, loopback last.
 
-    ``bind_host``: the address the server listens on; a specific one comes
-    first, ``0.0.0.0``/``::``/None mean every interface. No packet is sent:
-    the primary address is read from a UDP socket's routing decision.
+    ``bind_host``: the address the server listens on; a specific one is the
+    only reachable address, ``0.0.0.0``/``::``/None mean every interface. No
+    packet is sent: the primary address is read from a UDP socket's routing
+    decision.
     """
+    if bind_host and bind_host not in ("0.0.0.0", "::", ""):
+        return [bind_host]
     found: list[str] = []
 
     def add(addr: str) -> None:
         if addr and addr not in found:
             found.append(addr)
 
-    if bind_host and bind_host not in ("0.0.0.0", "::", ""):
-        add(bind_host)
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.connect(("10.255.255.255", 1))  # connect() on UDP only picks a route
