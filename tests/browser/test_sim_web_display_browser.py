@@ -1,0 +1,53 @@
+"""`dynmarker-station sim --display web` with a real chromium page as the display.
+
+The real-time simulator starts the station, prints the display URL and waits;
+the page opens it, says hello with the simulated screen's geometry, and the
+simulated camera sees what the page acknowledged as displayed, when it said
+so. The landing must succeed with zero wrong-model poses, as with the
+headless agent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from browser_station import launched_browser
+
+from dynmarker.sim.loop import SimOptions
+from dynmarker.sim.realtime import RealtimeSim
+from dynmarker.sim.scenarios import SCENARIOS
+
+pytestmark = pytest.mark.browser
+
+
+async def test_simulated_landing_with_the_browser_page_as_display(tmp_path, capsys) -> None:
+    scenario = SCENARIOS["default"].with_overrides(
+        start_height_m=1.2, start_offset_m=0.2, max_time_s=45.0
+    )
+    sim = RealtimeSim(scenario, SimOptions(run_dir=tmp_path), display="web")
+    run = asyncio.create_task(sim.run())
+    async with launched_browser() as browser:
+        while not sim.url:
+            assert not run.done(), run.exception()
+            await asyncio.sleep(0.02)
+        screen = sim.screen
+        context = await browser.new_context(
+            viewport={"width": screen.width_px, "height": screen.height_px}
+        )
+        page = await context.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        # The simulated rig's pixel pitch, as a user would pass their tablet's.
+        await page.goto(f"{sim.url}&ppmm={screen.px_per_mm!r}")
+        result = await asyncio.wait_for(run, 90)
+        n_displayed = await page.evaluate("() => window.dynmarkerDisplay.nDisplayed")
+    summary = result.summary
+    assert summary["display"] == "web"
+    assert summary["landed"] is True, summary
+    assert summary["wrong_model_poses"] == 0
+    assert summary["marker_changes"] >= 2  # WhyCon far, ArUco near: the page changed markers
+    assert n_displayed >= summary["marker_changes"]
+    assert summary["final_error_m"] < 0.1
+    assert errors == []
+    assert "/display?token=" in capsys.readouterr().err  # the URL was printed for the user
