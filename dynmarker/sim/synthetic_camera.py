@@ -12,10 +12,11 @@ horizon) see a uniform sky.
 Rendering, per frame (all cheap OpenCV calls on precomputed tables, no
 per-pixel Python):
 
-1. area sampling: the screen texture and the ground texture are mip pyramids
-   (``cv2.pyrDown``, a Gaussian pre-filter); the level follows the local
-   compression at the screen centre (trilinear: two levels warped and
-   blended), so a far marker blurs into a few pixels instead of aliasing;
+1. area sampling: the screen texture is a half-octave pyramid of exact area
+   (box) resamplings, the ground texture a ``cv2.pyrDown`` pyramid; the
+   level follows the local compression at the screen centre (two levels
+   warped and blended), so a far marker blurs into a few pixels instead of
+   aliasing, much as a camera pixel integrates the light over its area;
 2. ``cv2.warpPerspective`` into an undistorted canvas, then a fixed
    ``cv2.remap`` applies the lens distortion (the canvas is large enough for
    the barrel-distorted image corners);
@@ -281,20 +282,35 @@ class SyntheticCamera:
                 rad, b, b, b, b, cv2.BORDER_CONSTANT, value=self.bezel_radiance
             )
         levels = [rad]
+        h0, w0 = rad.shape
+        k = 1
         while min(levels[-1].shape) > 4:
-            levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_REPLICATE))
+            # Half-octave steps with exact area resampling: each level is the
+            # previous one box-filtered, so every level carries about 0.5 of
+            # its own pixels of pre-filter, whatever the step.
+            size = (max(1, round(w0 / 2 ** (k / 2))), max(1, round(h0 / 2 ** (k / 2))))
+            levels.append(cv2.resize(levels[-1], size, interpolation=cv2.INTER_AREA))
+            k += 1
         self._pyramids.insert(0, _ScreenPyramid(fb, checksum, levels))
         del self._pyramids[3:]
         return levels
 
-    def _screen_level_matrix(self, level: int) -> np.ndarray:
-        """Level pixel index -> marker-plane metres (3, 3)."""
+    def _screen_level_matrix(self, levels: list[np.ndarray], level: int) -> np.ndarray:
+        """Level pixel index -> marker-plane metres (3, 3).
+
+        Area convention: level-0 edge coordinate = (x_k + 0.5) * (W_0 / W_k).
+        """
         k = 1000.0 * self.screen.px_per_mm
         b = self._bezel_px
-        return _level_matrix(
-            2.0**level / k,
-            (0.5 - b - self.screen.width_px / 2) / k,
-            (0.5 - b - self.screen.height_px / 2) / k,
+        h0, w0 = levels[0].shape
+        hk, wk = levels[level].shape
+        sx, sy = w0 / wk, h0 / hk
+        return np.array(
+            [
+                [sx / k, 0.0, (0.5 * sx - b - self.screen.width_px / 2) / k],
+                [0.0, sy / k, (0.5 * sy - b - self.screen.height_px / 2) / k],
+                [0.0, 0.0, 1.0],
+            ]
         )
 
     # ----------------------------------------------------------------- capture
@@ -427,14 +443,26 @@ class SyntheticCamera:
                 return  # the screen is outside the image
         c = _compression(G, 0.0, 0.0, 1000.0 * self.screen.px_per_mm)
         n = len(levels)
-        lod = float(n - 1) if c is None else min(max(math.log2(c), 0.0), n - 1.0)
-        l0 = int(math.floor(lod))
-        frac = lod - l0
+        w0 = levels[0].shape[1]
+        if c is None:
+            l0, frac = n - 1, 0.0
+        else:
+            # The most detailed level that is still compressed (residual >= 1),
+            # blended towards the next one by the log of the residual.
+            l0 = 0
+            while l0 + 1 < n and w0 / levels[l0 + 1].shape[1] <= c:
+                l0 += 1
+            s0 = w0 / levels[l0].shape[1]
+            if l0 + 1 < n and c > s0:
+                s1 = w0 / levels[l0 + 1].shape[1]
+                frac = math.log(c / s0) / math.log(s1 / s0)
+            else:
+                frac = 0.0
         roi = canvas[y0:y1, x0:x1]
         shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
 
         def warp(level: int, dst: np.ndarray) -> np.ndarray:
-            M = shift @ G @ self._screen_level_matrix(level)
+            M = shift @ G @ self._screen_level_matrix(levels, level)
             return cv2.warpPerspective(
                 levels[level],
                 M,

@@ -1,0 +1,582 @@
+"""ArUco board detection and pose: OpenCV's ArucoDetector plus a small-marker decoder.
+
+Pipeline for one frame:
+
+1. the 8-bit image is linearised with the camera's encoding gamma (blur
+   mixes light linearly; in gamma-encoded values a blurred black cell next
+   to white looks far brighter than half-way, and OpenCV's Otsu bit
+   threshold misreads small markers);
+2. ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement finds and
+   decodes markers;
+3. the quads it rejected that are small (a few pixels per cell) are decoded
+   again here: one bilinear sample at each cell centre, the threshold half-way
+   between the black border and the white quiet zone around it, and an
+   *exact* dictionary match in one of the four rotations (no error
+   correction: a false marker on textured ground is worse than a miss);
+4. the detected ids name the config (id banks: consecutive configs use
+   disjoint ids). Markers of the chosen config give the board pose with
+   ``cv2.solvePnPGeneric(SOLVEPNP_IPPE)`` (planar, both solutions of the
+   planar ambiguity) and ``cv2.solvePnPRefineLM``. When the two solutions
+   fit about equally well (a single small or far marker: the "flip"), the
+   one closer to the prior pose wins — the caller's ``prior_T_cam_marker``
+   or this detector's last pose if it is recent.
+
+Only dynmarker.vision calls OpenCV detection APIs; results are plain
+:class:`~dynmarker.vision.results.Detection` objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from dynmarker.geometry.camera import CameraModel
+from dynmarker.geometry.pose import rotation_angle_rad
+from dynmarker.geometry.transforms import make_T
+from dynmarker.markers.specs import ARUCO_DICTIONARIES, ArucoBoardModel
+from dynmarker.vision.results import Detection
+
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
+
+
+@dataclass(frozen=True)
+class MarkerObservation:
+    """One decoded marker: its id and corners (4, 2) px in OpenCV order (TL, TR, BR, BL)."""
+
+    marker_id: int
+    corners_px: np.ndarray
+    decoder: str  # "opencv" or "small"
+
+    @property
+    def side_px(self) -> float:
+        """Mean side length in pixels."""
+        c = self.corners_px
+        return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+
+
+@lru_cache(maxsize=16)
+def _dictionary(name: str):
+    if name not in ARUCO_DICTIONARIES:
+        raise ValueError(
+            f"unknown ArUco dictionary {name!r}; known: {', '.join(ARUCO_DICTIONARIES)}"
+        )
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+
+
+@lru_cache(maxsize=16)
+def _code_table(name: str) -> tuple[np.ndarray, dict[bytes, tuple[int, int]]]:
+    """Inner bits of every id, and a lookup from observed bits to (id, rotation)."""
+    d = _dictionary(name)
+    n = d.bytesList.shape[0]
+    bits = d.markerSize
+    table: dict[bytes, tuple[int, int]] = {}
+    codes = np.zeros((n, bits, bits), np.uint8)
+    for marker_id in range(n):
+        img = cv2.aruco.generateImageMarker(d, marker_id, bits + 2, borderBits=1)
+        m = (img[1:-1, 1:-1] > 127).astype(np.uint8)
+        codes[marker_id] = m
+        for k in range(4):
+            key = np.ascontiguousarray(np.rot90(m, k)).tobytes()
+            table.setdefault(key, (marker_id, k))
+    return codes, table
+
+
+def _detector_parameters(adaptive_window_px: tuple[int, ...], min_side_px: float, image_max: int):
+    p = cv2.aruco.DetectorParameters()
+    p.adaptiveThreshWinSizeMin = int(min(adaptive_window_px))
+    p.adaptiveThreshWinSizeMax = int(max(adaptive_window_px))
+    if len(adaptive_window_px) > 1:
+        w = sorted(adaptive_window_px)
+        p.adaptiveThreshWinSizeStep = int(max(1, w[1] - w[0]))
+    else:
+        p.adaptiveThreshWinSizeStep = 10
+    p.minMarkerPerimeterRate = max(1e-3, 4.0 * min_side_px / image_max)
+    p.maxMarkerPerimeterRate = 4.0
+    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    p.cornerRefinementWinSize = 3
+    p.cornerRefinementMaxIterations = 30
+    p.cornerRefinementMinAccuracy = 0.01
+    # Small markers sit close to the screen edge when the screen is full;
+    # a border of 2 px is enough for the corner refinement window.
+    p.minDistanceToBorder = 2
+    return p
+
+
+class ArucoBoardDetector:
+    """Find the ArUco board a display shows and estimate ``T_cam_marker``.
+
+    ``camera``: intrinsics and distortion for the pose; ``dictionary``: the
+    dictionary used when ``detect`` gets no model (and the default for
+    :meth:`detect_markers`); models carry their own dictionary. ``gamma``:
+    the encoding gamma of the 8-bit images (2.2 for ordinary cameras and the
+    synthetic camera's default, 1.0 for linear output).
+    ``small_marker_max_side_px``: rejected quads up to this size go through
+    the small-marker decoder (0 switches it off).
+    ``max_reprojection_error_px``: RMS above which a pose is refused (markers
+    that do not fit are dropped first). ``prior_max_age_s``: how long the
+    detector's own last pose serves as the prior for the flip decision.
+    ``ambiguity_ratio``, ``ambiguity_abs_px``: the two IPPE solutions count
+    as ambiguous when the worse one's RMS error is below this multiple of the
+    better one's, or below the absolute bound; then the prior decides.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        dictionary: str = "DICT_4X4_50",
+        *,
+        gamma: float = 2.2,
+        adaptive_window_px: tuple[int, ...] = (5, 15),
+        min_side_px: float = 8.0,
+        small_marker_max_side_px: float = 40.0,
+        max_reprojection_error_px: float = 2.5,
+        ambiguity_ratio: float = 2.0,
+        ambiguity_abs_px: float = 0.5,
+        prior_max_age_s: float = 1.0,
+    ) -> None:
+        _dictionary(dictionary)
+        if not 0.2 <= gamma <= 5.0:
+            raise ValueError(f"gamma must be in [0.2, 5], got {gamma}")
+        if not adaptive_window_px or any(w < 3 or w % 2 == 0 for w in adaptive_window_px):
+            raise ValueError(f"adaptive_window_px must be odd sizes >= 3, got {adaptive_window_px}")
+        self.camera = camera
+        self.dictionary = dictionary
+        self.gamma = float(gamma)
+        self.small_marker_max_side_px = float(small_marker_max_side_px)
+        self.max_reprojection_error_px = float(max_reprojection_error_px)
+        self.ambiguity_ratio = float(ambiguity_ratio)
+        self.ambiguity_abs_px = float(ambiguity_abs_px)
+        self.prior_max_age_s = float(prior_max_age_s)
+        self._params = _detector_parameters(
+            tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
+        )
+        self._detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        self._lut = np.round(255.0 * (np.arange(256) / 255.0) ** self.gamma).astype(np.uint8)
+        self._last_T: np.ndarray | None = None
+        self._last_t: float | None = None
+        #: Counters for diagnostics (refinements that fell back to the detector's corners).
+        self.stats: dict[str, int] = {}
+
+    def reset(self) -> None:
+        """Forget the last pose (it only ever serves as the prior for the flip decision)."""
+        self._last_T = None
+        self._last_t = None
+
+    # ------------------------------------------------------------ markers
+
+    def _cv_detector(self, dictionary: str) -> cv2.aruco.ArucoDetector:
+        det = self._detectors.get(dictionary)
+        if det is None:
+            det = cv2.aruco.ArucoDetector(_dictionary(dictionary), self._params)
+            self._detectors[dictionary] = det
+        return det
+
+    def _linear(self, image: np.ndarray) -> np.ndarray:
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+            raise ValueError(
+                f"image: expected a uint8 array, got {getattr(image, 'dtype', type(image))}"
+            )
+        if image.ndim == 3 and image.shape[2] == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        if image.ndim != 2:
+            raise ValueError(f"image: expected (H, W) or (H, W, 3), got shape {image.shape}")
+        if image.shape != (self.camera.height_px, self.camera.width_px):
+            raise ValueError(
+                f"image shape {image.shape} does not match the camera "
+                f"({self.camera.height_px}, {self.camera.width_px})"
+            )
+        return cv2.LUT(image, self._lut) if self.gamma != 1.0 else image
+
+    def detect_markers(
+        self, image: np.ndarray, dictionary: str | None = None
+    ) -> list[MarkerObservation]:
+        """All markers of one dictionary in a uint8 image (gray or BGR)."""
+        lin = self._linear(image)
+        return self._detect_markers_linear(lin, dictionary or self.dictionary)
+
+    def _detect_markers_linear(self, lin: np.ndarray, dictionary: str) -> list[MarkerObservation]:
+        corners, ids, rejected = self._cv_detector(dictionary).detectMarkers(lin)
+        out: list[MarkerObservation] = []
+        if ids is not None and len(ids):
+            for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
+                out.append(MarkerObservation(int(i), c.reshape(4, 2).astype(np.float64), "opencv"))
+        if self.small_marker_max_side_px > 0 and rejected is not None and len(rejected):
+            out.extend(self._decode_small(lin, rejected, dictionary))
+        # One observation per id: keep the largest (a duplicate is a reflection or noise).
+        best: dict[int, MarkerObservation] = {}
+        for m in out:
+            if m.marker_id not in best or m.side_px > best[m.marker_id].side_px:
+                best[m.marker_id] = m
+        cells = _dictionary(dictionary).markerSize + 2
+        return self._refine_edges(lin, list(best.values()), cells)
+
+    def _decode_small(self, lin: np.ndarray, rejected, dictionary: str) -> list[MarkerObservation]:
+        """Decode rejected quads with a few pixels per cell (see module docstring)."""
+        codes, table = _code_table(dictionary)
+        cells = codes.shape[1] + 2
+        q = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2)
+        side = np.linalg.norm(q - np.roll(q, -1, axis=1), axis=2)
+        keep = (side.max(axis=1) <= self.small_marker_max_side_px) & (
+            side.min(axis=1) >= 0.5 * cells
+        )
+        q = q[keep]
+        if not len(q):
+            return []
+        # Clockwise in the image (y down): the positive-area orientation.
+        d1, d2, d3 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0], q[:, 3] - q[:, 0]
+        area2 = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) + (
+            d2[:, 0] * d3[:, 1] - d2[:, 1] * d3[:, 0]
+        )
+        flip = area2 < 0
+        q[flip] = q[flip][:, [0, 3, 2, 1]]
+        # Sample points in canonical cell units: cell centres, and a ring in the
+        # quiet zone half a cell outside the marker.
+        g = np.arange(cells) + 0.5
+        cu, cv_ = np.meshgrid(g, g)
+        g2 = np.arange(cells + 2) - 0.5
+        ru, rv = np.meshgrid(g2, g2)
+        on_ring = (ru < 0) | (rv < 0) | (ru > cells) | (rv > cells)
+        pts = (
+            np.vstack(
+                [
+                    np.column_stack([cu.ravel(), cv_.ravel()]),
+                    np.column_stack([ru[on_ring], rv[on_ring]]),
+                ]
+            )
+            / cells
+        )
+        xy = _square_to_quads(q, pts)  # (n, k, 2)
+        vals = cv2.remap(
+            lin.astype(np.float32),
+            np.ascontiguousarray(xy[..., 0], dtype=np.float32),
+            np.ascontiguousarray(xy[..., 1], dtype=np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        n_c = cells * cells
+        grid = vals[:, :n_c].reshape(-1, cells, cells)
+        quiet = vals[:, n_c:]
+        border_mask = np.ones((cells, cells), bool)
+        border_mask[1:-1, 1:-1] = False
+        border = grid[:, border_mask]
+        black = np.median(border, axis=1)
+        white = np.median(quiet, axis=1)
+        thr = 0.5 * (black + white)
+        inner = grid[:, 1:-1, 1:-1]
+        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
+        ok = (
+            (white - black >= 12.0)  # linear levels: no contrast, no marker
+            & (border.max(axis=1) < thr)
+            & (quiet.min(axis=1) > thr)
+            # Every bit clearly on one side: a cell near the threshold is a
+            # guess, and guesses make false markers.
+            & (margin >= 0.12 * (white - black))
+        )
+        out = []
+        for i in np.flatnonzero(ok):
+            key = np.ascontiguousarray((inner[i] > thr[i]).astype(np.uint8)).tobytes()
+            hit = table.get(key)
+            if hit is None:
+                continue
+            marker_id, k = hit
+            out.append(MarkerObservation(marker_id, np.roll(q[i], k, axis=0), "small"))
+        return out
+
+    def _refine_edges(
+        self, lin: np.ndarray, markers: list[MarkerObservation], cells: int
+    ) -> list[MarkerObservation]:
+        """Corners from sub-pixel edge lines: unbiased where corner detectors are not.
+
+        Along each side, profiles across the black border / white quiet zone
+        edge give the half-way crossing in linear light (symmetric blur
+        leaves it in place); the points are undistorted, a line is fitted per
+        side, and adjacent lines intersect at the corners, which are
+        distorted back. A marker whose edges do not all fit keeps its corners.
+        """
+        if not markers:
+            return markers
+        cam = self.camera
+        n_along, n_across = 9, 15
+        f = np.linspace(0.15, 0.85, n_along)
+        t = np.linspace(-1.0, 1.0, n_across)
+        img = lin.astype(np.float32)
+        M = len(markers)
+        c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
+        d = np.roll(c, -1, axis=1) - c
+        length = np.linalg.norm(d, axis=2)  # (M, 4)
+        u = d / length[..., None]
+        normal = np.stack([u[..., 1], -u[..., 0]], axis=-1)  # outward for clockwise corners
+        # px each side of the edge: inside the border cell and the quiet zone
+        reach = np.clip(0.5 * length / cells, 1.2, 3.0)  # (M, 4)
+        base = c[:, :, None, :] + f[None, None, :, None] * d[:, :, None, :]  # (M, 4, A, 2)
+        offset = np.zeros((M, 4, n_along))
+        good = np.ones((M, 4, n_along), bool)
+        s_steps = t[None, None, None, :] * reach[:, :, None, None]  # (M, 4, 1, X)
+        for _ in range(3):
+            centre = base + offset[..., None] * normal[:, :, None, :]
+            p = centre[..., None, :] + s_steps[..., None] * normal[:, :, None, None, :]
+            prof = cv2.remap(
+                img,
+                np.ascontiguousarray(p[..., 0].reshape(-1, n_across), np.float32),
+                np.ascontiguousarray(p[..., 1].reshape(-1, n_across), np.float32),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            ).reshape(M, 4, n_along, n_across)
+            lo = prof[..., :2].mean(axis=-1)
+            hi = prof[..., -2:].mean(axis=-1)
+            mid = 0.5 * (lo + hi)
+            above = prof > mid[..., None]
+            # The first sample above the midpoint, from inside (dark) outwards.
+            k = np.argmax(above, axis=-1)
+            valid = (hi - lo > 8.0) & (k > 0) & above[..., -1] & ~above[..., 0]
+            k = np.clip(k, 1, n_across - 1)
+            p0 = np.take_along_axis(prof, (k - 1)[..., None], -1)[..., 0]
+            p1 = np.take_along_axis(prof, k[..., None], -1)[..., 0]
+            frac = np.where(p1 > p0, (mid - p0) / np.maximum(p1 - p0, 1e-6), 0.5)
+            s_cross = (t[k - 1] + frac * (t[1] - t[0])) * reach[..., None]
+            offset = offset + np.where(valid, s_cross, 0.0)
+            good &= valid
+        edge_pts = base + offset[..., None] * normal[:, :, None, :]
+        und = (
+            cv2.undistortPoints(
+                edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
+            )
+            .reshape(M, 4, n_along, 2)
+            .astype(np.float64)
+        )
+        # Total-least-squares line per side, in closed form, for all sides at once.
+        w = good.astype(np.float64)
+        nw = np.maximum(w.sum(axis=-1), 1.0)
+        mean = (und * w[..., None]).sum(axis=2) / nw[..., None]  # (M, 4, 2)
+        dev = und - mean[:, :, None, :]
+        sxx = (w * dev[..., 0] ** 2).sum(axis=-1)
+        syy = (w * dev[..., 1] ** 2).sum(axis=-1)
+        sxy = (w * dev[..., 0] * dev[..., 1]).sum(axis=-1)
+        theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of the line
+        nx, ny = -np.sin(theta), np.cos(theta)
+        rho = nx * mean[..., 0] + ny * mean[..., 1]
+        # Corner j joins side j-1 and side j: solve the two line equations.
+        nx0, ny0, r0 = np.roll(nx, 1, axis=1), np.roll(ny, 1, axis=1), np.roll(rho, 1, axis=1)
+        det = nx0 * ny - ny0 * nx
+        safe = np.abs(det) > 1e-9
+        det = np.where(safe, det, 1.0)
+        cx = (r0 * ny - ny0 * rho) / det
+        cy = (nx0 * rho - r0 * nx) / det
+        ok_lines = safe.all(axis=1) & (good.sum(axis=-1) >= 4).all(axis=1)
+        out: list[MarkerObservation] = []
+        for i, m in enumerate(markers):
+            if not ok_lines[i]:
+                self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + 1
+                out.append(m)
+                continue
+            refined = cam.project_points(np.column_stack([cx[i], cy[i], np.ones(4)]))
+            if np.max(np.linalg.norm(refined - c[i], axis=1)) > max(1.5, 0.1 * length[i].mean()):
+                # The lines disagree with the detector: keep its corners.
+                self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + 1
+                out.append(m)
+                continue
+            out.append(MarkerObservation(m.marker_id, refined, m.decoder))
+        return out
+
+    # ------------------------------------------------------------ board pose
+
+    def detect(
+        self,
+        image: np.ndarray,
+        models: Mapping[int, ArucoBoardModel],
+        t_capture_s: float,
+        *,
+        prior_T_cam_marker: np.ndarray | None = None,
+    ) -> Detection | None:
+        """The board pose, or None when no marker of any given model is seen.
+
+        ``models``: config id -> board model. The config is the one whose ids
+        were seen most (id banks make this unambiguous); ``extra`` names other
+        configs whose ids were also seen (``other_configs``: id -> count),
+        unknown ids (``unknown_ids``), and whether the planar ambiguity was
+        resolved by the prior (``flip_resolved_by``). When two configs tie
+        (they share ids: no id banks), ``config_id`` is None and the pose is
+        computed with the lowest config id's model: the caller must pair the
+        frame with a model by its timeline. A pose whose RMS reprojection
+        error stays above ``max_reprojection_error_px`` is no detection.
+        """
+        if not models:
+            return None
+        lin = self._linear(image)
+        by_dict: dict[str, list[int]] = {}
+        for cid, m in models.items():
+            if not isinstance(m, ArucoBoardModel):
+                raise ValueError(f"models[{cid}] is a {type(m).__name__}, not an ArucoBoardModel")
+            by_dict.setdefault(m.dictionary, []).append(cid)
+        counts: dict[int, list[MarkerObservation]] = {}
+        unknown: list[int] = []
+        for dictionary, cids in by_dict.items():
+            markers = self._detect_markers_linear(lin, dictionary)
+            for obs in markers:
+                owners = [c for c in cids if obs.marker_id in models[c].corners_marker_m]
+                if not owners:
+                    unknown.append(obs.marker_id)
+                for c in owners:
+                    counts.setdefault(c, []).append(obs)
+        if not counts:
+            return None
+        ranked = sorted(counts, key=lambda c: (-len(counts[c]), c))
+        best = ranked[0]
+        tied = [c for c in ranked if len(counts[c]) == len(counts[best])]
+        config_id: int | None = best if len(tied) == 1 else None
+        extra: dict = {}
+        others = {c: len(counts[c]) for c in ranked if c != best}
+        if others:
+            extra["other_configs"] = others
+        if len(tied) > 1:
+            extra["tied_configs"] = tied
+        if unknown:
+            extra["unknown_ids"] = sorted(set(unknown))
+        prior = prior_T_cam_marker
+        if prior is None and self._last_T is not None and self._last_t is not None:
+            if 0.0 <= t_capture_s - self._last_t <= self.prior_max_age_s:
+                prior = self._last_T
+        det = self._board_pose(models[best], counts[best], prior, t_capture_s, config_id, extra)
+        if det is not None:
+            self._last_T = det.T_cam_marker
+            self._last_t = t_capture_s
+        return det
+
+    def _board_pose(
+        self,
+        model: ArucoBoardModel,
+        observations: list[MarkerObservation],
+        prior: np.ndarray | None,
+        t_capture_s: float,
+        config_id: int | None,
+        extra: dict,
+    ) -> Detection | None:
+        obs = list(observations)
+        K, dist = self.camera.K, self.camera.dist
+        while obs:
+            obj = np.vstack([model.corners_marker_m[o.marker_id] for o in obs])
+            img = np.vstack([o.corners_px for o in obs])
+            sols = self._ippe(obj, img)
+            if not sols:
+                return None
+            chosen, alt, ambiguous, resolved_by = self._choose(sols, prior)
+            rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, chosen[0].copy(), chosen[1].copy())
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
+            res = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
+            rms = float(np.sqrt(np.mean(res**2)))
+            if rms <= self.max_reprojection_error_px:
+                break
+            if len(obs) == 1:
+                return None
+            # Drop the marker that fits worst (a misread id or a bad corner) and retry.
+            per_marker = res.reshape(len(obs), 4).max(axis=1)
+            obs.pop(int(np.argmax(per_marker)))
+        else:
+            return None
+        R, _ = cv2.Rodrigues(rvec)
+        T = make_T(R, tvec.ravel())
+        T_alt = None
+        if alt is not None:
+            R_alt, _ = cv2.Rodrigues(alt[0])
+            T_alt = make_T(R_alt, alt[1].ravel())
+        side_px = float(np.mean([o.side_px for o in obs]))
+        quality = (1.0 / (1.0 + rms)) * min(1.0, side_px / 20.0) * (0.5 if ambiguous else 1.0)
+        extra = dict(extra)
+        extra["ambiguous"] = ambiguous
+        extra["mean_side_px"] = side_px
+        extra["decoders"] = {o.marker_id: o.decoder for o in obs}
+        if alt is not None:
+            extra["alt_reprojection_error_px"] = float(alt[2])
+        if resolved_by:
+            extra["flip_resolved_by"] = resolved_by
+        return Detection(
+            t_capture_s=float(t_capture_s),
+            family="aruco_board",
+            T_cam_marker=T,
+            config_id=config_id,
+            yaw_observable=True,
+            quality=float(quality),
+            reprojection_error_px=rms,
+            markers_used=tuple(sorted(o.marker_id for o in obs)),
+            image_points_px=img,
+            T_cam_marker_alt=T_alt,
+            extra=extra,
+        )
+
+    def _ippe(self, obj: np.ndarray, img: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Both IPPE solutions (rvec, tvec, rms), in front of the screen, best first."""
+        try:
+            n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+                obj, img, self.camera.K, self.camera.dist, flags=cv2.SOLVEPNP_IPPE
+            )
+        except cv2.error:
+            return []
+        sols = []
+        for i in range(int(n)):
+            rvec = np.asarray(rvecs[i], dtype=np.float64).reshape(3, 1)
+            tvec = np.asarray(tvecs[i], dtype=np.float64).reshape(3, 1)
+            R, _ = cv2.Rodrigues(rvec)
+            # The camera must be on the viewing side (marker z points into the screen).
+            eye_z = float(-(R.T @ tvec)[2, 0])
+            if tvec[2, 0] <= 0 or eye_z >= 0:
+                continue
+            sols.append((rvec, tvec, float(np.ravel(errs)[i])))
+        sols.sort(key=lambda s: s[2])
+        return sols
+
+    def _choose(self, sols, prior: np.ndarray | None):
+        best = sols[0]
+        alt = sols[1] if len(sols) > 1 else None
+        if alt is None:
+            return best, None, False, None
+        # Both fit: within a factor of the better one, or within corner noise outright
+        # (a single marker's two residual dof make tiny errors whose ratio means nothing).
+        ambiguous = alt[2] <= max(self.ambiguity_ratio * best[2], self.ambiguity_abs_px)
+        if not ambiguous or prior is None:
+            return best, alt, ambiguous, None
+        R_prior = np.asarray(prior, dtype=np.float64)[:3, :3]
+
+        def angle(s) -> float:
+            R, _ = cv2.Rodrigues(s[0])
+            return rotation_angle_rad(R_prior, R)
+
+        if angle(alt) < angle(best):
+            return alt, best, True, "prior"
+        return best, alt, True, "prior"
+
+
+def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Map unit-square points uv (k, 2) into each quad (n, 4, 2) by its homography: (n, k, 2).
+
+    Corners (0,0), (1,0), (1,1), (0,1) go to quad corners 0..3 (Heckbert's
+    closed form, vectorised over quads).
+    """
+    x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
+    y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    den = dx1 * dy2 - dx2 * dy1
+    den = np.where(np.abs(den) < 1e-12, 1e-12, den)
+    g = (dx3 * dy2 - dx2 * dy3) / den
+    h = (dx1 * dy3 - dx3 * dy1) / den
+    a, b, c = x1 - x0 + g * x1, x3 - x0 + h * x3, x0
+    d, e, f = y1 - y0 + g * y1, y3 - y0 + h * y3, y0
+    u = uv[None, :, 0]
+    v = uv[None, :, 1]
+    w = g[:, None] * u + h[:, None] * v + 1.0
+    x = (a[:, None] * u + b[:, None] * v + c[:, None]) / w
+    y = (d[:, None] * u + e[:, None] * v + f[:, None]) / w
+    return np.stack([x, y], axis=-1)
+
+
+def marker_side_px(detection: Detection) -> float | None:
+    """Mean marker side in pixels of an ArUco detection (from its image points)."""
+    pts = detection.image_points_px
+    if pts is None or len(pts) < 4:
+        return None
+    quads = pts.reshape(-1, 4, 2)
+    return float(np.mean(np.linalg.norm(quads - np.roll(quads, -1, axis=1), axis=2)))
