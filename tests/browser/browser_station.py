@@ -1,10 +1,8 @@
 """What the browser tests need: chromium via Playwright, and a real station on 127.0.0.1.
 
-``TestStation`` is a small aiohttp app around the real StationSession and the
-real web routes (``add_web_routes``): one display connection at a time, the
-current marker re-shown to every new connection (what the station does after
-a restart), every protocol event recorded. It exists because the browser is
-the thing under test here; the station's own server has its own tests.
+``TestStation`` runs the station's own aiohttp app (``transports.server.make_app``
+with a ``DisplayHub``, which adds the web routes) on an ephemeral port and
+records every session event the hub publishes.
 """
 
 from __future__ import annotations
@@ -14,19 +12,19 @@ import base64
 import contextlib
 import os
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from aiohttp import WSMsgType, web
+from aiohttp import web
 
 from dynmarker.markers.render import render
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.protocol.events import ShowDisplayed
-from dynmarker.protocol.station_session import StationSession
-from dynmarker.transports.web_routes import add_web_routes
+from dynmarker.protocol.events import DisplayConnected
+from dynmarker.protocol.station_session import StationTimings
+from dynmarker.transports.display_hub import ChangeRecord, DisplayHub
+from dynmarker.transports.server import make_app, start_server
 
 CHROMIUM_ARGS = [
     "--headless=new",
@@ -76,53 +74,43 @@ async def launched_browser():
 
 
 class TestStation:
-    """A real aiohttp server on 127.0.0.1 with the web routes and StationSession."""
+    """The station's own server (``make_app`` + ``DisplayHub``) on 127.0.0.1, events recorded."""
 
     __test__ = False  # not a pytest class
 
     def __init__(self, port: int = 0) -> None:
         self.port = port
-        self.app = web.Application()
-        add_web_routes(self.app)
-        self.app.router.add_get("/ws/display", self._ws_display)
+        self.hub = DisplayHub(timings=StationTimings(ping_interval_s=0.5))
+        self.app = make_app(self.hub)
         self.runner: web.AppRunner | None = None
-        self.session: StationSession | None = None
-        self.ws: web.WebSocketResponse | None = None
-        self.events: list[tuple[StationSession, Any]] = []  # (session, event)
-        self.hellos: list[Any] = []
-        self.received_texts: list[str] = []
-        self.current: tuple[int, Any] | None = None  # (config_id, spec) the station wants shown
+        self.events: list[Any] = []  # every session event of every display, in order
+        self._queue = self.hub.subscribe()
+        self._pump_task: asyncio.Task | None = None
         self._changed = asyncio.Condition()
-        self._wake = asyncio.Event()
-        self._n_sessions = 0
 
     @property
     def base_url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
     async def start(self) -> TestStation:
-        self.runner = web.AppRunner(self.app, shutdown_timeout=1.0)
-        await self.runner.setup()
-        site = web.TCPSite(self.runner, "127.0.0.1", self.port)
-        await site.start()
-        self.port = site._server.sockets[0].getsockname()[1]
+        self.runner, self.port = await start_server(self.app, "127.0.0.1", self.port)
+        self._pump_task = asyncio.create_task(self._pump())
         return self
 
     async def stop(self) -> None:
-        if self.ws is not None:
-            await self.ws.close(code=1001, message=b"station shutting down")
+        if self._pump_task is not None:
+            self._pump_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._pump_task
         if self.runner is not None:
             await self.runner.cleanup()
+            self.runner = None
 
     # --- driving the display -------------------------------------------------
 
     def show(self, config_id: int, spec) -> int:
-        """Command ``spec`` as config ``config_id`` on the connected display; returns the seq."""
-        self.current = (config_id, spec)
-        assert self.session is not None and self.session.is_open, "no display connected"
-        seq = self.session.show(config_id, spec, time.monotonic())
-        self._flush_soon()
-        return seq
+        """Command ``spec`` as config ``config_id`` (every display, and any that connects later)."""
+        return self.hub.show(spec, config_id)
 
     async def wait_for(self, predicate, timeout_s: float = 10.0):
         """Wait until ``predicate()`` returns something truthy; return it."""
@@ -130,81 +118,30 @@ class TestStation:
             await asyncio.wait_for(self._changed.wait_for(predicate), timeout_s)
         return predicate()
 
-    async def wait_displayed(self, seq: int, timeout_s: float = 10.0) -> ShowDisplayed:
-        def found():
-            for session, ev in self.events:
-                if isinstance(ev, ShowDisplayed) and ev.seq == seq and session is self.session:
-                    return ev
-            return None
+    async def wait_displayed(self, config_id: int, timeout_s: float = 10.0) -> ChangeRecord:
+        return await self.hub.wait_displayed(config_id, timeout_s)
 
-        return await self.wait_for(found, timeout_s)
+    def hellos(self) -> list[DisplayConnected]:
+        return [e for e in self.events if isinstance(e, DisplayConnected)]
 
-    async def wait_open(self, n_sessions: int = 1, timeout_s: float = 10.0) -> StationSession:
-        """Wait for the ``n_sessions``-th display connection to be open; return its session."""
+    async def wait_open(self, n_sessions: int = 1, timeout_s: float = 10.0) -> DisplayConnected:
+        """Wait for the ``n_sessions``-th hello and a clock-synced display; return that hello."""
+        await self.wait_for(lambda: len(self.hellos()) >= n_sessions, timeout_s)
+        hello = self.hellos()[n_sessions - 1]
+        await self.hub.wait_for_display(timeout_s, hello.display_id)
+        return hello
 
-        def is_open():
-            s = self.session
-            return self._n_sessions >= n_sessions and s is not None and s.is_open
+    def connection(self):
+        """The (single) connected display's DisplayConnection."""
+        (conn,) = [c for c in self.hub.connections.values() if c.session.is_open]
+        return conn
 
-        await self.wait_for(is_open, timeout_s)
-        assert self.session is not None
-        return self.session
-
-    # --- the WebSocket endpoint ----------------------------------------------
-
-    def _flush_soon(self) -> None:
-        self._wake.set()
-
-    async def _ws_display(self, request: web.Request) -> web.StreamResponse:
-        ws = web.WebSocketResponse()
-        await ws.prepare(request)
-        self._n_sessions += 1
-        session = StationSession(f"s{self._n_sessions}", time.monotonic())
-        self.session, self.ws = session, ws
-        timer = asyncio.create_task(self._timers(session, ws))
-        try:
-            async for msg in ws:
-                if msg.type != WSMsgType.TEXT:
-                    continue
-                self.received_texts.append(msg.data)
-                was_open = session.is_open
-                session.receive_text(msg.data, time.monotonic())
-                if session.hello is not None and not was_open and session.is_open:
-                    self.hellos.append(session.hello)
-                    if self.current is not None:  # resume the current marker
-                        session.show(*self.current, time.monotonic())
-                await self._pump(session, ws)
-                if session.closing:
-                    await ws.close(code=session.close_code, message=session.close_reason.encode())
-        finally:
-            timer.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await timer
-        return ws
-
-    async def _pump(self, session: StationSession, ws: web.WebSocketResponse) -> None:
-        for text in session.texts_to_send():
-            if not ws.closed:
-                await ws.send_str(text)
-        # Remember which session an event came from: seqs restart per connection.
-        new = [(session, ev) for ev in session.events_received()]
-        if new:
-            self.events.extend(new)
+    async def _pump(self) -> None:
+        while True:
+            hub_event = await self._queue.get()
+            self.events.append(hub_event.event)
             async with self._changed:
                 self._changed.notify_all()
-
-    async def _timers(self, session: StationSession, ws: web.WebSocketResponse) -> None:
-        while not ws.closed:
-            t = session.get_timer()
-            delay = 0.05 if t is None else max(0.0, min(0.05, t - time.monotonic()))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), delay)
-            self._wake.clear()
-            now = time.monotonic()
-            t = session.get_timer()
-            if t is not None and now >= t:
-                session.handle_timer(now)
-            await self._pump(session, ws)
 
 
 # --- page instrumentation and read-back ------------------------------------

@@ -30,7 +30,8 @@ from browser_station import (
 
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard, Blank, WhyCon
-from dynmarker.protocol.events import ClockSynced, ShowDisplayed
+from dynmarker.protocol.events import ClockSynced
+from dynmarker.transports.display_hub import ChangeRecord
 
 pytestmark = pytest.mark.browser
 
@@ -105,22 +106,17 @@ async def test_page_shows_50_markers_exactly_and_acks_after_paint() -> None:
             _, page, errors = await open_display(
                 browser, station, "?ppmm=4&id=tab-test", viewport={"width": 320, "height": 240}
             )
-            session = await station.wait_open()
-            hello = session.hello
+            hello = await station.wait_open()
             assert hello.agent == "browser" and hello.display_id == "tab-test"
             screen = hello.screen
             assert (screen.width_px, screen.height_px, screen.px_per_mm) == (320, 240, 4.0)
-            await station.wait_for(
-                lambda: any(isinstance(e, ClockSynced) for _, e in station.events)
-            )
+            await station.wait_for(lambda: any(isinstance(e, ClockSynced) for e in station.events))
 
-            displayed: list[ShowDisplayed] = []
-            for config_id, spec in enumerate(fifty_specs(screen)):
-                seq = station.show(config_id, spec)
-                ev = await station.wait_displayed(seq)
-                displayed.append(ev)
+            displayed: list[ChangeRecord] = []
+            for config_id, spec in enumerate(fifty_specs(screen), start=1):
+                displayed.append(await station.wait_displayed(station.show(config_id, spec)))
                 assert_same_image(await read_canvas(page), expected_image(spec, screen), spec.kind)
-            assert [e.config_id for e in displayed] == list(range(50))
+            assert [e.config_id for e in displayed] == list(range(1, 51))
 
             # Both acks for every show, in the station's record and as the page sent them.
             log = await page.evaluate("() => window.__dm")
@@ -168,8 +164,7 @@ async def test_device_pixel_ratio_two_is_one_marker_pixel_per_device_pixel() -> 
                 viewport={"width": 240, "height": 160},
                 device_scale_factor=2,
             )
-            session = await station.wait_open()
-            screen = session.hello.screen
+            screen = (await station.wait_open()).screen
             assert (screen.width_px, screen.height_px) == (480, 320)
             spec = ArucoBoard(
                 dictionary="DICT_4X4_50",
@@ -207,7 +202,7 @@ async def test_calibration_sets_and_remembers_px_per_mm() -> None:
                 browser, station, "?calibrate=1", viewport={"width": 640, "height": 480}
             )
             first = await station.wait_open()
-            assert first.hello.screen.px_per_mm == pytest.approx(96 / 25.4)  # the guess
+            assert first.screen.px_per_mm == pytest.approx(96 / 25.4)  # the guess
             handle = page.locator("#cal-handle")
             box = await handle.bounding_box()
             card0 = await page.locator("#cal-card").bounding_box()
@@ -225,9 +220,9 @@ async def test_calibration_sets_and_remembers_px_per_mm() -> None:
 
             second = await station.wait_open(n_sessions=2)
             # The box is in layout units (1/64 px), so only to about 1e-4.
-            assert second.hello.screen.px_per_mm == pytest.approx(want_ppmm, rel=1e-4)
+            assert second.screen.px_per_mm == pytest.approx(want_ppmm, rel=1e-4)
             stored = await page.evaluate("() => localStorage.getItem('dynmarker.px_per_mm')")
-            assert float(stored) == second.hello.screen.px_per_mm
+            assert float(stored) == second.screen.px_per_mm
             assert await page.locator("#calibration").count() == 0
 
             # Remembered: a fresh load without ?ppmm= uses the stored calibration.
@@ -235,7 +230,7 @@ async def test_calibration_sets_and_remembers_px_per_mm() -> None:
             page2 = await context.new_page()
             await page2.goto(f"{station.base_url}/display")
             third = await station.wait_open(n_sessions=3)
-            assert third.hello.screen.px_per_mm == second.hello.screen.px_per_mm
+            assert third.screen.px_per_mm == second.screen.px_per_mm
             await page2.wait_for_function(
                 "() => document.querySelector('#status pre').textContent.includes('(calibrated)')"
             )
@@ -252,7 +247,7 @@ async def test_reconnect_after_station_restart_resumes_current_marker() -> None:
             _, page, errors = await open_display(
                 browser, station, "?ppmm=3", viewport={"width": 300, "height": 200}
             )
-            screen = (await station.wait_open()).hello.screen
+            screen = (await station.wait_open()).screen
             spec = WhyCon(outer_diameter_mm=50.0, inner_diameter_mm=20.0)
             await station.wait_displayed(station.show(7, spec))
             want = expected_image(spec, screen)
@@ -267,13 +262,13 @@ async def test_reconnect_after_station_restart_resumes_current_marker() -> None:
             )  # scribble: the resume must redraw
 
             restarted = TestStation(port=port)
-            restarted.current = (7, spec)  # the station resumes what it was showing
+            restarted.show(7, spec)  # the restarted station resumes what it was showing
             await restarted.start()
             station = restarted
-            session = await station.wait_open(timeout_s=15.0)
-            assert session.hello.screen == screen
-            ev = await station.wait_displayed(0)  # a new session's first seq
-            assert ev.config_id == 7
+            hello = await station.wait_open(timeout_s=15.0)
+            assert hello.screen == screen
+            ev = await station.wait_displayed(7)
+            assert ev.seq == 0  # shown on the new session, not left over from the old one
             assert_same_image(await read_canvas(page), want, "after the restart")
             assert errors == []
     finally:
@@ -287,18 +282,18 @@ async def test_blank_and_misfit_are_handled() -> None:
             _, page, errors = await open_display(
                 browser, station, "?ppmm=2", viewport={"width": 160, "height": 120}
             )
-            session = await station.wait_open()
-            screen = session.hello.screen
+            screen = (await station.wait_open()).screen
             big = WhyCon(outer_diameter_mm=40.0, inner_diameter_mm=10.0)
             await station.wait_displayed(station.show(1, big))
             # The station checks fit itself; skip its check to see the page refuse.
             too_big = WhyCon(outer_diameter_mm=500.0, inner_diameter_mm=100.0)
-            seq = session.show(2, too_big, time.monotonic(), check_fit=False)
-            station._flush_soon()
+            conn = station.connection()
+            seq = conn.session.show(2, too_big, time.monotonic(), check_fit=False)
+            conn.flush()
 
             def refused():
                 return [
-                    e for _, e in station.events if getattr(e, "code", None) == "spec_does_not_fit"
+                    e for e in station.events if getattr(e, "code", None) == "spec_does_not_fit"
                 ]
 
             # One refusal per (re)transmission: the station resends an unacked show.
