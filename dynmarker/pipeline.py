@@ -275,6 +275,7 @@ class _Parts:
         )
         self._margin_s = margin
         self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
+        self._tb: dict[int, float] = {}  # config id -> presented time (station time)
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
         # camera on the body's vertical axis so the body (not the lens) is centred.
@@ -322,9 +323,13 @@ class _Parts:
         self.timeline.commanded(cmd.config_id, cmd.model_spec, t0_s, bank=cmd.bank)
         self._recent.append((cmd, t0_s))
         del self._recent[:-4]
+        for k in list(self._tb):
+            if k not in {c.config_id for c, _ in self._recent}:
+                del self._tb[k]
 
     def display_event(self, event) -> None:
         if isinstance(event, ShowDisplayed):
+            self._tb[event.config_id] = event.tb_s
             try:
                 self.timeline.displayed(event.config_id, event.tb_s, event.tc_s)
             except ValueError:
@@ -351,12 +356,15 @@ class _Parts:
             spec = lookup.model_spec
             det = self._detect(image, {lookup.config_id: spec}, t_capture_s)
             return det, (lookup if det is not None else None), (lookup.config_id,)
-        # Configs sent by the capture time (within the margin) may be on the frame.
-        cands = {
-            c.config_id: c.model_spec
-            for c, t0 in self._recent
-            if t0 <= t_capture_s + self._margin_s
-        }
+        # Configs sent by the capture time (within the margin) may be on the frame,
+        # except those a later config surely replaced by then (its tb + margin <= t).
+        live = [(c, t0) for c, t0 in self._recent if t0 <= t_capture_s + self._margin_s]
+        for i in range(len(live) - 1, -1, -1):
+            tb = self._tb.get(live[i][0].config_id)
+            if tb is not None and tb + self._margin_s <= t_capture_s:
+                live = live[i:]
+                break
+        cands = {c.config_id: c.model_spec for c, _ in live}
         if not cands:
             return None, None, ()
         det = self._detect(image, cands, t_capture_s)

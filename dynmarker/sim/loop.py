@@ -25,7 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from dynmarker.geometry.camera import preset as camera_preset
-from dynmarker.pipeline import PipelineConfig, StationPipeline, StepResult
+from dynmarker.pipeline import (
+    PipelineConfig,
+    StationPipeline,
+    StepResult,
+    levelled_T_cam_marker,
+)
 from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
 from dynmarker.protocol.station_session import StationSession, StationTimings
 from dynmarker.sim.faults import Faults
@@ -54,6 +59,8 @@ class SimOptions:
     physics_hz: float = 200.0
     #: After touchdown, keep simulating this long (the vehicle must stay put).
     after_touchdown_s: float = 0.3
+    #: Give up when no pose was ever paired within this long (never acquired).
+    acquire_timeout_s: float | None = 15.0
     run_dir: Path | None = None
     log_frames: bool = True
     video: bool = False
@@ -67,6 +74,15 @@ class SimResult:
     metrics: Metrics
     log: RunLog
     wall_s: float
+
+
+#: The simulated video latency jitter is a half-normal clipped at this many sigmas.
+JITTER_BOUND = 4.0
+
+
+def video_jitter_s(rng: np.random.Generator, sigma_s: float) -> float:
+    """Extra video latency of one frame: |N(0, sigma)|, at most JITTER_BOUND sigma."""
+    return min(abs(float(rng.normal(0.0, sigma_s))), JITTER_BOUND * sigma_s)
 
 
 class LandingRecorder:
@@ -144,11 +160,11 @@ class LandingRecorder:
         yaw_true = yaw_of_R_cam_marker_deg(T_cam_marker_true[:3, :3])
         est_p = None
         est_yaw = None
-        if res.T_cam_marker is not None:
-            # Body origin in the world, as the pose says (the screen's pose is known).
-            T_world_body_est = (
-                T_world_marker @ np.linalg.inv(res.T_cam_marker) @ np.linalg.inv(T_body_cam)
-            )
+        if res.T_cam_marker is not None and res.detection is not None:
+            # Body origin in the world as the controller saw it (the levelled pose;
+            # the screen's pose is known).
+            T_level = levelled_T_cam_marker(res.detection)
+            T_world_body_est = T_world_marker @ np.linalg.inv(T_level) @ np.linalg.inv(T_body_cam)
             est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
             if res.detection is not None and res.detection.yaw_observable:
                 est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])
@@ -256,6 +272,9 @@ def build_world(scenario: Scenario, options: SimOptions):
         pcfg,
         landing=landing,
         frame_period_s=1.0 / scenario.camera_fps,
+        # The simulated video jitter is bounded at JITTER_BOUND sigmas; that bound is
+        # how wrong a capture time stamped "arrival - latency" can be.
+        capture_time_error_s=JITTER_BOUND * scenario.video_jitter_s + 0.002,
         max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
     )
     pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
@@ -322,6 +341,8 @@ class FastSim:
         self._unsent: list = []
         self._last_arrival_s = -math.inf
         self._done = False
+        self._acquired = False
+        self.never_acquired = False
         self._t_touchdown_end: float | None = None
         self.n_frames_captured = 0
         self.n_frames_dropped = 0
@@ -417,7 +438,7 @@ class FastSim:
             "config_on_screen": shown.config_id,
             "family_on_screen": None if shown.config_id is None else shown.spec.kind,
         }
-        jitter = abs(float(self._rng_video.normal(0.0, sc.video_jitter_s)))
+        jitter = video_jitter_s(self._rng_video, sc.video_jitter_s)
         t_arrive = max(t + sc.video_latency_s + jitter, self._last_arrival_s)
         self._last_arrival_s = t_arrive
         t_ready = t_arrive + sc.pose_compute_s
@@ -437,6 +458,12 @@ class FastSim:
             T_body_cam=self.vehicle.params.T_body_cam,
             **truth,
         )
+        if res.config_id is not None:
+            self._acquired = True
+        timeout = self.options.acquire_timeout_s
+        if not self._acquired and timeout is not None and now > timeout:
+            self._done = True
+            self.never_acquired = True
         cmd = VelocityCommand(tuple(float(v) for v in res.v_body_mps), float(res.yaw_rate_radps))
         if res.land:
             self.clock.call_at(now + sc.command_latency_s, self.vehicle.land)
@@ -470,6 +497,7 @@ class FastSim:
             "screen": sc.screen,
             "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
             "frames_dropped": self.n_frames_dropped,
+            "never_acquired": self.never_acquired,
             "retransmits": self.session.n_retransmits,
             "wall_s": round(wall, 3),
             "speedup_vs_realtime": round(t_end / wall, 2) if wall > 0 else None,

@@ -37,7 +37,13 @@ import numpy as np
 
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
-from dynmarker.sim.loop import LandingRecorder, SimOptions, SimResult, build_world
+from dynmarker.sim.loop import (
+    LandingRecorder,
+    SimOptions,
+    SimResult,
+    build_world,
+    video_jitter_s,
+)
 from dynmarker.sim.runlog import RunLog
 from dynmarker.sim.scenarios import Scenario
 from dynmarker.sim.vehicle import VelocityCommand
@@ -345,7 +351,7 @@ class RealtimeSim:
             snap["w_cam"],
         )
         sc = self.scenario
-        jitter = abs(float(self._rng.normal(0.0, sc.video_jitter_s)))
+        jitter = video_jitter_s(self._rng, sc.video_jitter_s)
         t_arrive = snap["t"] + sc.video_latency_s + jitter
         truth = {
             "t_capture_true_s": snap["t"],

@@ -121,7 +121,7 @@ SCENARIOS: dict[str, Scenario] = {
         camera_fps=30.0,
         # A cheap analogue-ish WiFi camera: soft optics, visible noise, strong JPEG.
         image=ImageLink(
-            blur_sigma_px=0.9, read_noise=0.012, shot_noise=0.05, jpeg_quality=35, exposure_s=0.012
+            blur_sigma_px=0.7, read_noise=0.010, shot_noise=0.045, jpeg_quality=50, exposure_s=0.012
         ),
         video_latency_s=0.120,
         video_jitter_s=0.020,

@@ -1,0 +1,303 @@
+"""``dynmarker-bench landing``: Monte Carlo landings in fast mode, dynamic marker vs static ones.
+
+For each seed the scenario draws a start offset and yaw, wind, latencies,
+noise and the display's clock offset (``Scenario.sample``); the same seeds
+are flown with each strategy:
+
+* ``dynamic`` — the dynamic marker (WhyCon far, ArUco board near, rescaled);
+* ``static_aruco`` — one ArUco board at the largest size that fits, always;
+* ``static_whycon`` — one WhyCon at the largest size, always (no yaw).
+
+A landing succeeds when the vehicle touched down within ``--success-radius-m``
+of the screen centre. Runs go to a process pool (``--jobs``, default the
+number of CPUs). Progress on stderr; ``--json`` prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+STRATEGIES = ("dynamic", "static_aruco", "static_whycon")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from dynmarker.sim.scenarios import SCENARIOS
+
+    parser.add_argument("--runs", type=int, default=20, help="seeds per strategy")
+    parser.add_argument("--scenario", choices=tuple(SCENARIOS), default="default")
+    parser.add_argument("--strategies", default=",".join(STRATEGIES), help="comma-separated subset")
+    parser.add_argument(
+        "--camera",
+        choices=("640x480", "1280x720", "320x240"),
+        default=None,
+        help="camera preset (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--no-range",
+        dest="range",
+        action="store_false",
+        default=True,
+        help="skip the detection-range sweep",
+    )
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (CPUs)")
+    parser.add_argument("--success-radius-m", type=float, default=0.10)
+    parser.add_argument(
+        "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
+    )
+    parser.add_argument("--no-id-banks", dest="id_banks", action="store_false", default=True)
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--per-run", action="store_true", help="include every run in the JSON")
+
+
+def one_landing(
+    scenario_name: str,
+    seed: int,
+    strategy: str,
+    timing: str = "timeline",
+    id_banks: bool = True,
+    camera: str | None = None,
+) -> dict:
+    """One fast-mode landing; the summary fields the bench needs."""
+    from dynmarker.pipeline import PipelineConfig
+    from dynmarker.sim.loop import SimOptions, run_fast
+    from dynmarker.sim.scenarios import scenario
+
+    sc = scenario(scenario_name).sample(seed)
+    if camera is not None:
+        sc = sc.with_overrides(camera=camera)
+    opt = SimOptions(
+        pipeline=PipelineConfig(strategy=strategy, timing=timing, id_banks=id_banks),
+        log_frames=False,
+    )
+    t0 = time.perf_counter()
+    s = run_fast(sc, opt).summary
+    keys = (
+        "landed",
+        "final_error_m",
+        "yaw_error_deg",
+        "duration_s",
+        "marker_changes",
+        "wrong_model_poses",
+        "invalidated_frames",
+        "frames",
+        "frames_with_pose",
+        "never_acquired",
+        "first_aruco_pose_height_m",
+        "switch_distance_m",
+    )
+    out = {k: s.get(k) for k in keys}
+    out.update(seed=seed, strategy=strategy, wall_s=time.perf_counter() - t0)
+    out["sim_s"] = s["duration_s"]
+    return out
+
+
+def _mean(xs: list[float]) -> float | None:
+    return round(float(np.mean(xs)), 4) if xs else None
+
+
+def aggregate(runs: list[dict], success_radius_m: float) -> dict:
+    ok = [r for r in runs if r["landed"] and r["final_error_m"] <= success_radius_m]
+    landed = [r for r in runs if r["landed"]]
+    err = [r["final_error_m"] for r in landed]
+    return {
+        "runs": len(runs),
+        "success_rate": round(len(ok) / len(runs), 4) if runs else None,
+        "landed_rate": round(len(landed) / len(runs), 4) if runs else None,
+        "never_acquired_rate": round(sum(bool(r["never_acquired"]) for r in runs) / len(runs), 4)
+        if runs
+        else None,
+        "final_error_m_mean": _mean(err),
+        "final_error_m_p95": round(float(np.percentile(err, 95)), 4) if err else None,
+        "yaw_error_deg_mean": _mean([r["yaw_error_deg"] for r in landed]),
+        "yaw_error_deg_p95": round(
+            float(np.percentile([r["yaw_error_deg"] for r in landed], 95)), 3
+        )
+        if landed
+        else None,
+        "time_to_land_s_mean": _mean([r["duration_s"] for r in landed]),
+        "marker_changes_mean": _mean([r["marker_changes"] for r in runs]),
+        "wrong_model_poses": int(sum(r["wrong_model_poses"] for r in runs)),
+        "invalidated_frames_mean": _mean([r["invalidated_frames"] for r in runs]),
+        "first_aruco_pose_height_m_mean": _mean(
+            [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
+        ),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    bad = [s for s in strategies if s not in STRATEGIES]
+    if bad or not strategies:
+        print(f"unknown strategies {bad}; known: {', '.join(STRATEGIES)}", file=sys.stderr)
+        return 2
+    if args.runs < 1:
+        print(f"--runs must be >= 1, got {args.runs}", file=sys.stderr)
+        return 2
+    jobs = args.jobs or os.cpu_count() or 1
+    seeds = list(range(args.first_seed, args.first_seed + args.runs))
+    tasks = [
+        (args.scenario, seed, st, args.timing, args.id_banks) for st in strategies for seed in seeds
+    ]
+    results: dict[str, list[dict]] = {st: [] for st in strategies}
+    t0 = time.perf_counter()
+    done = 0
+    if jobs == 1:
+        iterator = (one_landing(*t) for t in tasks)
+        for r in iterator:
+            done += 1
+            results[r["strategy"]].append(r)
+            _progress(done, len(tasks), r, t0)
+    else:
+        ctx = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(one_landing, *t) for t in tasks]
+            for fut in as_completed(futures):
+                r = fut.result()
+                done += 1
+                results[r["strategy"]].append(r)
+                _progress(done, len(tasks), r, t0)
+    wall = time.perf_counter() - t0
+    sim_total = sum(r["sim_s"] for rs in results.values() for r in rs)
+    out: dict = {
+        st: aggregate(sorted(rs, key=lambda r: r["seed"]), args.success_radius_m)
+        for st, rs in results.items()
+    }
+    sc = scenario_of(args)
+    out.update(
+        scenario=args.scenario,
+        camera=sc.camera,
+        screen=sc.screen,
+        runs_per_strategy=args.runs,
+        success_radius_m=args.success_radius_m,
+        jobs=jobs,
+        wall_s=round(wall, 2),
+        sim_s_total=round(sim_total, 1),
+        speedup_vs_realtime=round(sim_total / wall, 2) if wall > 0 else None,
+        speedup_per_process=round(
+            sim_total / sum(r["wall_s"] for rs in results.values() for r in rs), 2
+        ),
+    )
+    if args.range:
+        out["detection_range"] = detection_range(sc)
+    if args.per_run:
+        out["per_run"] = {st: sorted(rs, key=lambda r: r["seed"]) for st, rs in results.items()}
+    if args.json:
+        print(json.dumps(out, default=_plain))
+    else:
+        for st in strategies:
+            a = out[st]
+            print(
+                f"{st:14s} success {a['success_rate']:.0%}  error {_cm(a['final_error_m_mean'])} "
+                f"(p95 {_cm(a['final_error_m_p95'])})  yaw {_deg(a['yaw_error_deg_mean'])}  "
+                f"time {a['time_to_land_s_mean']} s  wrong-model poses {a['wrong_model_poses']}"
+            )
+        print(f"wall {out['wall_s']} s, {out['speedup_vs_realtime']}x real time ({jobs} jobs)")
+    return 0
+
+
+def scenario_of(args: argparse.Namespace):
+    from dynmarker.sim.scenarios import scenario
+
+    sc = scenario(args.scenario)
+    return sc.with_overrides(camera=args.camera) if args.camera else sc
+
+
+def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> dict:
+    """Largest camera height (m, 0.1 m steps) at which the rig's largest WhyCon and
+    largest ArUco board are detected in >= ``rate`` of frames (camera level, small
+    random offsets and yaw), plus the switch distance the marker controller derives.
+    The paper's rig: ArUco range 1.5 m, switch at 1.2 m."""
+    from dynmarker.control.marker_controller import MarkerController
+    from dynmarker.geometry.camera import preset
+    from dynmarker.geometry.transforms import make_T, rot_z
+    from dynmarker.sim.screens import screen_preset
+    from dynmarker.sim.vehicle import R_BODY_CAM_DOWN, screen_pose
+    from dynmarker.sim.world import CameraRig, FramebufferCache
+    from dynmarker.vision.aruco import ArucoBoardDetector
+    from dynmarker.vision.whycon import WhyConDetector
+
+    cam = preset(sc.camera)
+    scr = screen_preset(sc.screen).geometry()
+    mc = MarkerController(cam, scr)
+    whycon = mc.update(None, 0.0).model_spec
+    board = mc._aruco_specs(0)[0]
+    rig = CameraRig(cam, scr, screen_pose(), sc.image, seed=seed)
+    fbs = FramebufferCache(scr)
+    rng = np.random.default_rng(seed)
+    wd, ad = WhyConDetector(cam), ArucoBoardDetector(cam)
+    rates: dict[str, dict[str, float]] = {"whycon": {}, "aruco_board": {}}
+    best = {"whycon": None, "aruco_board": None}
+    failed = {"whycon": False, "aruco_board": False}
+    for h in np.arange(0.5, 6.01, 0.1):
+        hits = {"whycon": 0, "aruco_board": 0}
+        for _ in range(frames):
+            xy = rng.uniform(-0.1, 0.1, 2)
+            T_world_cam = make_T(
+                rot_z(float(rng.uniform(-0.6, 0.6))) @ R_BODY_CAM_DOWN, np.array([xy[0], xy[1], h])
+            )
+            for fam, spec, det in (("whycon", whycon, wd), ("aruco_board", board, ad)):
+                img = rig.capture(T_world_cam, fbs.get(spec))
+                det.reset()
+                if fam == "whycon":
+                    found = det.detect(img, {0: spec.model_3d()}, 0.0, track=False)
+                else:
+                    found = det.detect(img, {0: spec.model_3d()}, 0.0)
+                hits[fam] += found is not None
+        for fam in hits:
+            r = hits[fam] / frames
+            rates[fam][f"{h:.1f}"] = round(r, 2)
+            # The range: up to the first height where the rate falls short.
+            if r >= rate and not failed[fam]:
+                best[fam] = round(float(h), 1)
+            elif r < rate:
+                failed[fam] = True
+        if hits["whycon"] == 0 and hits["aruco_board"] == 0:
+            break
+    return {
+        "whycon_outer_mm": round(whycon.outer_diameter_mm, 1),
+        "aruco_marker_mm": round(board.marker_length_mm, 1),
+        "whycon_range_m": best["whycon"],
+        "aruco_range_m": best["aruco_board"],
+        "switch_distance_m": round(mc.switch_distance_m, 3),
+        "detection_rate_min": rate,
+        "rates": rates,
+    }
+
+
+def _cm(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f} cm"
+
+
+def _deg(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}°"
+
+
+def _plain(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return str(v)
+
+
+def _progress(done: int, total: int, r: dict, t0: float) -> None:
+    el = time.perf_counter() - t0
+    eta = el / done * (total - done)
+    print(
+        f"[{done}/{total}] {r['strategy']:13s} seed {r['seed']:3d}: "
+        f"{'landed' if r['landed'] else 'NOT landed'} err {100 * r['final_error_m']:.1f} cm "
+        f"yaw {r['yaw_error_deg']:.1f}° in {r['sim_s']:.1f} s sim / {r['wall_s']:.1f} s wall "
+        f"(elapsed {el:.0f} s, eta {eta:.0f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
