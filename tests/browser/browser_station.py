@@ -61,12 +61,12 @@ def chromium_path() -> str:
 
 
 @contextlib.asynccontextmanager
-async def launched_browser():
+async def launched_browser(extra_args: tuple[str, ...] = ()):
     from playwright.async_api import async_playwright
 
     path = chromium_path()
     async with async_playwright() as pw:
-        browser = await pw.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
+        browser = await pw.chromium.launch(executable_path=path, args=[*CHROMIUM_ARGS, *extra_args])
         try:
             yield browser
         finally:
