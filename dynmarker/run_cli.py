@@ -163,7 +163,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         " marker that is already there (printed, or in a video)",
     )
     p.add_argument("--host", default="127.0.0.1", help="web display: bind address")
-    p.add_argument("--port", type=int, default=8080, help="web display: port")
+    p.add_argument("--port", type=int, default=8080, help="web display: port (0: any free one)")
+    p.add_argument(
+        "--token",
+        default=None,
+        help="web display: access token displays must present (default: $DYNMARKER_TOKEN,"
+        " else a fresh random one, printed in the display URL)",
+    )
+    p.add_argument(
+        "--allow-insecure-bind",
+        action="store_true",
+        help="web display: allow listening beyond loopback without a token (not advised)",
+    )
+    p.add_argument(
+        "--display-timeout-s",
+        type=float,
+        default=600.0,
+        help="web display: how long to wait for a display to connect",
+    )
+    p.add_argument("--no-qr", action="store_true", help="web display: do not print the QR code")
     p.add_argument(
         "--screen",
         default="tablet",
@@ -307,15 +325,39 @@ class ReplayDisplay:
         pass
 
 
-def _web_display(args, t_start_s: float):
+def _web_display(args):
+    """Start the station server and wait for a display; returns (display, its screen)."""
+    import os
+
+    from dynmarker.run_web import WebDisplay
+    from dynmarker.transports.qr import print_display_url
+
+    token = args.token or os.environ.get("DYNMARKER_TOKEN") or None
     try:
-        from dynmarker.transports import run_display  # the station server's hub, when present
-    except ModuleNotFoundError:
-        raise RunError(
-            "--display web needs the station server (dynmarker.transports), which this build"
-            " does not have yet; use --display static with a fixed marker",
-        ) from None
-    return run_display.WebDisplay(args.host, args.port)  # pragma: no cover
+        display = WebDisplay(
+            args.host, args.port, token=token, allow_insecure_bind=args.allow_insecure_bind
+        )
+        display.start()
+    except OSError as exc:
+        raise RunError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
+    try:
+        print_display_url(display.display_url, file=sys.stderr, qr=not args.no_qr)
+        print(f"headless agent: dynmarker-display --url '{display.agent_url}'", file=sys.stderr)
+        try:
+            screen = display.wait_for_display(args.display_timeout_s)
+        except TimeoutError:
+            raise RunError(
+                f"no display connected within {args.display_timeout_s:g} s;"
+                f" open {display.display_url} on the tablet"
+            ) from None
+    except BaseException:
+        display.close()
+        raise
+    print(
+        f"display connected: {screen.width_px}x{screen.height_px} px, {screen.px_per_mm:.2f} px/mm",
+        file=sys.stderr,
+    )
+    return display, screen
 
 
 # ------------------------------------------------------------------------ vehicles
@@ -522,44 +564,49 @@ def run_station(args) -> RunSummary:
     _resolve_vehicle_args(args, replay_run)
     camera = _load_camera_model(args, replay_run)
     mount = lt.CameraMount.downward(args.camera_yaw_deg, args.camera_offset_m)
-    screen = _screen_for(args, replay_run)
+    vehicle = make_vehicle(args, mount)  # validates --control before any server starts
     if replay_run is not None:
         display = ReplayDisplay(replay_run)
+        screen = display.screen
         strategy = replay_run.meta.get("strategy", "dynamic")
     elif args.display == "static":
+        screen = _screen_for(args, None)
         display = StaticDisplay(screen, time.monotonic())
         strategy = "static_aruco" if args.marker == "aruco" else "static_whycon"
     else:
-        display = _web_display(args, time.monotonic())
+        display, screen = _web_display(args)
         strategy = "dynamic"
-    vehicle = make_vehicle(args, mount)
-    pipeline = StationPipeline(
-        camera, screen, pipeline_T_body_cam(mount), PipelineConfig(strategy=strategy)
-    )
     recorder = None
-    if args.record:
-        record_dir = record_path(args.record)
-        recorder = RunRecorder(
-            record_dir,
-            camera=camera,
-            meta={
-                "screen": {
-                    "width_px": screen.width_px,
-                    "height_px": screen.height_px,
-                    "px_per_mm": screen.px_per_mm,
-                },
-                "strategy": strategy,
-                "display": display.kind,
-                "camera_source": str(args.camera),
-                "video_latency_ms": args.video_latency_ms,
-                "vehicle": args.vehicle,
-                "autopilot": args.autopilot,
-                "control": args.control,
-                "camera_yaw_deg": args.camera_yaw_deg,
-                "camera_offset_m": list(args.camera_offset_m),
-            },
+    try:  # the web display is already listening: close it on any error
+        pipeline = StationPipeline(
+            camera, screen, pipeline_T_body_cam(mount), PipelineConfig(strategy=strategy)
         )
-        summary.record_dir = str(record_dir)
+        if args.record:
+            record_dir = record_path(args.record)
+            recorder = RunRecorder(
+                record_dir,
+                camera=camera,
+                meta={
+                    "screen": {
+                        "width_px": screen.width_px,
+                        "height_px": screen.height_px,
+                        "px_per_mm": screen.px_per_mm,
+                    },
+                    "strategy": strategy,
+                    "display": display.kind,
+                    "camera_source": str(args.camera),
+                    "video_latency_ms": args.video_latency_ms,
+                    "vehicle": args.vehicle,
+                    "autopilot": args.autopilot,
+                    "control": args.control,
+                    "camera_yaw_deg": args.camera_yaw_deg,
+                    "camera_offset_m": list(args.camera_offset_m),
+                },
+            )
+            summary.record_dir = str(record_dir)
+    except BaseException:
+        display.close()
+        raise
     recorded_results = {r["index"]: r for r in replay_run.results} if replay_run else {}
     latency = None
     summary.video_latency_ms = None if replay_run else _latency_ms(args)
@@ -658,6 +705,8 @@ def run_station(args) -> RunSummary:
                 command = VelocityCommand(res.v_cam_mps, res.omega_cam_radps)
             vehicle.on_frame(obs, command, now_s)
             send_shows(res.shows, frame.index, now_s)
+            if hasattr(display, "publish"):
+                display.publish(frame, res, getattr(cam, "latency_s", None))
             summary.frames += 1
             summary.detections += int(det is not None)
             summary.paired += int(res.T_cam_marker is not None)
@@ -678,6 +727,14 @@ def run_station(args) -> RunSummary:
             time.sleep(max(0.0, args.safe_hold_s))
         elif replay_run is None and cam.source.live:
             vehicle.enter_safe_state("run ended", time.monotonic())
+    except BaseException as exc:
+        # Whatever broke (a bug, Ctrl-C), the vehicle hears it and holds before we go.
+        if getattr(vehicle, "stats", None) is not None and vehicle.stats.safe_state_reason is None:
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else "station error"
+            vehicle.enter_safe_state(reason, time.monotonic())
+            if not isinstance(exc, RunError):
+                time.sleep(max(0.0, min(args.safe_hold_s, 2.0)))
+        raise
     finally:
         summary.frames_dropped = int(getattr(cam, "frames_dropped", 0))
         stats = vehicle.stats
