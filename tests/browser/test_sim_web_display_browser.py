@@ -10,9 +10,10 @@ headless agent.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 import pytest
-from browser_station import launched_browser
+from browser_station import chromium_path, launched_browser
 
 from dynmarker.sim.loop import SimOptions
 from dynmarker.sim.realtime import RealtimeSim
@@ -25,23 +26,30 @@ async def test_simulated_landing_with_the_browser_page_as_display(tmp_path, caps
     scenario = SCENARIOS["default"].with_overrides(
         start_height_m=1.2, start_offset_m=0.2, max_time_s=45.0
     )
+    chromium_path()  # skip (or fail in CI) before the simulator starts waiting for a page
     sim = RealtimeSim(scenario, SimOptions(run_dir=tmp_path), display="web")
     run = asyncio.create_task(sim.run())
-    async with launched_browser() as browser:
-        while not sim.url:
-            assert not run.done(), run.exception()
-            await asyncio.sleep(0.02)
-        screen = sim.screen
-        context = await browser.new_context(
-            viewport={"width": screen.width_px, "height": screen.height_px}
-        )
-        page = await context.new_page()
-        errors: list[str] = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
-        # The simulated rig's pixel pitch, as a user would pass their tablet's.
-        await page.goto(f"{sim.url}&ppmm={screen.px_per_mm!r}")
-        result = await asyncio.wait_for(run, 90)
-        n_displayed = await page.evaluate("() => window.dynmarkerDisplay.nDisplayed")
+    try:
+        async with launched_browser() as browser:
+            while not sim.url:
+                assert not run.done(), run.exception()
+                await asyncio.sleep(0.02)
+            screen = sim.screen
+            context = await browser.new_context(
+                viewport={"width": screen.width_px, "height": screen.height_px}
+            )
+            page = await context.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            # The simulated rig's pixel pitch, as a user would pass their tablet's.
+            await page.goto(f"{sim.url}&ppmm={screen.px_per_mm!r}")
+            result = await asyncio.wait_for(asyncio.shield(run), 90)
+            n_displayed = await page.evaluate("() => window.dynmarkerDisplay.nDisplayed")
+    finally:
+        if not run.done():
+            run.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await run
     summary = result.summary
     assert summary["display"] == "web"
     assert summary["landed"] is True, summary
