@@ -1,0 +1,47 @@
+"""A real-time landing over real WebSockets with a real headless display agent process."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from dynmarker.sim.runlog import read_log
+
+
+def test_realtime_landing_with_the_headless_agent(tmp_path):
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from dynmarker.cli import station_main; sys.exit(station_main())",
+        "sim",
+        "--mode",
+        "realtime",
+        "--start-height-m",
+        "1.1",
+        "--start-offset-m",
+        "0.25",
+        "--start-yaw-deg",
+        "20",
+        "--max-time-s",
+        "30",
+        "--out",
+        str(out),
+        "--json",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = json.loads(proc.stdout)
+    assert s["mode"] == "realtime" and s["display"] == "headless"
+    assert s["landed"]
+    assert s["final_error_m"] < 0.08
+    assert s["yaw_error_deg"] < 5.0
+    assert s["wrong_model_poses"] == 0
+    assert s["marker_changes"] >= 2  # the agent displayed and acked WhyCon, then ArUco
+    # Every change was timed by the real display: tb between t0 and tc.
+    changes = [r for r in read_log(out) if r["type"] == "change"]
+    assert len(changes) == s["marker_changes"]
+    for c in changes:
+        assert c["t0_s"] <= c["tb_s"] + 0.002 and c["tb_s"] <= c["tc_s"] + 0.002
+    assert (out / "landing.png").stat().st_size > 10_000
