@@ -253,10 +253,12 @@ function connect() {
     state.connected = false;
     state.welcomed = false;
     ws = null;
+    const why = `${ev.code} ${CLOSE_REASONS[ev.code] ?? ""} ${ev.reason}`.trim();
     if (FATAL_CLOSE_CODES.has(ev.code)) {
-      state.fatal = `station closed the connection: ${ev.code} ${CLOSE_REASONS[ev.code] ?? ""} ${ev.reason}`;
+      state.fatal = `station closed the connection: ${why}; not reconnecting`;
       return;
     }
+    if (ev.code !== 1000 && ev.code !== 1006) state.lastError = `station closed the connection: ${why}`;
     scheduleReconnect(backoff.next().value);
   };
 }
