@@ -25,7 +25,7 @@ RUN pip install --no-deps -e .
 
 # Not root; 'video' lets a --device /dev/video0 camera be opened.
 RUN useradd --create-home --uid 1000 dynmarker && usermod -aG video dynmarker \
-    && mkdir -p /runs /config && chown dynmarker /runs /config
+    && mkdir -p /app/runs /config && chown dynmarker /app/runs
 USER dynmarker
 
 ENV DYNMARKER_PORT=8080

@@ -1,12 +1,14 @@
 # dynmarker with Docker Compose.
 #
-#   docker compose up                      # simulated landing + headless display agent
-#   open http://localhost:8080/            # operator page;  /display on a tablet
-#   docker compose --profile camera up station-camera    # a real camera instead
+#   docker compose up            # a simulated landing, its headless display agent inside
+#                                # the station container; operator page: http://localhost:8080/
+#                                # run folders (logs, plots, recordings) land in ./runs
+#   docker compose --profile camera up station-camera        # a real camera, tablet display
+#   docker compose --profile camera up station-camera display  # ... or a headless stand-in
 #
-# Configuration: environment variables (below, with their defaults; put them in
-# a .env file next to this one) and the CLI options in each `command`. Every
-# command here is checked by tests/test_compose.py against the real parsers.
+# Configuration: the environment variables below (defaults after ":-"; put your
+# values in a .env file next to this one) and the CLI options of each command.
+# tests/test_compose.py checks every command against the real parsers.
 
 name: dynmarker
 
@@ -15,18 +17,20 @@ x-dynmarker: &dynmarker
   image: dynmarker:local
   restart: "no"
   volumes:
-    - ./runs:/runs
+    - ./runs:/app/runs
 
 services:
-  # The ground station running the simulator with the web display: the headless
-  # agent below (or a tablet opening http://<this machine>:8080/display) is its screen.
+  # The ground station flying the simulator in real time over real WebSockets,
+  # with a real headless display agent (a subprocess in this container).
   station:
     <<: *dynmarker
     command:
       - dynmarker-station
       - sim
+      - --mode
+      - realtime
       - --display
-      - web
+      - headless
       - --host
       - 0.0.0.0
       - --port
@@ -42,27 +46,10 @@ services:
       retries: 10
       start_period: 10s
 
-  # The headless display agent: a screen for the station without a tablet.
-  display:
-    <<: *dynmarker
-    command:
-      - dynmarker-display
-      - --url
-      - ws://station:8080/display
-      - --refresh-hz
-      - "60"
-    depends_on:
-      station:
-        condition: service_healthy
-    healthcheck:
-      # Healthy while it can reach its station.
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://station:8080/', timeout=2)"]
-      interval: 10s
-      timeout: 3s
-      retries: 3
-
-  # The station on a real camera: `docker compose --profile camera up station-camera`.
-  # Put the calibration at ./config/camera.yaml; pass the camera device through.
+  # The station on a real camera. Put the calibration at ./config/camera.yaml,
+  # pass the camera device through, then open the display URL it prints
+  # (`docker compose logs station-camera`, with its token) on the tablet.
+  # Nothing is sent to a vehicle unless DYNMARKER_VEHICLE and --control say so.
   station-camera:
     <<: *dynmarker
     profiles: ["camera"]
@@ -79,24 +66,28 @@ services:
       - 0.0.0.0
       - --port
       - "8080"
+      - --token
+      - "${DYNMARKER_TOKEN:-}"
+      - --public-address
+      - "${DYNMARKER_PUBLIC_HOST:-localhost}:${DYNMARKER_CAMERA_PORT:-8081}"
       - --vehicle
       - "${DYNMARKER_VEHICLE:-none}"
       - --autopilot
       - "${DYNMARKER_AUTOPILOT:-ardupilot}"
       - --video-latency-ms
-      - "${DYNMARKER_VIDEO_LATENCY_MS:-80}"
+      - "${DYNMARKER_VIDEO_LATENCY_MS:-auto}"
       - --record
-      - /runs/camera-{t}
+      - "runs/camera-{t}"
     environment:
       DYNMARKER_PORT: "8080"
     devices:
       - "${DYNMARKER_CAMERA_DEVICE:-/dev/video0}:/dev/video0"
     volumes:
-      - ./runs:/runs
+      - ./runs:/app/runs
       - ./config:/config:ro
     ports:
-      - "${DYNMARKER_PORT:-8080}:8080"
-      # MAVLink from the autopilot / a telemetry radio bridge, when --vehicle mavlink:udpin:0.0.0.0:14550
+      - "${DYNMARKER_CAMERA_PORT:-8081}:8080"
+      # MAVLink in, for DYNMARKER_VEHICLE=mavlink:udpin:0.0.0.0:14550
       - "${DYNMARKER_MAVLINK_PORT:-14550}:14550/udp"
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/', timeout=2)"]
@@ -104,3 +95,32 @@ services:
       timeout: 3s
       retries: 10
       start_period: 10s
+
+  # A headless display agent standing in for the tablet of the camera station
+  # (bench tests; --dump-dir keeps every frame it showed). It needs the same
+  # DYNMARKER_TOKEN as the station: without one the station makes a random
+  # token and refuses this agent, which is the safe default.
+  display:
+    <<: *dynmarker
+    profiles: ["camera"]
+    command:
+      - dynmarker-display
+      - --url
+      - "ws://station-camera:8080/ws/display?token=${DYNMARKER_TOKEN:-}"
+      - --screen
+      - "${DYNMARKER_DISPLAY_SCREEN:-2048x1536}"
+      - --ppmm
+      - "${DYNMARKER_DISPLAY_PPMM:-10.4}"
+      - --refresh-hz
+      - "60"
+      - --dump-dir
+      - runs/display-frames
+    depends_on:
+      station-camera:
+        condition: service_healthy
+    healthcheck:
+      # Healthy while it can reach its station.
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://station-camera:8080/', timeout=2)"]
+      interval: 10s
+      timeout: 3s
+      retries: 3

@@ -183,6 +183,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-qr", action="store_true", help="web display: do not print the QR code")
     p.add_argument(
+        "--public-address",
+        metavar="HOST[:PORT]",
+        default=None,
+        help="web display: where tablets reach the station, for the printed URL and QR"
+        " code (e.g. behind Docker's published port); default: this machine's address",
+    )
+    p.add_argument(
         "--screen",
         default="tablet",
         help="static display: screen preset (laptop, tablet, phone, paper-13.1);"
@@ -332,10 +339,15 @@ def _web_display(args):
     from dynmarker.run_web import WebDisplay
     from dynmarker.transports.qr import print_display_url
 
+    # An empty --token (an unset compose variable) means: make a random one.
     token = args.token or os.environ.get("DYNMARKER_TOKEN") or None
     try:
         display = WebDisplay(
-            args.host, args.port, token=token, allow_insecure_bind=args.allow_insecure_bind
+            args.host,
+            args.port,
+            token=token,
+            allow_insecure_bind=args.allow_insecure_bind,
+            public_address=args.public_address or None,
         )
         display.start()
     except OSError as exc:

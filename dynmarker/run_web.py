@@ -58,9 +58,13 @@ class WebDisplay:
         *,
         token: str | None = None,
         allow_insecure_bind: bool = False,
+        public_address: str | None = None,
         clock=time.monotonic,
     ) -> None:
         self.host = host
+        #: HOST[:PORT] a tablet reaches us at, when it is not our bind address
+        #: (a container behind a published port); None: derived.
+        self.public_address = public_address
         self.port = port
         self.token = token or make_token()
         warning = check_bind(host, self.token, allow_insecure_bind)
@@ -86,10 +90,16 @@ class WebDisplay:
         return lan_address() if self.host in ("0.0.0.0", "::", "") else self.host
 
     @property
-    def display_url(self) -> str:
+    def _public_netloc(self) -> str:
+        if self.public_address:
+            return self.public_address
         h = self._public_host
         h = f"[{h}]" if ":" in h else h
-        return f"http://{h}:{self.port}/display?token={self.token}"
+        return f"{h}:{self.port}"
+
+    @property
+    def display_url(self) -> str:
+        return f"http://{self._public_netloc}/display?token={self.token}"
 
     @property
     def agent_url(self) -> str:
