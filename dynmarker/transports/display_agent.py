@@ -267,8 +267,12 @@ class DisplayAgent:
         assert self.dump_dir is not None
         self.dump_dir.mkdir(parents=True, exist_ok=True)
         path = self.dump_dir / f"{event.seq:06d}_config{event.config_id}.png"
-        if not cv2.imwrite(str(path), image):
+        # Write then rename, so a reader never sees a half-written PNG.
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        if not cv2.imwrite(str(tmp), image):
             log.error("could not write %s", path)
+            return
+        tmp.replace(path)
 
     async def _timer(self, ws: ClientConnection) -> None:
         assert self.session is not None

@@ -105,6 +105,11 @@ class DisplayConnection:
 
     async def aclose(self) -> None:
         """Stop the tasks (the socket itself is the server's)."""
+        writer = self._tasks[0]
+        if self._close_args is not None and not writer.done():
+            # The writer is mid-close: aiohttp's close() ends the reader's loop (which
+            # brings us here) and then finishes sending the close frame. Let it.
+            await asyncio.wait([writer], timeout=2.0)
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:
@@ -116,8 +121,10 @@ class DisplayConnection:
             item = await self._queue.get()
             if item is _CLOSE:
                 assert self._close_args is not None
-                with contextlib.suppress(Exception):
+                try:
                     await self._close(*self._close_args)
+                except Exception as exc:  # the socket is gone already
+                    log.debug("closing %s failed: %r", self.peer, exc)
                 return
             try:
                 await self._send(item)

@@ -4,26 +4,10 @@ import asyncio
 
 import numpy as np
 import pytest
-from transport_helpers import SMALL_SCREEN
+from transport_helpers import SMALL_SCREEN, spec_for
 
 from dynmarker.markers.render import render
-from dynmarker.markers.specs import ArucoBoard, Blank, WhyCon
-
-
-def spec_for(k: int):
-    kinds = k % 3
-    if kinds == 0:
-        return WhyCon(outer_diameter_mm=40 + k % 50, inner_diameter_mm=20)
-    if kinds == 1:
-        return ArucoBoard(ids=(k % 50,), marker_length_mm=30 + k % 40)
-    return ArucoBoard(
-        ids=(k % 46, k % 46 + 1, k % 46 + 2, k % 46 + 3),
-        cols=2,
-        rows=2,
-        marker_length_mm=20,
-        separation_mm=4,
-        rotation_deg=(k * 7) % 360,
-    )
+from dynmarker.markers.specs import Blank
 
 
 async def test_200_changes_displayed_in_order_and_framebuffer_matches_renderer(
@@ -81,12 +65,13 @@ async def test_reconnect_gets_current_config_again(make_station, run_agent):
     cid = station.hub.show(spec_for(3))
     await station.hub.wait_displayed(cid, 5.0)
     (conn,) = station.hub.connections.values()
+    n_before = len(agent.displayed_log)
     conn.close(1011, "test drops the display")
     await asyncio.sleep(0.05)
     agent.framebuffer[:] = 0  # forget the screen: the re-sent show must redraw it
     await station.hub.wait_for_display(5.0)
     for _ in range(100):
-        if len(agent.displayed_log) >= 3:
+        if len(agent.displayed_log) > n_before:
             break
         await asyncio.sleep(0.02)
     assert agent.n_connections == 2
