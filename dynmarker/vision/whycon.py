@@ -23,10 +23,12 @@ Our own implementation on numpy/OpenCV of the method of Krajník et al.
    inner ellipse cut by the same plane gives the true diameter ratio, which
    names the config; the chosen model's outer diameter fixes the distance.
 5. **Adaptive threshold** (as the original): after a detection the threshold
-   becomes the mean of the ring's and the inner disk's mean brightness; when
-   nothing is found the next thresholds of a bisection sequence
-   (128, 64, 192, 32, 96, ...) are tried, a few per frame, carrying on in the
-   next frame.
+   moves between the ring's and the inner disk's brightness (at
+   ``threshold_position`` of the way, 0.4: a little dark of half-way, so that
+   a small blurred ring does not merge with mid-grey ground around the
+   screen); when nothing is found, the last threshold that worked and then a
+   fixed search sequence (``search_thresholds``: spreading out from 40 % in
+   linear light) are tried, a few per frame, carrying on in the next frame.
 
 **Which normal is primary.** Both are returned (``T_cam_marker`` and
 ``T_cam_marker_alt``). The primary is chosen, in this order, by
@@ -76,17 +78,32 @@ from dynmarker.markers.specs import WhyConModel
 from dynmarker.vision.results import Detection
 
 
-def bisection_thresholds() -> list[int]:
-    """Grey thresholds in bisection order: 128, 64, 192, 32, 96, 160, 224, 16, ..."""
+def search_thresholds(gamma: float = 2.2) -> list[int]:
+    """Grey thresholds to try, in order, when no ring is found.
+
+    Spaced in linear light (where black, white and edges live): 40 %, then
+    50, 30, 60, 20, 70, 10, 80 % ..., then a bisection of the rest, each as
+    the camera's encoded grey value. With gamma 2.2: 168, 186, 148, 202, 123, ...
+    (A dark ring on a bright screen is best cut a little below half-way:
+    small rings then do not merge with mid-grey surroundings.)
+    """
+    fr = [0.4]
+    for k in range(1, 7):
+        fr += [f for f in (0.4 + 0.1 * k, 0.4 - 0.1 * k) if 0.0 < f < 1.0]
+    step = 0.5
+    while step >= 1.0 / 64:
+        fr += [step * j for j in range(1, int(round(1 / step)), 2)]
+        step /= 2
     out: list[int] = []
-    step = 128
-    while step >= 4:
-        out.extend(range(step, 256, 2 * step))
-        step //= 2
+    for f in fr:
+        t = min(max(int(round(255.0 * f ** (1.0 / gamma))), 1), 254)
+        if t not in out:
+            out.append(t)
     return out
 
 
-_THRESHOLDS = bisection_thresholds()
+#: Pixels around a ring's bounding box that its verification looks at.
+_ROI_MARGIN = 3
 
 _ANG = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
 #: The unit circle in the marker plane, for the outline drawn from the pose.
@@ -102,6 +119,7 @@ class _Found:
     C_inner: np.ndarray
     fit_rms_px: float
     threshold_next: int
+    threshold_used: int
     n_outer_points: int
     outer_px: float  # geometric mean of the bounding box sides, pixels
     outer_semi_axes_px: tuple[float, float]  # major, minor; undistorted pixels
@@ -158,6 +176,7 @@ class WhyConDetector:
         max_candidates: int = 16,
         gamma: float = 2.2,
         coarse: bool = True,
+        threshold_position: float = 0.4,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -184,9 +203,13 @@ class WhyConDetector:
             raise ValueError(f"gamma must be in [0.2, 5], got {gamma}")
         self.gamma = float(gamma)
         self.coarse = bool(coarse)
+        if not 0.1 <= threshold_position <= 0.9:
+            raise ValueError(f"threshold_position must be in [0.1, 0.9], got {threshold_position}")
+        self.threshold_position = float(threshold_position)
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
         self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
+        self._thresholds = search_thresholds(self.gamma)
         #: Diagnostics: how many candidates each test rejected since construction.
         self.rejections: Counter[str] = Counter()
         self._K = camera.K.copy()
@@ -199,7 +222,8 @@ class WhyConDetector:
 
     def reset(self) -> None:
         """Forget the track, the previous normal and the adapted threshold."""
-        self._threshold = 128
+        self._threshold = self._thresholds[0]
+        self._last_ok_threshold: int | None = None
         self._search_index = 0
         self._last_bbox: tuple[int, int, int, int] | None = None
         self._prev_normal: np.ndarray | None = None
@@ -245,6 +269,7 @@ class WhyConDetector:
             self._last_bbox = None
             return None
         self._last_bbox = found.bbox
+        self._last_ok_threshold = found.threshold_used
         self._threshold = found.threshold_next
         self._search_index = 0
         return det
@@ -270,13 +295,22 @@ class WhyConDetector:
         return self._search_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios)
 
     def _search_frame(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
+        # Thresholds in order: the adapted one, the last one that worked, then
+        # the bisection sequence, carrying on where the last frame stopped.
         found = self._search_frame_at(img, self._threshold, ratios)
         tried = {self._threshold}
         tries = 1
-        for _ in range(len(_THRESHOLDS)):
+        last_ok = self._last_ok_threshold
+        if found is None and last_ok is not None and last_ok not in tried:
+            if tries < self.thresholds_per_frame:
+                tried.add(last_ok)
+                tries += 1
+                found = self._search_frame_at(img, last_ok, ratios)
+        seq = self._thresholds
+        for _ in range(len(seq)):
             if found is not None or tries >= self.thresholds_per_frame:
                 break
-            t = _THRESHOLDS[self._search_index % len(_THRESHOLDS)]
+            t = seq[self._search_index % len(seq)]
             self._search_index += 1
             if t in tried:
                 continue
@@ -351,7 +385,8 @@ class WhyConDetector:
         lo = self.min_outer_px
         ok = (bw >= lo) & (bh >= lo) & (area >= 8)
         # A ring never touches the region's border: it is closed and has a quiet zone.
-        ok &= (bx > 0) & (by > 0) & (bx + bw < ww) & (by + bh < hh)
+        m = _ROI_MARGIN
+        ok &= (bx >= m) & (by >= m) & (bx + bw <= ww - m) & (by + bh <= hh - m)
         # Fill of the bounding box: a ring leaves its corners and its hole empty.
         fill = area / np.maximum(bw * bh, 1)
         ok &= (fill > 0.12) & (fill < 0.80)
@@ -389,9 +424,10 @@ class WhyConDetector:
         ratios: np.ndarray,
     ) -> _Found | None:
         bx, by, bw, bh, ring_area = (int(v) for v in st)
-        # Stage 1, at the search threshold: is it a ring? ROI: the bounding box
-        # and one pixel around it (the boundary's outside neighbours).
-        rx0, ry0, rx1, ry1 = bx - 1, by - 1, bx + bw + 1, by + bh + 1
+        # Is it a ring? ROI: the bounding box and 3 pixels around it (the
+        # edge search looks up to 2 pixels beyond the boundary).
+        m = _ROI_MARGIN
+        rx0, ry0, rx1, ry1 = bx - m, by - m, bx + bw + m, by + bh + m
         G = sub[ry0:ry1, rx0:rx1]
         ring = labels[ry0:ry1, rx0:rx1] == label
         cx, cy = float(cent[0]) - rx0, float(cent[1]) - ry0
@@ -426,48 +462,14 @@ class WhyConDetector:
         if self._enc(white) - self._enc(black) < self.min_contrast:
             return self._reject("contrast")
 
-        # Stage 2: re-segment where the edges are unbiased (half-way in linear
-        # light between black and white) and take sub-pixel crossings there.
-        t2 = min(max(int(math.floor(self._enc(0.5 * (black + white)))), 1), 253)
-        # Within a couple of grey levels the search threshold is as good (and
-        # tracking, which searches at the last frame's level, skips the work).
-        if abs(t2 - thr) <= 2:
-            t2 = thr
-        else:
-            m = 2
-            hh, ww = sub.shape
-            qx0, qy0 = max(0, bx - m), max(0, by - m)
-            qx1, qy1 = min(ww, bx + bw + m), min(hh, by + bh + m)
-            G2 = sub[qy0:qy1, qx0:qx1]
-            _, dark2 = cv2.threshold(G2, t2, 255, cv2.THRESH_BINARY_INV)
-            n2, lab2, st2, _ = cv2.connectedComponentsWithStats(dark2, connectivity=8)
-            # The ring at the new threshold: the component holding most stage-1 ring pixels.
-            old = lab2[ry0 - qy0 : ry1 - qy0, rx0 - qx0 : rx1 - qx0][ring]
-            counts = np.bincount(old, minlength=n2)
-            counts[0] = 0
-            k2 = int(np.argmax(counts))
-            if counts[k2] == 0:
-                return self._reject("stage2_ring")
-            x2, y2, w2, h2, ring_area = (int(v) for v in st2[k2])
-            H2, W2 = G2.shape
-            if (x2 == 0 and qx0 > 0) or (y2 == 0 and qy0 > 0):
-                return self._reject("stage2_grew")
-            if (x2 + w2 == W2 and qx1 < ww) or (y2 + h2 == H2 and qy1 < hh):
-                return self._reject("stage2_grew")
-            if x2 == 0 or y2 == 0 or x2 + w2 == W2 or y2 + h2 == H2:
-                return self._reject("stage2_border")
-            seg2 = _inner_disk(G2, t2, cx + rx0 - qx0, cy + ry0 - qy0)
-            if seg2 is None:
-                return self._reject("stage2_inner")
-            ring = lab2 == k2
-            inner = seg2[0]
-            inner_area = seg2[1][4]
-            G = G2
-            rx0, ry0 = qx0, qy0
-            bx, by, bw, bh = qx0 + x2, qy0 + y2, w2, h2
-        level = 0.5 * (float(lin[t2]) + float(lin[t2 + 1]))
-        po, pi = _ring_crossings(lin[G], ring, inner, level)
-        if len(po) < 10 or len(pi) < 6:
+        # Sub-pixel edges where blur leaves them in place: half-way in linear
+        # light between black and white, found along rows and columns from
+        # each boundary pair of the segmentation (whose threshold may differ).
+        level = 0.5 * (black + white)
+        po, pi = _edge_points(lin[G], ring, inner, level)
+        # Most of the outer boundary must be there (~4 points per pixel of
+        # diameter); where the ring touches other dark areas there is none.
+        if len(po) < max(10.0, 2.5 * diam) or len(pi) < 6:
             return self._reject("few_points")
         po += (rx0 + ox, ry0 + oy)
         pi += (rx0 + ox, ry0 + oy)
@@ -491,7 +493,11 @@ class WhyConDetector:
         Co /= np.linalg.norm(Co)
         Ci /= np.linalg.norm(Ci)
         bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
-        return _Found(bbox, Co, Ci, rms, t2, len(po), math.sqrt(bw * bh), (ao, bo), ctr_o)
+        # The next search threshold: between the ring's and the disk's grey
+        # levels (the original takes the mean of their mean brightness).
+        t_next = g_ring + self.threshold_position * (0.5 * (g_inner + g_out) - g_ring)
+        t_next = min(max(int(round(t_next)), 1), 254)
+        return _Found(bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), (ao, bo), ctr_o)
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
@@ -679,32 +685,63 @@ def _inner_disk(
     return blab == li, (ix, iy, iw, ih, area), (float(bcent[li][0]), float(bcent[li][1]))
 
 
-def _ring_crossings(
+def _edge_points(
     L: np.ndarray, ring: np.ndarray, inner: np.ndarray, level: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
 
-    Every 4-neighbour pair with exactly one ring pixel straddles the boundary
-    (a dark neighbour would belong to the ring); ``level`` is crossed between
-    the two values of ``L`` (linear light), interpolated linearly. The pair
-    is on the inner boundary when its other pixel is in ``inner``.
+    ``L`` (h, w) linear light; ``ring``/``inner`` masks with >= 3 pixels of
+    margin around the ring. Every 4-neighbour pair with exactly one ring
+    pixel p straddles the boundary (a dark neighbour would belong to the
+    ring). Along that row or column, outward from p, the profile rises
+    through ``level`` between p-1 and p, p and p+1, or p+1 and p+2; the
+    crossing is interpolated linearly. A pair whose profile does not rise
+    through ``level`` there (the ring touches another dark area) gives no
+    point. A point is on the inner boundary when p's neighbour is in ``inner``.
     """
-    hy, hx = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
-    vy, vx = np.nonzero(ring[:-1, :] ^ ring[1:, :])
-    g0 = L[hy, hx]
-    xh = hx + (level - g0) / (L[hy, hx + 1] - g0)
-    g0 = L[vy, vx]
-    yv = vy + (level - g0) / (L[vy + 1, vx] - g0)
-    # The non-ring member of each pair: x + 1 when the ring pixel is on the left.
-    hin = inner[hy, hx + ring[hy, hx]]
-    vin = inner[vy + ring[vy, vx], vx]
-    n_h, n_v = hy.size, vy.size
-    pts = np.empty((n_h + n_v, 2))
-    pts[:n_h, 0] = xh
-    pts[:n_h, 1] = hy
-    pts[n_h:, 0] = vx
-    pts[n_h:, 1] = yv
-    is_inner = np.concatenate([hin, vin])
+    out_pts, out_in = [], []
+    for horizontal in (True, False):
+        if horizontal:
+            ys, xs = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
+            d = np.where(ring[ys, xs], 1, -1)
+            p = np.where(d > 0, xs, xs + 1)
+
+            def at(k, ys=ys, p=p, d=d):
+                return L[ys, p + k * d]
+
+            is_in = inner[ys, p + d]
+        else:
+            ys, xs = np.nonzero(ring[:-1, :] ^ ring[1:, :])
+            d = np.where(ring[ys, xs], 1, -1)
+            p = np.where(d > 0, ys, ys + 1)
+
+            def at(k, xs=xs, p=p, d=d):
+                return L[p + k * d, xs]
+
+            is_in = inner[p + d, xs]
+        am, a0, a1, a2 = at(-1), at(0), at(1), at(2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pos = np.where(
+                level < a0,
+                -1.0 + (level - am) / (a0 - am),  # inward: valid if am <= level
+                np.where(
+                    level < a1,
+                    (level - a0) / (a1 - a0),
+                    1.0 + (level - a1) / (a2 - a1),  # outward: valid if a2 > level
+                ),
+            )
+        ok = np.where(level < a0, am <= level, np.where(level < a1, True, a2 > level))
+        pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
+        q = p + d * pos
+        pts = np.empty((q.size, 2))
+        if horizontal:
+            pts[:, 0], pts[:, 1] = q, ys[ok]
+        else:
+            pts[:, 0], pts[:, 1] = xs[ok], q
+        out_pts.append(pts)
+        out_in.append(is_in)
+    pts = np.concatenate(out_pts)
+    is_inner = np.concatenate(out_in)
     return pts[~is_inner], pts[is_inner]
 
 
