@@ -39,6 +39,7 @@ export function* backoffDelaysS({ initialS = 0.2, factor = 1.6, maxS = 5.0, rand
   }
 }
 
+/** dynmarker/protocol/ratelimit.py's TokenBucket: a clock going backwards adds nothing. */
 class TokenBucket {
   constructor(ratePerS, burst) {
     this.rate = ratePerS;
@@ -47,11 +48,13 @@ class TokenBucket {
     this.t = null;
   }
 
-  allow(now) {
-    if (this.t !== null) this.tokens = Math.min(this.burst, this.tokens + (now - this.t) * this.rate);
-    this.t = now;
-    if (this.tokens >= 1) {
-      this.tokens -= 1;
+  allow(now, cost = 1.0) {
+    if (this.t !== null && now > this.t) {
+      this.tokens = Math.min(this.burst, this.tokens + (now - this.t) * this.rate);
+    }
+    if (this.t === null || now > this.t) this.t = now;
+    if (this.tokens >= cost) {
+      this.tokens -= cost;
       return true;
     }
     return false;

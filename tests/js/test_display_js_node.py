@@ -1,7 +1,8 @@
-"""Run the display's pure modules (protocol.js, render.js) under node's test runner.
+"""Run the display's pure modules (protocol.js, render.js, display_session.js) under node.
 
 The fixtures are written here from the Python side (parse_message verdicts,
-render() images), so both languages are checked against the same inputs.
+render() images, DisplaySession transcripts), so both languages are checked
+against the same inputs.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 import make_protocol_fixtures  # noqa: E402
 import make_render_fixtures  # noqa: E402
+import make_session_fixtures  # noqa: E402
 
 
 def _node() -> str:
@@ -37,8 +39,9 @@ def test_protocol_and_render_js_under_node(tmp_path: Path) -> None:
     env = dict(os.environ)
     env["DYNMARKER_PROTOCOL_FIXTURES"] = str(make_protocol_fixtures.build(tmp_path))
     env["DYNMARKER_RENDER_FIXTURES"] = str(make_render_fixtures.build(tmp_path))
+    env["DYNMARKER_SESSION_FIXTURES"] = str(make_session_fixtures.build(tmp_path))
     files = sorted(str(p) for p in HERE.glob("*.test.mjs"))
-    assert len(files) >= 2, files
+    assert len(files) >= 3, files
     proc = subprocess.run(
         [node, "--test", *files], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
     )
