@@ -737,8 +737,12 @@ def run_station(args) -> RunSummary:
             # Commands stop now; the link holds its safe state, then we exit.
             vehicle.enter_safe_state("camera stopped", time.monotonic())
             time.sleep(max(0.0, args.safe_hold_s))
-        elif replay_run is None and cam.source.live:
-            vehicle.enter_safe_state("run ended", time.monotonic())
+        elif replay_run is None:
+            # Any end of a live run leaves the vehicle hovering, not on its last command;
+            # a real link keeps streaming hover for a while so the autopilot sees it.
+            vehicle.enter_safe_state("run ended", time.monotonic(), critical=False)
+            if getattr(vehicle, "is_real_link", False) and args.control == "velocity":
+                time.sleep(max(0.0, min(args.safe_hold_s, 2.0)))
     except BaseException as exc:
         # Whatever broke (a bug, Ctrl-C), the vehicle hears it and holds before we go.
         if getattr(vehicle, "stats", None) is not None and vehicle.stats.safe_state_reason is None:

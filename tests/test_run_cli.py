@@ -361,3 +361,43 @@ def test_dry_run_commands_replay_identically(rig, tmp_path, capsys, autopilot, c
         assert all(r["vehicle_message"]["frame"] == 1 for r in rows)
     rc, replay = run_json(["--camera", str(rec)], capsys)
     assert rc == 0 and replay["replay_compared"] == 8 and replay["replay_mismatches"] == []
+
+
+def test_normal_end_leaves_the_vehicle_hovering_not_flying(rig, capsys):
+    rx = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
+    port = rx.port.getsockname()[1]
+    try:
+        argv = [
+            "--camera",
+            str(rig["video"]),
+            "--calibration",
+            str(rig["cal"]),
+            "--display",
+            "static",
+            "--vehicle",
+            f"mavlink:udpout:127.0.0.1:{port}",
+            "--autopilot",
+            "px4",
+            "--control",
+            "velocity",
+            "--pace",
+            "fast",
+            "--safe-hold-s",
+            "0.5",
+        ]
+        rc, summary = run_json(argv, capsys)
+        assert rc == 0 and summary["safe_state"] == "run ended"
+        got = []
+        while (m := rx.recv_match(blocking=True, timeout=0.3)) is not None:
+            got.append(m)
+        i_end = next(i for i, m in enumerate(got) if m.get_type() == "STATUSTEXT")
+        assert "run ended" in got[i_end].text
+        assert got[i_end].severity == mavutil.mavlink.MAV_SEVERITY_INFO
+        before = [m for m in got[:i_end] if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        after = [m for m in got[i_end:] if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        assert any(m.vz != 0 for m in before) and all(m.coordinate_frame == 8 for m in before)
+        assert len(after) >= 5 and all((m.vx, m.vy, m.vz) == (0, 0, 0) for m in after)
+        hb = [m for m in got[i_end:] if m.get_type() == "HEARTBEAT"]
+        assert hb and hb[-1].system_status == mavutil.mavlink.MAV_STATE_STANDBY
+    finally:
+        rx.close()

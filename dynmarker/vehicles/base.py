@@ -84,9 +84,10 @@ class Vehicle(Protocol):
     ) -> None:
         """One processed frame. ``command`` None means hold (hover)."""
 
-    def enter_safe_state(self, reason: str, now_s: float) -> None:
+    def enter_safe_state(self, reason: str, now_s: float, *, critical: bool = True) -> None:
         """Stop commanding: hover setpoints if velocity control was on, no more
-        LANDING_TARGET, tell the autopilot/GCS why. Latched."""
+        LANDING_TARGET, tell the autopilot/GCS why (``critical``: a failure, not a
+        normal end). Latched."""
 
     def close(self) -> None:
         """Stop the link. Idempotent."""

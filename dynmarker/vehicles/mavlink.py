@@ -117,6 +117,9 @@ class _AttitudeHistory:
 class MavlinkVehicle:
     """A MAVLink link to PX4 or ArduPilot. Times are station time (monotonic seconds)."""
 
+    #: Messages really leave the station (the run loop holds the safe state on exit).
+    is_real_link = True
+
     def __init__(
         self,
         connection: str,
@@ -175,6 +178,7 @@ class MavlinkVehicle:
         self._autopilot_heartbeat: dict | None = None
         self._warned_no_telemetry = False
         self._telemetry_requested = False
+        self._safe_state_critical = True
         #: What was sent for the last frame (for the run log and replay), and the
         #: telemetry attitude its conversion used.
         self.last_message: lt.LandingTargetFields | lt.VelocitySetpoint | None = None
@@ -254,11 +258,12 @@ class MavlinkVehicle:
                 self._setpoint_t_s = self._clock()
                 self._send_setpoint_locked(sp)
 
-    def enter_safe_state(self, reason: str, now_s: float) -> None:
+    def enter_safe_state(self, reason: str, now_s: float, *, critical: bool = True) -> None:
         with self._lock:
             if self.stats.safe_state_reason is not None:
                 return
             self.stats.safe_state_reason = reason
+            self._safe_state_critical = critical
             # From here on only hover setpoints (velocity control) and heartbeats
             # go out; LANDING_TARGET stops, so the autopilot's own timeout ends
             # precision landing (ArduPilot: 1 s without a target).
@@ -267,10 +272,10 @@ class MavlinkVehicle:
             )
             self._setpoint_t_s = self._clock()
         self._event(f"safe state: {reason}")
-        log.error("vehicle safe state: %s", reason)
+        log.log(logging.ERROR if critical else logging.INFO, "vehicle safe state: %s", reason)
         if self._conn is not None:
             with self._lock:
-                self._send_statustext_locked(f"dynmarker: {reason}"[:50], critical=True)
+                self._send_statustext_locked(f"dynmarker: {reason}"[:50], critical=critical)
                 if self._setpoint is not None:
                     self._send_setpoint_locked(self._setpoint)
                 self._send_heartbeat_locked()
@@ -366,7 +371,10 @@ class MavlinkVehicle:
 
     def _send_heartbeat_locked(self) -> None:
         m = mavutil.mavlink
-        state = m.MAV_STATE_CRITICAL if self.stats.safe_state_reason else m.MAV_STATE_ACTIVE
+        if self.stats.safe_state_reason is None:
+            state = m.MAV_STATE_ACTIVE
+        else:
+            state = m.MAV_STATE_CRITICAL if self._safe_state_critical else m.MAV_STATE_STANDBY
         self._conn.mav.heartbeat_send(
             m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, state
         )

@@ -31,11 +31,11 @@ class NoVehicle:
         self.stats.frames += 1
         self.last_command = command
 
-    def enter_safe_state(self, reason: str, now_s: float) -> None:
+    def enter_safe_state(self, reason: str, now_s: float, *, critical: bool = True) -> None:
         if self.stats.safe_state_reason is None:
             self.stats.safe_state_reason = reason
             self.stats.events.append(f"safe state: {reason}")
-            log.warning("safe state (no vehicle): %s", reason)
+            log.log(logging.WARNING if critical else logging.INFO, "safe state: %s", reason)
         self.last_command = None
 
     def close(self) -> None:

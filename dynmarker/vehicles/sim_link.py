@@ -92,11 +92,11 @@ class DryRunVehicle:
             self.stats.setpoints_sent += 1
             self.stats.hover_setpoints_sent += int(sp.is_hover)
 
-    def enter_safe_state(self, reason: str, now_s: float) -> None:
+    def enter_safe_state(self, reason: str, now_s: float, *, critical: bool = True) -> None:
         if self.stats.safe_state_reason is None:
             self.stats.safe_state_reason = reason
             self.stats.events.append(f"safe state: {reason}")
-            log.warning("safe state (dry run): %s", reason)
+            log.log(logging.WARNING if critical else logging.INFO, "safe state: %s", reason)
         self.last_message = (
             lt.hover_setpoint(self.autopilot) if self.control == "velocity" else None
         )
