@@ -153,7 +153,13 @@ async def test_page_shows_50_markers_exactly_and_acks_after_paint() -> None:
         await station.stop()
 
 
-async def test_device_pixel_ratio_two_is_one_marker_pixel_per_device_pixel() -> None:
+@pytest.mark.parametrize(
+    ("viewport", "ratio", "device_px"),
+    [((240, 160), 2.0, (480, 320)), ((241, 161), 1.5, (362, 242))],  # 361.5 -> 362: rounded
+)
+async def test_device_pixel_ratio_keeps_one_marker_pixel_per_device_pixel(
+    viewport, ratio, device_px
+) -> None:
     station = await TestStation().start()
     try:
         async with launched_browser() as browser:
@@ -161,17 +167,17 @@ async def test_device_pixel_ratio_two_is_one_marker_pixel_per_device_pixel() -> 
                 browser,
                 station,
                 "?ppmm=6",
-                viewport={"width": 240, "height": 160},
-                device_scale_factor=2,
+                viewport={"width": viewport[0], "height": viewport[1]},
+                device_scale_factor=ratio,
             )
             screen = (await station.wait_open()).screen
-            assert (screen.width_px, screen.height_px) == (480, 320)
+            assert (screen.width_px, screen.height_px) == device_px
             spec = ArucoBoard(
                 dictionary="DICT_4X4_50",
                 ids=(1, 2, 3, 4),
                 cols=2,
                 rows=2,
-                marker_length_mm=20.0,
+                marker_length_mm=14.0,
                 separation_mm=3.0,
                 rotation_deg=90.0,
             )
@@ -180,15 +186,19 @@ async def test_device_pixel_ratio_two_is_one_marker_pixel_per_device_pixel() -> 
             assert_same_image(await read_canvas(page), want, "canvas")
             # What reaches the screen: a device-scale screenshot, overlay hidden by
             # going full screen with a tap, as a user would.
-            await page.mouse.click(120, 80)  # through the status overlay
+            await page.mouse.click(viewport[0] / 2, viewport[1] / 2)  # through the overlay
             await page.wait_for_function("() => document.body.classList.contains('fullscreen')")
             await page.wait_for_function(
                 "() => getComputedStyle(document.getElementById('status')).display === 'none'"
             )
             png = await page.screenshot(scale="device")
             shot = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-            assert shot.shape[:2] == (320, 480)
-            assert_same_image(shot[:, :, 1], want, "screenshot")
+            # A fractional ratio can make the page one device pixel narrower than the
+            # rounded canvas; every pixel that is on the page must still match.
+            h = min(shot.shape[0], device_px[1])
+            w = min(shot.shape[1], device_px[0])
+            assert device_px[0] - w <= 1 and device_px[1] - h <= 1, shot.shape
+            assert_same_image(shot[:h, :w, 1], want[:h, :w], "screenshot")
             assert errors == []
     finally:
         await station.stop()
