@@ -135,8 +135,10 @@ class DisplayAgent:
                     f"{self.url} answered HTTP {status} instead of a WebSocket upgrade; "
                     "is the path /ws/display and is this a dynmarker station?"
                 ) from None
+            except ConnectionRefusedError:
+                why = f"cannot connect to {self.url}: connection refused (is the station running?)"
             except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as exc:
-                why = f"cannot connect to {self.url}: {exc}"
+                why = f"cannot connect to {self.url}: {exc or type(exc).__name__}"
             except ConnectionClosed as exc:
                 self._check_close(exc)
                 why = f"connection lost: {exc}"

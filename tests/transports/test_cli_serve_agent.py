@@ -1,0 +1,84 @@
+"""The two command lines: dynmarker-station serve and dynmarker-display."""
+
+import argparse
+import asyncio
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from dynmarker import station_serve
+from dynmarker.transports import display_agent_cli
+
+
+def parse(module, argv):
+    parser = argparse.ArgumentParser()
+    module.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_refuses_open_bind_without_token(capsys):
+    rc = station_serve.run(parse(station_serve, ["--host", "0.0.0.0", "--no-token"]))
+    assert rc == 2
+    assert "--allow-insecure-bind" in capsys.readouterr().err
+
+
+def test_serve_with_demo_agent_prints_each_change_with_delays():
+    out = subprocess.run(
+        [sys.executable, "-c", "from dynmarker.cli import station_main; station_main()",
+         "serve", "--port", "0", "--demo-agent", "--changes", "3", "--interval-s", "0",
+         "--agent-refresh-hz", "0", "--agent-clock-offset-s", "0.0874", "--no-qr"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("config")]
+    assert len(lines) == 3
+    for ln in lines:
+        assert "d_ms" in ln and "d_mu" in ln
+        offset_ms = float(ln.split("clock offset")[1].split("ms")[0])
+        assert offset_ms == pytest.approx(87.4, abs=1.0)
+
+
+def agent_cli(argv):
+    return display_agent_cli.run(parse(display_agent_cli, argv))
+
+
+def test_agent_cli_wrong_url(capsys):
+    assert agent_cli(["--url", "http//nonsense"]) == 1
+    err = capsys.readouterr().err
+    assert "wrong URL" in err and "ws://HOST:PORT/ws/display" in err
+
+
+def test_agent_cli_refused_connection(capsys, caplog):
+    port = free_port()
+    assert agent_cli(["--url", f"ws://127.0.0.1:{port}/ws/display", "--max-retries", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "cannot connect" in err and "connection refused (is the station running?)" in err
+    assert "retrying in 0.1 s" in caplog.text  # one retry before giving up
+
+
+def test_agent_cli_bad_screen_argument(capsys):
+    with pytest.raises(SystemExit):
+        parse(display_agent_cli, ["--url", "ws://x", "--screen", "big"])
+    assert "WIDTHxHEIGHT" in capsys.readouterr().err
+    assert agent_cli(["--url", "ws://x", "--screen", "8x8"]) == 2
+
+
+async def test_agent_cli_wrong_path_says_http_status(make_station):
+    station = await make_station()
+    url = f"ws://127.0.0.1:{station.port}/nope"
+    # Not subprocess.run: the station serves on this test's event loop.
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "dynmarker.transports.display_agent_cli", "--url", url,
+        stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    _, err = await asyncio.wait_for(proc.communicate(), 30)
+    assert proc.returncode == 1
+    assert "HTTP 404" in err.decode() and "/ws/display" in err.decode()
