@@ -438,6 +438,9 @@ if ("ResizeObserver" in window) {
 }
 requestAnimationFrame(frame);
 keepAwake();
+// The controller's default dictionaries (id banks, detector), fetched now so the first
+// ArUco show is drawn without a round trip; any other is fetched on first use.
+for (const name of ["DICT_4X4_50", "DICT_4X4_100"]) ensureDictionary(name).catch(() => {});
 if (params.get("calibrate") === "1") {
   const waitForScreen = setInterval(() => {
     if (state.screen !== null) {

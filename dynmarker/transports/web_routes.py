@@ -10,6 +10,7 @@ and the operator feed's routes (see ``dynmarker.transports.operator``).
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import json
 import tempfile
@@ -140,8 +141,10 @@ async def _aruco_table(request: web.Request) -> web.Response:
     if name not in ARUCO_DICTIONARIES:
         known = ", ".join(sorted(ARUCO_DICTIONARIES))
         raise web.HTTPNotFound(text=f"unknown ArUco dictionary {name!r}; known: {known}")
-    # cv2's generator is quick but not free (1000 markers): once per process.
-    return web.Response(body=aruco_table_json(name), content_type="application/json")
+    # Tens of ms the first time (cv2 draws every marker): off the event loop, so the
+    # display sockets never wait on it; cached after that.
+    body = await asyncio.get_running_loop().run_in_executor(None, aruco_table_json, name)
+    return web.Response(body=body, content_type="application/json")
 
 
 @functools.lru_cache(maxsize=2)
@@ -172,7 +175,7 @@ def keepawake_video(ext: str) -> Path:
 async def _keepawake_video(request: web.Request) -> web.StreamResponse:
     ext = request.match_info["ext"]
     try:
-        path = keepawake_video(ext)
+        path = await asyncio.get_running_loop().run_in_executor(None, keepawake_video, ext)
     except RuntimeError as exc:
         raise web.HTTPNotFound(text=str(exc)) from None
     return web.FileResponse(
