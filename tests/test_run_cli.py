@@ -401,3 +401,50 @@ def test_normal_end_leaves_the_vehicle_hovering_not_flying(rig, capsys):
         assert hb and hb[-1].system_status == mavutil.mavlink.MAV_STATE_STANDBY
     finally:
         rx.close()
+
+
+def test_static_aruco_board_gives_full_pose_in_landing_target(rig, tmp_path, capsys):
+    from dynmarker.vehicles.landing_target import R_from_quaternion_wxyz
+
+    pipe = StationPipeline(
+        CAMERA, SCREEN, pipeline_T_body_cam(CameraMount()), PipelineConfig(strategy="static_aruco")
+    )
+    spec = pipe.start(0.0)[0].displayed_spec
+    assert spec.kind == "aruco_board"
+    fb = render(spec, SCREEN)
+    synth = SyntheticCamera(CAMERA, SCREEN)
+    T_true = viewing_T_cam_marker(0.8, tilt_rad=0.1, yaw_rad=0.3)
+    video = tmp_path / "aruco.mkv"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (640, 480), False)
+    for i in range(6):
+        w.write(synth.capture(fb, T_true, rng=i))
+    w.release()
+    rec = tmp_path / "rec"
+    argv = [
+        "--camera",
+        str(video),
+        "--calibration",
+        str(rig["cal"]),
+        "--display",
+        "static",
+        "--marker",
+        "aruco",
+        "--vehicle",
+        "sim",
+        "--control",
+        "landing-target",
+        "--pace",
+        "fast",
+        "--record",
+        str(rec),
+    ]
+    rc, summary = run_json(argv, capsys)
+    assert rc == 0 and summary["paired"] == 6
+    R_body_marker_true = CameraMount().R_body_cam @ T_true[:3, :3]
+    for row in results(rec):
+        msg = row["vehicle_message"]
+        R = R_from_quaternion_wxyz(np.array(msg["q_wxyz"]))
+        angle = np.degrees(np.arccos(np.clip((np.trace(R.T @ R_body_marker_true) - 1) / 2, -1, 1)))
+        assert angle < 2.0, f"LANDING_TARGET q is {angle:.2f} deg off the true orientation"
+        p = CameraMount().R_body_cam @ T_true[:3, 3]
+        np.testing.assert_allclose([msg["x_m"], msg["y_m"], msg["z_m"]], p, atol=0.02)
