@@ -156,3 +156,11 @@ def test_http_camera_that_freezes_raises_after_the_stall_timeout():
             cam.close()
     finally:
         cam_server.close()
+
+
+def test_gstreamer_pipeline_without_gstreamer_says_so():
+    has_gst = "GStreamer:                   YES" in cv2.getBuildInformation()
+    if has_gst:
+        pytest.skip("this OpenCV has GStreamer: the pipeline would open")
+    with pytest.raises(CameraOpenError, match="built without GStreamer"):
+        CameraReader("videotestsrc num-buffers=3 ! videoconvert ! appsink").start()
