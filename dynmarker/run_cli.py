@@ -292,6 +292,26 @@ class StaticDisplay:
         pass
 
 
+def _EVENT_TYPES() -> dict[str, type]:  # noqa: N802 (a constant, built lazily)
+    """The display events a run records: the protocol's, and the hub's disconnects."""
+    import dataclasses
+
+    from dynmarker.protocol import events
+
+    out = {
+        name: obj
+        for name, obj in vars(events).items()
+        if isinstance(obj, type) and dataclasses.is_dataclass(obj)
+    }
+    try:
+        from dynmarker.transports.display_hub import DisplayDisconnected
+
+        out["DisplayDisconnected"] = DisplayDisconnected
+    except ImportError:
+        pass
+    return out
+
+
 class ReplayDisplay:
     """The recorded display timeline, applied at the frames it was applied live."""
 
@@ -317,15 +337,16 @@ class ReplayDisplay:
         return ShowRecord(-1, cmd.config_id, now_s)
 
     def poll_events(self, frame_index: int, now_s: float) -> list:
-        from dynmarker.protocol import events as ev
-
         out = []
         while self._events and int(self._events[0]["frame"]) <= frame_index:
             e = self._events.pop(0)
-            cls = getattr(ev, e["type"], None)
+            cls = _EVENT_TYPES().get(e["type"])
             if cls is None:
                 raise RunError(f"recorded display event of unknown type {e['type']!r}")
-            out.append(cls(**e["fields"]))
+            try:
+                out.append(cls(**e["fields"]))
+            except TypeError as exc:
+                raise RunError(f"recorded {e['type']} event is malformed: {exc}") from None
         return out
 
     def close(self) -> None:

@@ -448,3 +448,41 @@ def test_static_aruco_board_gives_full_pose_in_landing_target(rig, tmp_path, cap
         assert angle < 2.0, f"LANDING_TARGET q is {angle:.2f} deg off the true orientation"
         p = CameraMount().R_body_cam @ T_true[:3, 3]
         np.testing.assert_allclose([msg["x_m"], msg["y_m"], msg["z_m"]], p, atol=0.02)
+
+
+def test_replay_reads_hub_events_and_refuses_malformed_ones(rig, tmp_path, capsys):
+    rec = tmp_path / "rec"
+    argv = [
+        "--camera",
+        str(rig["video"]),
+        "--calibration",
+        str(rig["cal"]),
+        "--display",
+        "static",
+        "--pace",
+        "fast",
+        "--record",
+        str(rec),
+        "--max-frames",
+        "4",
+    ]
+    rc, _ = run_json(argv, capsys)
+    assert rc == 0
+    timeline = rec / "timeline.jsonl"
+    good = timeline.read_text()
+    disconnect = {
+        "kind": "event",
+        "frame": 2,
+        "type": "DisplayDisconnected",
+        "fields": {"display_id": "tablet", "session_id": "s1", "t_s": 1.0},
+    }
+    timeline.write_text(good + json.dumps(disconnect) + "\n")
+    rc, replay = run_json(["--camera", str(rec)], capsys)
+    assert rc == 0 and replay["replay_mismatches"] == []
+    broken = {"kind": "event", "frame": 2, "type": "ShowDisplayed", "fields": {"seq": 1}}
+    timeline.write_text(good + json.dumps(broken) + "\n")
+    assert station_main(["run", "--camera", str(rec)]) == 2
+    assert "recorded ShowDisplayed event is malformed" in capsys.readouterr().err
+    (rec / "frames.jsonl").write_text("{not json\n")
+    assert station_main(["run", "--camera", str(rec)]) == 2
+    assert "frames.jsonl:1: not JSON" in capsys.readouterr().err
