@@ -46,6 +46,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
     parser.add_argument("--max-time-s", type=float, default=None)
     parser.add_argument("--start-height-m", type=float, default=None)
+    parser.add_argument(
+        "--hover-height-m",
+        type=float,
+        default=None,
+        help="tracking height before the descent (default: the scenario's, "
+        "or the start height when that is given)",
+    )
     parser.add_argument("--start-offset-m", type=float, default=None)
     parser.add_argument("--start-yaw-deg", type=float, default=None)
     parser.add_argument("--out", type=Path, default=None, help="run folder (default runs/<time>/)")
@@ -67,12 +74,17 @@ def scenario_from_args(args: argparse.Namespace):
         ("start_height_m", "start_height_m"),
         ("start_offset_m", "start_offset_m"),
         ("start_yaw_deg", "start_yaw_deg"),
+        ("hover_height_m", "hover_height_m"),
     ):
         v = getattr(args, name, None)
         if v is not None:
             over[field] = v
     if over.get("start_height_m") is not None and over["start_height_m"] <= 0:
         raise ValueError(f"--start-height-m must be > 0, got {over['start_height_m']}")
+    if "start_height_m" in over and "hover_height_m" not in over:
+        over["hover_height_m"] = over["start_height_m"]
+    if over.get("hover_height_m") is not None and not 0.3 <= over["hover_height_m"] <= 20:
+        raise ValueError(f"--hover-height-m must be in [0.3, 20] m, got {over['hover_height_m']}")
     if over.get("max_time_s") is not None and not over["max_time_s"] > 0:
         raise ValueError(f"--max-time-s must be > 0, got {over['max_time_s']}")
     return sc.with_overrides(**over) if over else sc

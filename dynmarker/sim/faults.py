@@ -23,7 +23,7 @@ class Faults:
     duplicate: float = 0.0
     reorder: float = 0.0
     extra_delay_s: float = 0.0
-    #: The video freezes (the last frame repeats... here: no frames arrive) over [t, t + d).
+    #: The video freezes over [t, t + d): no frames reach the station.
     video_freeze_at_s: float | None = None
     video_freeze_for_s: float = 1.0
     #: Probability a camera frame is lost on the video link.
@@ -46,16 +46,18 @@ class Faults:
         return self != Faults()
 
 
-#: Named fault classes for ``dynmarker-bench faults``.
+#: Named fault classes for ``dynmarker-bench faults``. From the default start the
+#: WhyCon -> ArUco switch and the first rescales happen 3-8 s into the landing,
+#: so the timed faults are placed across them.
 FAULT_CLASSES: dict[str, Faults] = {
     "none": Faults(),
-    "display_disconnect": Faults(disconnect_at_s=6.0, disconnect_for_s=2.0),
+    "display_disconnect": Faults(disconnect_at_s=4.0, disconnect_for_s=3.0),
     "display_never_acks": Faults(never_ack=True),
     "message_loss": Faults(loss=0.2),
     "message_duplicate": Faults(duplicate=0.3),
     "message_reorder": Faults(reorder=0.3),
     "message_delay": Faults(extra_delay_s=0.15),
-    "video_freeze": Faults(video_freeze_at_s=6.0, video_freeze_for_s=1.0),
+    "video_freeze": Faults(video_freeze_at_s=5.0, video_freeze_for_s=1.0),
     "frame_drop": Faults(frame_drop=0.2),
-    "display_clock_jump": Faults(clock_jump_at_s=6.0, clock_jump_s=0.5),
+    "display_clock_jump": Faults(clock_jump_at_s=4.0, clock_jump_s=0.5),
 }

@@ -59,6 +59,8 @@ class SimOptions:
     physics_hz: float = 200.0
     #: After touchdown, keep simulating this long (the vehicle must stay put).
     after_touchdown_s: float = 0.3
+    #: A descent on a pose older than this (true capture to command) is unsafe.
+    max_pose_age_s: float = 0.5
     #: Give up when no pose was ever paired within this long (never acquired).
     acquire_timeout_s: float | None = 15.0
     run_dir: Path | None = None
@@ -169,6 +171,10 @@ class LandingRecorder:
             if res.detection is not None and res.detection.yaw_observable:
                 est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])
         wrong = res.config_id is not None and res.config_id != config_on_screen
+        age = t_ready_s - t_capture_true_s
+        unsafe = res.descending and (
+            res.config_id is None or wrong or age > self.options.max_pose_age_s
+        )
         f = FrameTruth(
             t_capture_s=t_capture_true_s,
             t_capture_est_s=t_capture_est_s,
@@ -185,6 +191,8 @@ class LandingRecorder:
             est_yaw_error_deg=est_yaw,
             phase=res.phase,
             family_paired=res.family,
+            descending=res.descending,
+            unsafe_descent=unsafe,
         )
         self.metrics.add_frame(f)
         if self.options.log_frames:
@@ -202,6 +210,8 @@ class LandingRecorder:
                 paired=res.config_id,
                 invalidated=res.invalidated,
                 wrong_model=wrong,
+                descending=res.descending,
+                unsafe_descent=unsafe,
                 p_world_m=p_world_m,
                 yaw_deg=yaw_true,
                 est_p_world_m=est_p,
@@ -253,10 +263,15 @@ class LandingRecorder:
         return summary
 
 
-def build_world(scenario: Scenario, options: SimOptions):
-    """The parts both modes share: camera, screen, vehicle, rig, pipeline, recorder."""
+def build_world(scenario: Scenario, options: SimOptions, screen=None):
+    """The parts both modes share: camera, screen, vehicle, rig, pipeline.
+
+    ``screen``: the display's real screen geometry (a browser page says its own);
+    default the scenario's preset.
+    """
     camera = camera_preset(scenario.camera)
-    screen = screen_preset(scenario.screen).geometry()
+    if screen is None:
+        screen = screen_preset(scenario.screen).geometry()
     T_world_marker = screen_pose()
     vehicle = Vehicle(
         scenario.start_p_world_m,

@@ -31,6 +31,10 @@ class FrameTruth:
     est_yaw_error_deg: float | None
     phase: str
     family_paired: str | None
+    descending: bool = False
+    #: A descent commanded on this frame's step although its pose was missing,
+    #: ambiguous, of the wrong model or older than the bound (issue 8's "unsafe").
+    unsafe_descent: bool = False
 
 
 @dataclass
@@ -66,6 +70,10 @@ class Metrics:
     @property
     def wrong_model_poses(self) -> int:
         return sum(1 for f in self.frames if f.wrong_model)
+
+    @property
+    def unsafe_descents(self) -> int:
+        return sum(1 for f in self.frames if f.unsafe_descent)
 
     @property
     def invalidated_frames(self) -> int:
@@ -122,6 +130,7 @@ def summarize(
         "marker_changes": metrics.marker_changes_displayed,
         "configs_sent": len(metrics.changes),
         "wrong_model_poses": metrics.wrong_model_poses,
+        "unsafe_descents": metrics.unsafe_descents,
         "invalidated_frames": metrics.invalidated_frames,
         "frames": len(frames),
         "frames_with_pose": sum(1 for f in frames if f.paired_config is not None),

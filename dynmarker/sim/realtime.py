@@ -235,11 +235,28 @@ class RealtimeSim:
                     f"{self.connect_timeout_s:g} s"
                 )
             await asyncio.sleep(0.02)
-        self.history = DisplayHistory(link.screen or self.screen)
-        if link.screen is not None and link.screen != self.screen:
-            raise RealtimeError(
-                f"the display's screen {link.screen} is not the simulated screen {self.screen}"
+        screen = link.screen or self.screen
+        if screen != self.screen:
+            if self.display_kind == "headless":
+                raise RealtimeError(
+                    f"the agent's screen {screen} is not the simulated screen {self.screen}"
+                )
+            # A browser page has its own screen: simulate that one.
+            print(
+                f"display screen {screen.width_px}x{screen.height_px} px at "
+                f"{screen.px_per_mm:.2f} px/mm ({screen.width_mm:.0f}x{screen.height_mm:.0f} mm)",
+                file=sys.stderr,
             )
+            (
+                self.camera,
+                self.screen,
+                self.T_world_marker,
+                self.vehicle,
+                self.rig,
+                self.pipeline,
+            ) = build_world(self.scenario, self.options, screen=screen)
+            self.recorder.rig = self.rig
+        self.history = DisplayHistory(screen)
         self._started = False
         await self._send_shows_async(await self._pipe(self.pipeline.start, self.now()))
 
