@@ -232,6 +232,7 @@ function connect() {
   session = s;
   ws = sock;
   state.welcomed = false;
+  state.clockOffsetS = null; // a restarted station may run on another clock
   sock.onopen = () => {
     if (ws !== sock) return;
     state.connected = true;
