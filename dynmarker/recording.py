@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import threading
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -84,9 +85,22 @@ def camera_from_json(d: dict) -> CameraModel:
 
 
 class RunRecorder:
-    """Writes a run folder as the run goes. Thread-safe; ``close()`` flushes."""
+    """Writes a run folder as the run goes. Thread-safe; ``close()`` flushes.
 
-    def __init__(self, folder: str | Path, *, camera: CameraModel, meta: dict | None = None):
+    PNG encoding (~15 ms for 640×480 on a small machine) happens in a writer
+    thread, so recording does not halve the frame rate perception keeps up
+    with. Its queue is bounded: if the disk falls behind by ``queue_frames``
+    frames, ``frame()`` waits (a recording must be complete to replay).
+    """
+
+    def __init__(
+        self,
+        folder: str | Path,
+        *,
+        camera: CameraModel,
+        meta: dict | None = None,
+        queue_frames: int = 64,
+    ):
         self.folder = Path(folder)
         if (self.folder / FRAMES).exists():
             raise ValueError(f"{self.folder} already holds a recording; pick an empty folder")
@@ -99,12 +113,30 @@ class RunRecorder:
         self._timeline = open(self.folder / TIMELINE, "a", encoding="utf-8")  # noqa: SIM115
         self._results = open(self.folder / RESULTS, "a", encoding="utf-8")  # noqa: SIM115
         self.frames_written = 0
+        self.frames_waited = 0  # frame() calls that found the writer queue full
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_frames)
+        self._write_error: OSError | None = None
+        self._writer = threading.Thread(target=self._write_pngs, name="recorder", daemon=True)
+        self._writer.start()
+
+    def _write_pngs(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            path, image = item
+            # PNG level 1: lossless, and the cheapest level that still compresses.
+            if not cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                self._write_error = OSError(f"cannot write {path}")
 
     def frame(self, index: int, image: np.ndarray, t_capture_s: float, t_arrival_s: float) -> None:
+        """Record one frame (the image must not be modified afterwards)."""
+        if self._write_error is not None:
+            raise self._write_error
         name = f"{FRAME_DIR}/{index:06d}.png"
-        # PNG level 1: lossless and fast enough to keep up with a 30 fps camera.
-        if not cv2.imwrite(str(self.folder / name), image, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-            raise OSError(f"cannot write {self.folder / name}")
+        if self._queue.full():
+            self.frames_waited += 1
+        self._queue.put((self.folder / name, image))
         line = {
             "index": index,
             "file": name,
@@ -125,6 +157,9 @@ class RunRecorder:
             self._results.write(json.dumps(jsonable(record)) + "\n")
 
     def close(self) -> None:
+        if self._writer.is_alive():
+            self._queue.put(None)
+            self._writer.join()
         with self._lock:
             for f in (self._frames, self._timeline, self._results):
                 if not f.closed:
