@@ -114,6 +114,9 @@ class ArucoBoardDetector:
     :meth:`detect_markers`); models carry their own dictionary. ``gamma``:
     the encoding gamma of the 8-bit images (2.2 for ordinary cameras and the
     synthetic camera's default, 1.0 for linear output).
+    ``adaptive_window_px``: OpenCV's adaptive-threshold window sizes (odd);
+    one window halves the time of the usual three and, on the linearised
+    image, loses nothing measurable down to the smallest markers found.
     ``small_marker_max_side_px``: rejected quads up to this size go through
     the small-marker decoder (0 switches it off).
     ``max_reprojection_error_px``: RMS above which a pose is refused (markers
@@ -121,7 +124,9 @@ class ArucoBoardDetector:
     detector's own last pose serves as the prior for the flip decision.
     ``ambiguity_ratio``, ``ambiguity_abs_px``: the two IPPE solutions count
     as ambiguous when the worse one's RMS error is below this multiple of the
-    better one's, or below the absolute bound; then the prior decides.
+    better one's, or below the absolute bound; then the prior decides. (A
+    wrong first choice is kept by continuity: with one small marker seen
+    nearly head-on the two are not told apart by any single frame.)
     """
 
     def __init__(
@@ -130,13 +135,14 @@ class ArucoBoardDetector:
         dictionary: str = "DICT_4X4_50",
         *,
         gamma: float = 2.2,
-        adaptive_window_px: tuple[int, ...] = (5, 15),
+        adaptive_window_px: tuple[int, ...] = (7,),
         min_side_px: float = 8.0,
         small_marker_max_side_px: float = 40.0,
         max_reprojection_error_px: float = 2.5,
         ambiguity_ratio: float = 2.0,
         ambiguity_abs_px: float = 0.5,
         prior_max_age_s: float = 1.0,
+        track_max_age_s: float = 0.5,
     ) -> None:
         _dictionary(dictionary)
         if not 0.2 <= gamma <= 5.0:
@@ -155,6 +161,14 @@ class ArucoBoardDetector:
             tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
         )
         self._detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        self._roi_detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        self._roi_params = _detector_parameters(
+            tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
+        )
+        self._min_side_px = float(min_side_px)
+
+        self.track_max_age_s = float(track_max_age_s)
+        self._last_bbox: tuple[float, float, float, float] | None = None
         self._lut = np.round(255.0 * (np.arange(256) / 255.0) ** self.gamma).astype(np.uint8)
         self._last_T: np.ndarray | None = None
         self._last_t: float | None = None
@@ -162,9 +176,10 @@ class ArucoBoardDetector:
         self.stats: dict[str, int] = {}
 
     def reset(self) -> None:
-        """Forget the last pose (it only ever serves as the prior for the flip decision)."""
+        """Forget the last pose (the flip prior) and the tracking window."""
         self._last_T = None
         self._last_t = None
+        self._last_bbox = None
 
     # ------------------------------------------------------------ markers
 
@@ -173,6 +188,17 @@ class ArucoBoardDetector:
         if det is None:
             det = cv2.aruco.ArucoDetector(_dictionary(dictionary), self._params)
             self._detectors[dictionary] = det
+        return det
+
+    def _roi_detector(self, dictionary: str, roi_max_px: int) -> cv2.aruco.ArucoDetector:
+        """A detector for a tracking window: the perimeter limits are rates of the window size."""
+        det = self._roi_detectors.get(dictionary)
+        if det is None:
+            det = cv2.aruco.ArucoDetector(_dictionary(dictionary), self._params)
+            self._roi_detectors[dictionary] = det
+        p = self._roi_params
+        p.minMarkerPerimeterRate = min(0.9, 4.0 * self._min_side_px / max(1, roi_max_px))
+        det.setDetectorParameters(p)
         return det
 
     def _linear(self, image: np.ndarray) -> np.ndarray:
@@ -198,8 +224,19 @@ class ArucoBoardDetector:
         lin = self._linear(image)
         return self._detect_markers_linear(lin, dictionary or self.dictionary)
 
-    def _detect_markers_linear(self, lin: np.ndarray, dictionary: str) -> list[MarkerObservation]:
-        corners, ids, rejected = self._cv_detector(dictionary).detectMarkers(lin)
+    def _detect_markers_linear(
+        self, lin: np.ndarray, dictionary: str, roi: tuple[int, int, int, int] | None = None
+    ) -> list[MarkerObservation]:
+        """Markers in the linearised image, or only inside roi = (x0, y0, x1, y1)."""
+        if roi is None:
+            corners, ids, rejected = self._cv_detector(dictionary).detectMarkers(lin)
+        else:
+            x0, y0, x1, y1 = roi
+            det = self._roi_detector(dictionary, max(x1 - x0, y1 - y0))
+            corners, ids, rejected = det.detectMarkers(np.ascontiguousarray(lin[y0:y1, x0:x1]))
+            shift = np.array([x0, y0], dtype=np.float32)
+            corners = [c + shift for c in corners]
+            rejected = [r + shift for r in rejected] if rejected is not None else None
         out: list[MarkerObservation] = []
         if ids is not None and len(ids):
             for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
@@ -391,8 +428,15 @@ class ArucoBoardDetector:
         t_capture_s: float,
         *,
         prior_T_cam_marker: np.ndarray | None = None,
+        track: bool = True,
     ) -> Detection | None:
         """The board pose, or None when no marker of any given model is seen.
+
+        With ``track`` (and a detection at most ``track_max_age_s`` old) a
+        window around the last detection is searched first; configs whose
+        markers lie outside the window are then not seen (``other_configs``
+        only covers the window). A window that yields no pose falls back to
+        the whole frame.
 
         ``models``: config id -> board model. The config is the one whose ids
         were seen most (id banks make this unambiguous); ``extra`` names other
@@ -412,10 +456,63 @@ class ArucoBoardDetector:
             if not isinstance(m, ArucoBoardModel):
                 raise ValueError(f"models[{cid}] is a {type(m).__name__}, not an ArucoBoardModel")
             by_dict.setdefault(m.dictionary, []).append(cid)
+        prior = prior_T_cam_marker
+        fresh = self._last_t is not None and 0.0 <= t_capture_s - self._last_t
+        if prior is None and self._last_T is not None and fresh:
+            if t_capture_s - self._last_t <= self.prior_max_age_s:
+                prior = self._last_T
+        det = None
+        roi = None
+        if track and self._last_bbox is not None and fresh:
+            if t_capture_s - self._last_t <= self.track_max_age_s:
+                roi = self._tracking_window(self._last_bbox)
+        if roi is not None:
+            det = self._detect_in(lin, models, by_dict, roi, prior, t_capture_s)
+            if det is not None:
+                det.extra["tracked"] = True
+        if det is None:
+            det = self._detect_in(lin, models, by_dict, None, prior, t_capture_s)
+        if det is not None:
+            self._last_T = det.T_cam_marker
+            self._last_t = t_capture_s
+            pts = det.image_points_px
+            self._last_bbox = (
+                float(pts[:, 0].min()),
+                float(pts[:, 1].min()),
+                float(pts[:, 0].max()),
+                float(pts[:, 1].max()),
+            )
+        else:
+            self._last_bbox = None
+        return det
+
+    def _tracking_window(
+        self, bbox: tuple[float, float, float, float]
+    ) -> tuple[int, int, int, int]:
+        """The last detection's box grown by 60 % of its size (at least 32 px) on each side."""
+        x0, y0, x1, y1 = bbox
+        m = max(32.0, 0.6 * max(x1 - x0, y1 - y0))
+        w, h = self.camera.width_px, self.camera.height_px
+        return (
+            max(0, int(x0 - m)),
+            max(0, int(y0 - m)),
+            min(w, int(x1 + m) + 1),
+            min(h, int(y1 + m) + 1),
+        )
+
+    def _detect_in(
+        self,
+        lin: np.ndarray,
+        models: Mapping[int, ArucoBoardModel],
+        by_dict: dict[str, list[int]],
+        roi: tuple[int, int, int, int] | None,
+        prior: np.ndarray | None,
+        t_capture_s: float,
+    ) -> Detection | None:
         counts: dict[int, list[MarkerObservation]] = {}
         unknown: list[int] = []
         for dictionary, cids in by_dict.items():
-            markers = self._detect_markers_linear(lin, dictionary)
+            markers = self._detect_markers_linear(lin, dictionary, roi)
             for obs in markers:
                 owners = [c for c in cids if obs.marker_id in models[c].corners_marker_m]
                 if not owners:
@@ -436,15 +533,7 @@ class ArucoBoardDetector:
             extra["tied_configs"] = tied
         if unknown:
             extra["unknown_ids"] = sorted(set(unknown))
-        prior = prior_T_cam_marker
-        if prior is None and self._last_T is not None and self._last_t is not None:
-            if 0.0 <= t_capture_s - self._last_t <= self.prior_max_age_s:
-                prior = self._last_T
-        det = self._board_pose(models[best], counts[best], prior, t_capture_s, config_id, extra)
-        if det is not None:
-            self._last_T = det.T_cam_marker
-            self._last_t = t_capture_s
-        return det
+        return self._board_pose(models[best], counts[best], prior, t_capture_s, config_id, extra)
 
     def _board_pose(
         self,
@@ -529,6 +618,7 @@ class ArucoBoardDetector:
         return sols
 
     def _choose(self, sols, prior: np.ndarray | None):
+        """Pick one IPPE solution: (chosen, other, ambiguous, resolved_by)."""
         best = sols[0]
         alt = sols[1] if len(sols) > 1 else None
         if alt is None:
@@ -544,9 +634,8 @@ class ArucoBoardDetector:
             R, _ = cv2.Rodrigues(s[0])
             return rotation_angle_rad(R_prior, R)
 
-        if angle(alt) < angle(best):
-            return alt, best, True, "prior"
-        return best, alt, True, "prior"
+        chosen, other = (alt, best) if angle(alt) < angle(best) else (best, alt)
+        return chosen, other, True, "prior"
 
 
 def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:

@@ -1,0 +1,442 @@
+"""``dynmarker-bench perception``: detector speed, range and accuracy on synthetic frames.
+
+Every frame comes from :class:`~dynmarker.sim.synthetic_camera.SyntheticCamera`
+with its defaults (optical blur, noise, gamma 2.2, the preset's lens
+distortion, textured ground) and a known ``T_cam_marker``; the detectors are
+the real ones (:mod:`dynmarker.vision.whycon`, :mod:`dynmarker.vision.aruco`).
+
+* time per frame (detection + pose only; the frames are rendered first):
+  WhyCon tracking (``track=True`` on a smooth sequence), WhyCon cold (state
+  reset, whole frame), ArUco board (``aruco_board``: as the station runs it,
+  tracking window first) and ArUco board cold (state reset, whole frame), on
+  the 640×480 and 1280×720 presets; a 3×2 board of 5 cm markers from
+  1.6 m down to 0.8 m;
+* detection rate against apparent size: WhyCon outer diameter and 4×4 ArUco
+  side in pixels, nominal = fx · size / distance (at a tilt the foreshortened
+  axis is shorter by cos(tilt)); each frame is detected cold with a random
+  yaw, tilt direction and offset; the smallest size from which every larger
+  size tested reaches 95 % is the minimum;
+* position error of a 15 cm marker at 1 m and 3 m (640×480), the WhyCon
+  error at 20 px diameter relative to the distance, and at 40° tilt and
+  50 px the WhyCon normal and perspective-corrected centre errors;
+* ``--plot PNG``: detection rate and position error against distance for
+  both families, 15 cm markers, 640×480 preset.
+
+The screen is a 17" full-HD panel (384 × 216 mm): a 15 cm marker with its
+quiet zone fits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from dynmarker.geometry.camera import CameraModel, preset
+from dynmarker.geometry.pose import normal_angle_rad, viewing_T_cam_marker
+from dynmarker.markers.render import render
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.markers.specs import ArucoBoard, WhyCon
+from dynmarker.sim.synthetic_camera import SyntheticCamera
+from dynmarker.vision.aruco import ArucoBoardDetector
+
+SCREEN = ScreenGeometry(width_px=1920, height_px=1080, px_per_mm=5.0)
+MARKER_M = 0.150
+WHYCON_15 = WhyCon(outer_diameter_mm=150.0, inner_diameter_mm=75.0)
+ARUCO_15 = ArucoBoard(ids=(0,), marker_length_mm=150.0)
+BOARD_TIMING = ArucoBoard(
+    ids=(0, 1, 2, 3, 4, 5), cols=3, rows=2, marker_length_mm=50.0, separation_mm=12.0
+)
+WHYCON_SIZES_PX = (6, 7, 8, 9, 10, 11, 12, 13, 14, 16, 18, 20, 24, 30)
+ARUCO_SIZES_PX = (10, 11, 12, 13, 14, 15, 16, 17, 18, 20, 22, 26, 30)
+PLOT_DISTANCES_M = tuple(float(d) for d in np.round(np.geomspace(0.5, 12.0, 14), 3))
+MIN_RATE = 0.95
+
+
+def _whycon_detector_cls():
+    """The WhyCon detector if dynmarker.vision.whycon exists (it is written separately)."""
+    try:
+        from dynmarker.vision.whycon import WhyConDetector
+    except ImportError:
+        return None
+    return WhyConDetector
+
+
+def _whycon_detect(det, img, models, t_s: float, *, track: bool):
+    return det.detect(img, models, t_s, track=track)
+
+
+def _pcts(values_ms: list[float]) -> tuple[float, float]:
+    v = sorted(values_ms)
+    p50 = statistics.median(v)
+    p95 = v[min(len(v) - 1, int(math.ceil(0.95 * len(v))) - 1)]
+    return round(p50, 3), round(p95, 3)
+
+
+def _time_calls(fn: Callable[[int], object], n: int) -> tuple[list[float], int]:
+    times, hits = [], 0
+    for k in range(n):
+        t0 = time.perf_counter()
+        out = fn(k)
+        times.append(1000.0 * (time.perf_counter() - t0))
+        hits += out is not None
+    return times, hits
+
+
+def _trajectory(n: int, d0: float, d1: float, seed: int) -> list[np.ndarray]:
+    """A smooth descent with slow tilt and yaw changes (as the vehicle sees the screen)."""
+    rng = np.random.default_rng(seed)
+    phase = rng.uniform(0, 2 * math.pi)
+    out = []
+    for k in range(n):
+        s = k / max(1, n - 1)
+        a = phase + 2 * math.pi * s
+        out.append(
+            viewing_T_cam_marker(
+                d0 + (d1 - d0) * s,
+                tilt_rad=math.radians(15 + 10 * math.sin(a)),
+                tilt_azimuth_rad=a,
+                yaw_rad=0.5 * math.sin(0.7 * a),
+                target_marker_m=np.array([0.05 * math.cos(a), 0.04 * math.sin(a), 0.0]),
+            )
+        )
+    return out
+
+
+def timing(camera: CameraModel, frames: int, seed: int = 0) -> dict:
+    """Per-frame detection time (ms, p50/p95) and detection counts on one camera."""
+    sc = SyntheticCamera(camera, SCREEN)
+    rng = np.random.default_rng(seed)
+    out: dict = {}
+    wc = _whycon_detector_cls()
+    if wc is not None:
+        fb = render(WHYCON_15, SCREEN)
+        models = {1: WHYCON_15.model_3d()}
+        imgs = [sc.capture(fb, T, rng=rng) for T in _trajectory(frames, 3.0, 1.5, seed)]
+        det = wc(camera)
+        _whycon_detect(det, imgs[0], models, 0.0, track=True)  # warm-up
+        det.reset()
+        t, hits = _time_calls(
+            lambda k: _whycon_detect(det, imgs[k], models, 0.033 * k, track=True), frames
+        )
+        out["whycon_track_ms"] = (*_pcts(t), hits)
+        cold = wc(camera)
+
+        def cold_detect(k: int):
+            cold.reset()
+            return _whycon_detect(cold, imgs[k], models, 0.033 * k, track=False)
+
+        t, hits = _time_calls(cold_detect, frames)
+        out["whycon_cold_ms"] = (*_pcts(t), hits)
+    fb = render(BOARD_TIMING, SCREEN)
+    models_b = {1: BOARD_TIMING.model_3d()}
+    imgs = [sc.capture(fb, T, rng=rng) for T in _trajectory(frames, 1.6, 0.8, seed + 1)]
+    det_a = ArucoBoardDetector(camera)
+    det_a.detect(imgs[0], models_b, 0.0)  # warm-up
+    det_a.reset()
+    t, hits = _time_calls(lambda k: det_a.detect(imgs[k], models_b, 0.033 * k), frames)
+    out["aruco_board_ms"] = (*_pcts(t), hits)
+
+    def aruco_cold(k: int):
+        det_a.reset()
+        return det_a.detect(imgs[k], models_b, 0.033 * k)
+
+    t, hits = _time_calls(aruco_cold, frames)
+    out["aruco_board_cold_ms"] = (*_pcts(t), hits)
+    return out
+
+
+def _random_view(rng: np.random.Generator, distance_m: float, tilt_deg: float) -> np.ndarray:
+    """A view at the distance and tilt; random tilt direction, yaw and a small offset."""
+    off = rng.uniform(-0.08, 0.08, 2) * distance_m  # keep the marker well inside the image
+    return viewing_T_cam_marker(
+        distance_m,
+        tilt_rad=math.radians(tilt_deg),
+        tilt_azimuth_rad=rng.uniform(0, 2 * math.pi),
+        yaw_rad=rng.uniform(-math.pi, math.pi),
+        target_marker_m=np.array([0.0, 0.0, 0.0]),
+    ) @ _shift(off)
+
+
+def _shift(off_m: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, 3] = off_m  # the marker frame moved in its own plane: off-centre in the image
+    return T
+
+
+class _Family:
+    """Render + detect for one family with a 15 cm marker; returns (detection, T_true)."""
+
+    def __init__(self, family: str, camera: CameraModel) -> None:
+        self.family = family
+        self.camera = camera
+        self.sc = SyntheticCamera(camera, SCREEN)
+        if family == "whycon":
+            cls = _whycon_detector_cls()
+            if cls is None:
+                raise RuntimeError("dynmarker.vision.whycon is not available")
+            self.det = cls(camera)
+            self.fb = render(WHYCON_15, SCREEN)
+            self.models = {1: WHYCON_15.model_3d()}
+        else:
+            self.det = ArucoBoardDetector(camera)
+            self.fb = render(ARUCO_15, SCREEN)
+            self.models = {1: ARUCO_15.model_3d()}
+
+    def detect(self, T: np.ndarray, rng: np.random.Generator):
+        img = self.sc.capture(self.fb, T, rng=rng)
+        self.det.reset()
+        if self.family == "whycon":
+            return _whycon_detect(self.det, img, self.models, 0.0, track=False)
+        return self.det.detect(img, self.models, 0.0)
+
+
+def _error_m(d, T: np.ndarray) -> float:
+    # Both models are centred on the screen: the marker origin is the circle / board centre.
+    return float(np.linalg.norm(d.T_cam_marker[:3, 3] - T[:3, 3]))
+
+
+def rate_by_size(
+    fam: _Family, sizes_px: tuple[int, ...], tilt_deg: float, frames: int, seed: int
+) -> dict[int, float]:
+    rng = np.random.default_rng(seed)
+    rates = {}
+    for size in sizes_px:
+        distance = fam.camera.fx * MARKER_M / size
+        hits = 0
+        for _ in range(frames):
+            T = _random_view(rng, distance, tilt_deg)
+            hits += fam.detect(T, rng) is not None
+        rates[size] = hits / frames
+    return rates
+
+
+def min_size(rates: dict[int, float], min_rate: float = MIN_RATE) -> int | None:
+    """Smallest size from which every larger size tested detects in >= min_rate of frames."""
+    best = None
+    for size in sorted(rates, reverse=True):
+        if rates[size] < min_rate:
+            break
+        best = size
+    return best
+
+
+def errors_at(fam: _Family, distance_m: float, frames: int, seed: int, tilt_max_deg: float = 10.0):
+    """Detection rate and median / p95 position error (m) at a distance, small random tilts."""
+    rng = np.random.default_rng(seed)
+    errs, hits = [], 0
+    for _ in range(frames):
+        T = _random_view(rng, distance_m, rng.uniform(0, tilt_max_deg))
+        d = fam.detect(T, rng)
+        if d is not None:
+            hits += 1
+            errs.append(_error_m(d, T))
+    if not errs:
+        return hits / frames, None, None
+    errs.sort()
+    return hits / frames, float(np.median(errs)), errs[min(len(errs) - 1, int(0.95 * len(errs)))]
+
+
+def whycon_tilt40(fam: _Family, frames: int, seed: int, diameter_px: float = 50.0) -> dict:
+    """Normal and perspective-corrected centre errors at 40 degrees tilt and 50 px."""
+    rng = np.random.default_rng(seed)
+    distance = fam.camera.fx * MARKER_M / diameter_px
+    n_err, n_err_best, c_err, c_err_ellipse, hits = [], [], [], [], 0
+    for _ in range(frames):
+        T = _random_view(rng, distance, 40.0)
+        d = fam.detect(T, rng)
+        if d is None:
+            continue
+        hits += 1
+        n_err.append(math.degrees(normal_angle_rad(T[:3, :3], d.T_cam_marker[:3, :3])))
+        alt = d.T_cam_marker_alt
+        best = n_err[-1]
+        if alt is not None:
+            best = min(best, math.degrees(normal_angle_rad(T[:3, :3], alt[:3, :3])))
+        n_err_best.append(best)
+        truth_px = fam.camera.project_points(T[:3, 3][None])[0]
+        centre = d.extra.get("center_px")
+        if centre is None:
+            centre = fam.camera.project_points(d.T_cam_marker[:3, 3][None])[0]
+        c_err.append(float(np.linalg.norm(np.asarray(centre, float) - truth_px)))
+        if d.extra.get("ellipse_center_px") is not None:
+            e = np.asarray(d.extra["ellipse_center_px"], float)
+            c_err_ellipse.append(float(np.linalg.norm(e - truth_px)))
+
+    def med(v):
+        return round(float(np.median(v)), 4) if v else None
+
+    return {
+        "whycon_normal_err_deg_tilt40": med(n_err),
+        "whycon_normal_err_deg_tilt40_best_of_two": med(n_err_best),
+        "whycon_center_err_px_tilt40": med(c_err),
+        "whycon_ellipse_center_err_px_tilt40": med(c_err_ellipse),
+        "whycon_rate_tilt40_50px": hits / frames,
+    }
+
+
+def range_curves(camera: CameraModel, frames: int, seed: int) -> dict:
+    """Detection rate and median position error against distance, both families."""
+    out: dict = {"distances_m": list(PLOT_DISTANCES_M)}
+    families = ["aruco_board"] + (["whycon"] if _whycon_detector_cls() else [])
+    for name in families:
+        fam = _Family(name, camera)
+        rates, errs = [], []
+        for i, dist in enumerate(PLOT_DISTANCES_M):
+            r, e, _ = errors_at(fam, dist, frames, seed + 100 * i)
+            rates.append(r)
+            errs.append(e)
+        out[name] = {"rate": rates, "median_err_m": errs}
+    return out
+
+
+def plot_range(curves: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = curves["distances_m"]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
+    styles = {
+        "whycon": ("WhyCon (15 cm outer)", "tab:orange", "o"),
+        "aruco_board": ("ArUco 4x4 (15 cm side)", "tab:green", "s"),
+    }
+    for name, (label, colour, mk) in styles.items():
+        if name not in curves:
+            continue
+        c = curves[name]
+        ax1.plot(d, [100 * r for r in c["rate"]], marker=mk, color=colour, label=label)
+        pts = [(x, 100 * e / x) for x, e in zip(d, c["median_err_m"], strict=True) if e]
+        if pts:
+            ax2.plot(*zip(*pts, strict=True), marker=mk, color=colour, label=label)
+    ax1.axhline(95, color="gray", lw=0.8, ls="--")
+    ax1.set_ylabel("detection rate (%)")
+    ax1.set_ylim(-3, 103)
+    ax1.legend(loc="lower left")
+    ax1.set_title('Range: 640x480 preset (fx 457 px), 17" screen, tilt 0-10 deg, synthetic camera')
+    ax2.set_yscale("log")
+    ax2.set_ylabel("median position error (% of distance)")
+    ax2.set_xlabel("distance camera - marker (m)")
+    ax2.set_xscale("log")
+    ax2.set_xticks([0.5, 1, 2, 3, 5, 8, 12])
+    ax2.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
+    ax2.grid(True, which="both", alpha=0.3)
+    ax1.grid(True, alpha=0.3)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_all(frames: int = 40, timing_frames: int = 200, seed: int = 0, plot: str | None = None):
+    result: dict = {
+        "frames_per_point": frames,
+        "timing_frames": timing_frames,
+        "seed": seed,
+        "loadavg_1min_start": round(os.getloadavg()[0], 2),
+        "notes": [],
+    }
+    whycon_ok = _whycon_detector_cls() is not None
+    if not whycon_ok:
+        result["notes"].append("dynmarker.vision.whycon not importable: WhyCon keys are null")
+    for res, cam_name in (("640", "640x480"), ("1280", "1280x720")):
+        t = timing(preset(cam_name), timing_frames, seed)
+        for key in ("whycon_track_ms", "whycon_cold_ms", "aruco_board_ms", "aruco_board_cold_ms"):
+            base = key[: -len("_ms")]
+            p50, p95, hits = t.get(key, (None, None, None))
+            result[f"{base}_ms_p50_{res}"] = p50
+            result[f"{base}_ms_p95_{res}"] = p95
+            result[f"{base}_detected_{res}"] = None if hits is None else f"{hits}/{timing_frames}"
+    for key in ("whycon_track", "whycon_cold", "aruco_board", "aruco_board_cold"):
+        result[f"{key}_ms_p50"] = result[f"{key}_ms_p50_640"]
+        result[f"{key}_ms_p95"] = result[f"{key}_ms_p95_640"]
+
+    cam = preset("640x480")
+    aruco = _Family("aruco_board", cam)
+    rates = rate_by_size(aruco, ARUCO_SIZES_PX, 0.0, frames, seed + 1)
+    result["aruco_rate_by_side_px"] = rates
+    result["aruco_min_side_px"] = min_size(rates)
+    rates40 = rate_by_size(aruco, ARUCO_SIZES_PX, 40.0, frames, seed + 2)
+    result["aruco_rate_by_side_px_tilt40"] = rates40
+    result["aruco_min_side_px_tilt40"] = min_size(rates40)
+    for dist in (1.0, 3.0):
+        r, med, p95 = errors_at(aruco, dist, frames, seed + 3 + int(dist))
+        result[f"aruco_err_m_at_{dist:g}m"] = None if med is None else round(med, 5)
+        result[f"aruco_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95, 5)
+        result[f"aruco_rate_at_{dist:g}m"] = r
+
+    keys = (
+        "whycon_min_diameter_px",
+        "whycon_min_diameter_px_tilt40",
+        "whycon_err_m_at_1m",
+        "whycon_err_m_at_3m",
+        "whycon_rel_err_at_20px",
+    )
+    for k in keys:
+        result[k] = None
+    if whycon_ok:
+        wc = _Family("whycon", cam)
+        rates = rate_by_size(wc, WHYCON_SIZES_PX, 0.0, frames, seed + 11)
+        result["whycon_rate_by_diameter_px"] = rates
+        result["whycon_min_diameter_px"] = min_size(rates)
+        rates40 = rate_by_size(wc, WHYCON_SIZES_PX, 40.0, frames, seed + 12)
+        result["whycon_rate_by_diameter_px_tilt40"] = rates40
+        result["whycon_min_diameter_px_tilt40"] = min_size(rates40)
+        for dist in (1.0, 3.0):
+            r, med, p95 = errors_at(wc, dist, frames, seed + 13 + int(dist))
+            result[f"whycon_err_m_at_{dist:g}m"] = None if med is None else round(med, 5)
+            result[f"whycon_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95, 5)
+            result[f"whycon_rate_at_{dist:g}m"] = r
+        d20 = cam.fx * MARKER_M / 20.0
+        r, med, _ = errors_at(wc, d20, frames, seed + 17)
+        result["whycon_rel_err_at_20px"] = None if med is None else round(med / d20, 5)
+        result.update(whycon_tilt40(wc, frames, seed + 18))
+    if plot:
+        curves = range_curves(cam, max(10, frames * 3 // 4), seed + 50)
+        plot_range(curves, plot)
+        result["range_curves"] = curves
+        result["plot"] = plot
+    result["loadavg_1min_end"] = round(os.getloadavg()[0], 2)
+    return result
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the JSON result")
+    parser.add_argument("--frames", type=int, default=40, help="frames per size / distance point")
+    parser.add_argument("--timing-frames", type=int, default=200, help="frames per timing run")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--plot",
+        metavar="PNG",
+        help="write the range plot (detection rate and "
+        "position error against distance) to this PNG",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.frames < 5 or args.timing_frames < 10:
+        print("--frames must be >= 5 and --timing-frames >= 10")
+        return 2
+    result = run_all(args.frames, args.timing_frames, args.seed, args.plot)
+    if args.json:
+        print(json.dumps(result, indent=2, default=_json_default))
+        return 0
+    for k, v in result.items():
+        if not isinstance(v, dict | list):
+            print(f"{k:<44} {v}")
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
