@@ -514,6 +514,7 @@ class FastSim:
             "frames_dropped": self.n_frames_dropped,
             "never_acquired": self.never_acquired,
             "retransmits": self.session.n_retransmits,
+            "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
             "wall_s": round(wall, 3),
             "speedup_vs_realtime": round(t_end / wall, 2) if wall > 0 else None,
         }

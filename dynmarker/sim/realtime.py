@@ -109,7 +109,7 @@ class RealtimeSim:
         host: str = "127.0.0.1",
         port: int = 0,
         connect_timeout_s: float = 20.0,
-        render_after_s: float = 0.03,
+        render_after_s: float = 0.06,
     ) -> None:
         self.scenario = scenario
         self.options = options

@@ -1,0 +1,52 @@
+"""Landings in fast mode under injected faults: recoverable ones land, none descends unsafely."""
+
+from __future__ import annotations
+
+import pytest
+
+from dynmarker.pipeline import PipelineConfig
+from dynmarker.sim.faults import FAULT_CLASSES, Faults
+from dynmarker.sim.loop import SimOptions, run_fast
+from dynmarker.sim.scenarios import scenario
+
+
+def short(seed: int, **over):
+    sc = scenario("default").sample(seed)
+    base = {"camera": "320x240", "max_time_s": 30.0}
+    base.update(over)
+    return sc.with_overrides(**base)
+
+
+@pytest.mark.parametrize("fault", ["display_disconnect", "display_clock_jump", "message_loss"])
+def test_recoverable_fault_still_lands_safely(fault):
+    s = run_fast(short(4), SimOptions(faults=FAULT_CLASSES[fault])).summary
+    assert s["landed"], s
+    assert s["final_error_m"] < 0.08
+    assert s["unsafe_descents"] == 0
+    assert s["wrong_model_poses"] == 0
+    if fault in ("display_disconnect", "message_loss"):
+        assert s["messages_dropped"] > 0  # the fault really hit the protocol
+
+
+def test_display_that_never_acks_holds_the_vehicle_without_id_banks():
+    # Without id banks nothing can be paired until the display confirms a config:
+    # the vehicle must hold where it is, never descend.
+    sc = short(2, max_time_s=8.0)
+    opt = SimOptions(
+        pipeline=PipelineConfig(id_banks=False),
+        faults=Faults(never_ack=True),
+        acquire_timeout_s=None,
+    )
+    res = run_fast(sc, opt)
+    s = res.summary
+    assert not s["landed"]
+    assert s["frames_with_pose"] == 0
+    assert s["unsafe_descents"] == 0
+    assert res.metrics.frames[-1].p_world_m[2] == pytest.approx(sc.start_height_m, abs=0.1)
+
+
+def test_fault_settings_are_validated():
+    with pytest.raises(ValueError, match="loss"):
+        Faults(loss=1.5)
+    with pytest.raises(ValueError, match="disconnect_for_s"):
+        Faults(disconnect_for_s=-1.0)
