@@ -153,7 +153,12 @@ class DisplayAgent:
 
     async def _serve_once(self) -> None:
         async with connect(
-            self.url, max_size=MAX_FRAME_BYTES, open_timeout=5, ping_interval=5, ping_timeout=10
+            self.url,
+            max_size=MAX_FRAME_BYTES,
+            open_timeout=5,
+            ping_interval=5,
+            ping_timeout=10,
+            compression=None,  # tiny frames: deflate costs more latency than it saves bytes
         ) as ws:
             self._ws = ws
             self.n_connections += 1
@@ -183,9 +188,9 @@ class DisplayAgent:
         assert self.session is not None
         self.session.receive_text(text, self.now())
         events = self.session.events_received()
-        await self._flush(ws)
         for event in events:
-            self._handle(event)
+            self._handle(event)  # may present at once: its ack goes out with this flush
+        await self._flush(ws)
 
     def _handle(self, event: object) -> None:
         if isinstance(event, Welcomed):
@@ -227,6 +232,8 @@ class DisplayAgent:
                 self._cache.popitem(last=False)
             if self.session is not None and event.seq == self.session.current_seq:
                 self._frame_ready(event, image)
+                if self._ws is not None:
+                    await self._flush(self._ws)
             nxt, self._pending_render = self._pending_render, None
             if nxt is None:
                 return
@@ -245,6 +252,8 @@ class DisplayAgent:
         tick = math.floor(now / period + 1) * period  # vsync instants on the agent's clock
         await asyncio.sleep(max(0.0, tick - now))
         self._present()
+        if self._ws is not None:
+            await self._flush(self._ws)
 
     def _present(self) -> None:
         if self._ready is None or self.session is None or self._ws is None:
@@ -256,8 +265,6 @@ class DisplayAgent:
         self.session.presented(event.seq, t)
         self.displayed_log.append(DisplayedFrame(event.seq, event.config_id, event.spec, t))
         log.debug("displayed seq %d config %d (%s)", event.seq, event.config_id, event.spec.kind)
-        for text in self.session.texts_to_send():
-            asyncio.ensure_future(self._ws.send(text))
         if self.dump_dir is not None:
             task = asyncio.create_task(asyncio.to_thread(self._dump, event, image))
             self._dump_tasks.add(task)

@@ -50,12 +50,15 @@ class DisplayConnection:
         self._close = close
         self._on_events = on_events
         self._queue: asyncio.Queue[Any] = asyncio.Queue(maxsize=out_queue_max)
-        self._wakeup = asyncio.Event()
         self._close_args: tuple[int, str] | None = None
+        self._loop = asyncio.get_running_loop()
+        # The session's timer as one loop callback, moved only when its deadline moves.
+        self._timer_handle: asyncio.TimerHandle | None = None
+        self._timer_deadline: float | None = None
         self._tasks = [
             asyncio.create_task(self._writer(), name=f"ws-writer-{session.session_id}"),
-            asyncio.create_task(self._timer(), name=f"ws-timer-{session.session_id}"),
         ]
+        self._schedule_timer()
 
     @property
     def session_id(self) -> str:
@@ -89,7 +92,7 @@ class DisplayConnection:
                 self.n_dropped_out += 1
         if self.session.closing and self._close_args is None:
             self.close(self.session.close_code or 1000, self.session.close_reason)
-        self._wakeup.set()
+        self._schedule_timer()
 
     def close(self, code: int, reason: str) -> None:
         """Send what is queued, then close the socket with ``code`` and ``reason``."""
@@ -104,7 +107,11 @@ class DisplayConnection:
                 self._queue.get_nowait()  # the close matters more than a stale frame
 
     async def aclose(self) -> None:
-        """Stop the tasks (the socket itself is the server's)."""
+        """Stop the tasks and the timer (the socket itself is the server's)."""
+        if self._timer_handle is not None:
+            self._timer_handle.cancel()
+            self._timer_handle = None
+        self._closed = True
         writer = self._tasks[0]
         if self._close_args is not None and not writer.done():
             # The writer is mid-close: aiohttp's close() ends the reader's loop (which
@@ -132,16 +139,27 @@ class DisplayConnection:
                 log.debug("send to %s failed: %s", self.peer, exc)
                 return
 
-    async def _timer(self) -> None:
-        while True:
-            self._wakeup.clear()
-            deadline = self.session.get_timer()
-            timeout = None if deadline is None else max(0.0, deadline - self.clock())
-            if timeout is None or timeout > 0:
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._wakeup.wait(), timeout)
-                continue
-            self.session.handle_timer(self.clock())
-            events = self.session.events_received()
-            self.flush()
-            self._on_events(self, events)
+    _closed = False
+
+    def _schedule_timer(self) -> None:
+        deadline = None if self._closed else self.session.get_timer()
+        if deadline == self._timer_deadline:
+            return
+        if self._timer_handle is not None:
+            self._timer_handle.cancel()
+            self._timer_handle = None
+        self._timer_deadline = deadline
+        if deadline is not None:
+            # The loop's clock is time.monotonic too, but the hub's clock may differ: use a delay.
+            delay = max(0.0, deadline - self.clock())
+            self._timer_handle = self._loop.call_later(delay, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._timer_handle = None
+        self._timer_deadline = None
+        if self._closed:
+            return
+        self.session.handle_timer(self.clock())
+        events = self.session.events_received()
+        self.flush()
+        self._on_events(self, events)

@@ -110,6 +110,9 @@ class DisplayHub:
         self._next_config_id = 1
         self._session_ids = itertools.count(1)
         self._changed = asyncio.Event()
+        # (config_id, display_id or None) -> newest record: wait_displayed without a scan.
+        self._latest: dict[tuple[int, str | None], ChangeRecord] = {}
+        self._displayed_waiters: dict[tuple[int, str | None], list[asyncio.Future]] = {}
 
     # --- for the server -----------------------------------------------------
 
@@ -231,15 +234,29 @@ class DisplayHub:
     async def wait_displayed(
         self, config_id: int, timeout_s: float = 10.0, display_id: str | None = None
     ) -> ChangeRecord:
-        """Wait for the record of ``config_id`` being on screen; TimeoutError otherwise."""
+        """Wait for the record of ``config_id`` on screen (newest first); TimeoutError otherwise.
 
-        def found() -> ChangeRecord | None:
-            for rec in reversed(self.records):
-                if rec.config_id == config_id and display_id in (None, rec.display_id):
-                    return rec
-            return None
-
-        return await self._wait(found, timeout_s, f"config {config_id} displayed")
+        Config ids allocated by ``show`` are unique; with ids of your own, a
+        repeated id may return the record of its earlier showing.
+        """
+        rec = self._latest.get((config_id, display_id))
+        if rec is not None:
+            return rec
+        fut: asyncio.Future[ChangeRecord] = asyncio.get_running_loop().create_future()
+        key = (config_id, display_id)
+        self._displayed_waiters.setdefault(key, []).append(fut)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError:
+            raise TimeoutError(
+                f"timed out after {timeout_s:g} s waiting for config {config_id} displayed"
+            ) from None
+        finally:
+            waiters = self._displayed_waiters.get(key)
+            if waiters is not None and fut in waiters:
+                waiters.remove(fut)
+                if not waiters:
+                    del self._displayed_waiters[key]
 
     def subscribe(self, maxsize: int | None = None) -> asyncio.Queue[HubEvent]:
         """A queue of every HubEvent from now on; bounded, the oldest dropped when full."""
@@ -315,6 +332,16 @@ class DisplayHub:
                 ev.retransmits,
             )
         )
+        record = self.records[-1]
+        for key in ((ev.config_id, None), (ev.config_id, conn.display_id)):
+            self._latest.pop(key, None)  # re-insert: the dict's order is the eviction order
+            self._latest[key] = record
+        while len(self._latest) > 2 * (self.records.maxlen or 100_000):
+            self._latest.pop(next(iter(self._latest)))
+        for key in ((ev.config_id, None), (ev.config_id, conn.display_id)):
+            for fut in self._displayed_waiters.pop(key, []):
+                if not fut.done():
+                    fut.set_result(record)
 
     def _publish(self, conn: DisplayConnection, event: Any) -> None:
         hub_event = HubEvent(conn.display_id, conn.session_id, event)

@@ -118,7 +118,10 @@ def _refusal(request: web.Request, cfg: ServerConfig) -> tuple[int, str, str] | 
 async def _display_ws(request: web.Request) -> web.WebSocketResponse:
     cfg = request.app[SERVER_CONFIG_KEY]
     hub = request.app[HUB_KEY]
-    ws = web.WebSocketResponse(max_msg_size=cfg.max_frame_bytes, heartbeat=cfg.heartbeat_s)
+    # No permessage-deflate: frames are a few hundred bytes, compressing them only adds latency.
+    ws = web.WebSocketResponse(
+        max_msg_size=cfg.max_frame_bytes, heartbeat=cfg.heartbeat_s, compress=False
+    )
     await ws.prepare(request)
     refusal = _refusal(request, cfg)
     if refusal is not None:

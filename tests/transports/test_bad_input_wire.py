@@ -62,10 +62,12 @@ async def test_station_answers_bad_frames_with_errors_and_keeps_the_session(make
 async def test_frame_above_hard_limit_closes_with_1009(make_station):
     station = await make_station()
     async with connect(station.url(), max_size=None) as ws:
-        await ws.send("y" * (5 * 1024 * 1024))
+        # The station may close while the frame is still being sent: either call may fail.
         with pytest.raises(ConnectionClosed):
+            await ws.send("y" * (5 * 1024 * 1024))
             await recv_json(ws)
         assert ws.close_code == 1009
+    assert station.hub.connections == {}  # the station let go of it
 
 
 class RawStation:
