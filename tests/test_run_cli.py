@@ -209,6 +209,13 @@ def test_mavlink_landing_target_from_video(rig, tmp_path, capsys):
             np.testing.assert_allclose([m.x, m.y, m.z], p_body, atol=1e-5)
             assert m.frame == 12 and m.position_valid == 1
             assert m.time_usec == round(row["t_capture_s"] * 1e6)
+        # Replaying a MAVLink run never reconnects to the vehicle: it computes the same
+        # messages with the dry-run link and checks them against the recorded ones.
+        rc, replay = run_json(["--camera", str(tmp_path / "rec")], capsys)
+        assert rc == 0 and replay["replay_mismatches"] == []
+        assert replay["vehicle"]["name"] == "sim"
+        assert replay["vehicle"]["landing_targets_sent"] == N_FRAMES
+        assert rx.recv_match(type="LANDING_TARGET", blocking=True, timeout=0.3) is None
     finally:
         rx.close()
 
