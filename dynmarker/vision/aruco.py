@@ -252,7 +252,13 @@ class ArucoBoardDetector:
         return self._refine_edges(lin, list(best.values()), cells)
 
     def _decode_small(self, lin: np.ndarray, rejected, dictionary: str) -> list[MarkerObservation]:
-        """Decode rejected quads with a few pixels per cell (see module docstring)."""
+        """Decode rejected quads with a few pixels per cell (see module docstring).
+
+        Stage 1 keeps quads that look like a dark-bordered square on white at
+        their contour corners; stage 2 refines their corners from the edges
+        (contour corners are off by up to a pixel, a third of a cell here),
+        samples again and requires every check and an exact code.
+        """
         codes, table = _code_table(dictionary)
         cells = codes.shape[1] + 2
         q = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2)
@@ -270,8 +276,49 @@ class ArucoBoardDetector:
         )
         flip = area2 < 0
         q[flip] = q[flip][:, [0, 3, 2, 1]]
-        # Sample points in canonical cell units: cell centres, and a ring in the
-        # quiet zone half a cell outside the marker.
+        grid, quiet = self._sample_cells(lin, q, cells)
+        border_mask = np.ones((cells, cells), bool)
+        border_mask[1:-1, 1:-1] = False
+        black = np.median(grid[:, border_mask], axis=1)
+        white = np.median(quiet, axis=1)
+        thr = 0.5 * (black + white)
+        plausible = (white - black >= 12.0) & (
+            np.mean(grid[:, border_mask] < thr[:, None], axis=1) >= 0.8
+        )
+        q = q[plausible]
+        if not len(q):
+            return []
+        cand = [MarkerObservation(-1, c, "small") for c in q]
+        q = np.stack([m.corners_px for m in self._refine_edges(lin, cand, cells)])
+        grid, quiet = self._sample_cells(lin, q, cells)
+        border = grid[:, border_mask]
+        black = np.median(border, axis=1)
+        white = np.median(quiet, axis=1)
+        thr = 0.5 * (black + white)
+        inner = grid[:, 1:-1, 1:-1]
+        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
+        ok = (
+            (white - black >= 12.0)  # linear levels: no contrast, no marker
+            & (border.max(axis=1) < thr)
+            # The quiet-zone ring is white (a few samples may touch a neighbour).
+            & (np.mean(quiet <= thr[:, None], axis=1) <= 0.15)
+            # Every bit clearly on one side: a cell near the threshold is a
+            # guess, and guesses make false markers.
+            & (margin >= 0.1 * (white - black))
+        )
+        out = []
+        for i in np.flatnonzero(ok):
+            key = np.ascontiguousarray((inner[i] > thr[i]).astype(np.uint8)).tobytes()
+            hit = table.get(key)
+            if hit is None:
+                continue
+            marker_id, k = hit
+            out.append(MarkerObservation(marker_id, np.roll(q[i], k, axis=0), "small"))
+        return out
+
+    @staticmethod
+    def _sample_cells(lin: np.ndarray, q: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+        """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
         g = np.arange(cells) + 0.5
         cu, cv_ = np.meshgrid(g, g)
         g2 = np.arange(cells + 2) - 0.5
@@ -288,40 +335,14 @@ class ArucoBoardDetector:
         )
         xy = _square_to_quads(q, pts)  # (n, k, 2)
         vals = cv2.remap(
-            lin.astype(np.float32),
+            lin if lin.dtype == np.float32 else lin.astype(np.float32),
             np.ascontiguousarray(xy[..., 0], dtype=np.float32),
             np.ascontiguousarray(xy[..., 1], dtype=np.float32),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
         n_c = cells * cells
-        grid = vals[:, :n_c].reshape(-1, cells, cells)
-        quiet = vals[:, n_c:]
-        border_mask = np.ones((cells, cells), bool)
-        border_mask[1:-1, 1:-1] = False
-        border = grid[:, border_mask]
-        black = np.median(border, axis=1)
-        white = np.median(quiet, axis=1)
-        thr = 0.5 * (black + white)
-        inner = grid[:, 1:-1, 1:-1]
-        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
-        ok = (
-            (white - black >= 12.0)  # linear levels: no contrast, no marker
-            & (border.max(axis=1) < thr)
-            & (quiet.min(axis=1) > thr)
-            # Every bit clearly on one side: a cell near the threshold is a
-            # guess, and guesses make false markers.
-            & (margin >= 0.12 * (white - black))
-        )
-        out = []
-        for i in np.flatnonzero(ok):
-            key = np.ascontiguousarray((inner[i] > thr[i]).astype(np.uint8)).tobytes()
-            hit = table.get(key)
-            if hit is None:
-                continue
-            marker_id, k = hit
-            out.append(MarkerObservation(marker_id, np.roll(q[i], k, axis=0), "small"))
-        return out
+        return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
     def _refine_edges(
         self, lin: np.ndarray, markers: list[MarkerObservation], cells: int
