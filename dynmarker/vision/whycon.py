@@ -8,20 +8,29 @@ Our own implementation on numpy/OpenCV of the method of Krajník et al.
    whose bounding box and fill could be a ring, and whose centroid falls on a
    bright pixel (a ring's centroid lies in its hole), are candidates, largest
    first. For each, the bright 4-connected component under the centroid is
-   the inner disk; it must be enclosed by the ring.
-2. **Tests.** Roundness of the filled ring and of the inner disk (pixel count
-   and bounding box against the ellipse of the segment's second moments),
-   concentricity (centroids of ring and disk coincide), contrast, and the
-   inner/outer area ratio against the candidate models' ratios.
-3. **Sub-pixel ellipses.** Where a ring pixel meets a bright pixel (4-
-   neighbours), the threshold crossing is interpolated linearly between the
-   two grey values. The crossings of the outer and inner boundary are
+   the inner disk; it must be enclosed by the ring. A whole-frame search
+   labels a half-resolution copy first and verifies its candidates in
+   full-resolution windows (the same code as tracking), then, if that finds
+   nothing, labels the full frame.
+2. **Tests.** Concentricity (centroids of ring and disk coincide), the
+   inner/outer area ratio against the models' ratios, roundness (pixel
+   counts against the bounding boxes, as the original, and later against
+   the fitted ellipses' areas), contrast, and the ellipse fit's residual.
+3. **Sub-pixel ellipses.** Black and white are measured in linear light
+   (the 8-bit image is gamma-encoded, ``gamma``); edges lie half-way between
+   them, where optical blur leaves an edge in place. From every 4-neighbour
+   pair across the ring's boundary, the profile along that row or column is
+   followed up to two pixels to where it rises through that level, and the
+   crossing is interpolated linearly. Outer and inner boundary points are
    undistorted with the camera's distortion and fitted with direct
-   least-squares ellipses in normalised coordinates; a poor fit is rejected.
+   least-squares ellipses (``cv2.fitEllipseDirect``), then turned into
+   conics in normalised camera coordinates.
 4. **Pose.** The outer ellipse is a cone; its two circle solutions
    (``dynmarker.geometry.circle_pose``) give two normals and centres. The
-   inner ellipse cut by the same plane gives the true diameter ratio, which
-   names the config; the chosen model's outer diameter fixes the distance.
+   inner ellipse cut by the same plane gives the true diameter ratio, free
+   of perspective, which names the config; the chosen model's outer
+   diameter fixes the distance. The circle centre's image (the pole of the
+   plane's vanishing line) is the perspective-corrected centre.
 5. **Adaptive threshold** (as the original): after a detection the threshold
    moves between the ring's and the inner disk's brightness (at
    ``threshold_position`` of the way, 0.4: a little dark of half-way, so that
@@ -102,6 +111,27 @@ def search_thresholds(gamma: float = 2.2) -> list[int]:
     return out
 
 
+def _mean_step_of_blurred_edge(sigma_px: np.ndarray) -> np.ndarray:
+    """Mean rise over one pixel step of a unit Gaussian-blurred edge, edge position uniform.
+
+    Rise for an edge at fraction f between two samples: Phi((1-f)/s) - Phi(-f/s).
+    """
+    f = (np.arange(64) + 0.5) / 64.0
+    s = np.asarray(sigma_px, dtype=np.float64)[:, None]
+    erf = np.vectorize(math.erf)
+    rise = 0.5 * (erf((1.0 - f) / (s * math.sqrt(2.0))) - erf(-f / (s * math.sqrt(2.0))))
+    return rise.mean(axis=1)
+
+
+_SIGMA_TABLE = np.linspace(0.05, 4.0, 80)
+_STEP_TABLE = _mean_step_of_blurred_edge(_SIGMA_TABLE)  # decreasing in sigma
+
+
+def _blur_sigma_px(mean_step: float) -> float:
+    """Blur sigma (px) of an edge whose mean normalised rise per pixel is ``mean_step``."""
+    return float(np.interp(-mean_step, -_STEP_TABLE, _SIGMA_TABLE))
+
+
 #: Pixels around a ring's bounding box that its verification looks at.
 _ROI_MARGIN = 3
 
@@ -157,6 +187,33 @@ class WhyConDetector:
       cameras, 1.0 for linear raw output).
     * ``coarse``: a whole-frame search first looks for candidates at half
       resolution (faster for rings from ~12 px), then at full resolution.
+    * ``threshold_position``: where between the ring's and the disk's grey
+      level the next frame's threshold goes (0.5 is the original's mean).
+    * ``blur_correction``: grow both ellipses by this fraction of the
+      first-order shrinkage of a blurred convex edge, sigma^2 / (2 R), with
+      sigma estimated from the edges' steepness. Off (0) by default: on the
+      synthetic camera 0.5 takes the range bias at 20 px from +0.2..0.4 % to
+      within +-0.1 %, but over-corrects heavy blur (sigma 1.5 px plus motion:
+      ~-0.4 %) and small rings seen head-on (-1 % at 14 px), because the
+      small ring's measured black (not the true black) biases the other way.
+
+    The result (``dynmarker.vision.results.Detection``, family "whycon"):
+    ``T_cam_marker`` / ``T_cam_marker_alt`` for the two normals,
+    ``yaw_observable`` False, ``config_id`` from the measured
+    ``diameter_ratio`` (None when no model or two models match),
+    ``outer_diameter_px`` (major axis of the outer ellipse, undistorted px),
+    ``reprojection_error_px`` (RMS distance of the outer boundary points from
+    their ellipse), ``quality`` (1 for a clean fit of >= 20 px, falling with
+    the residual and below 20 px), ``image_points_px`` (24 points of the
+    circle's outline, for drawing). ``extra``: ``center_px`` (the
+    perspective-corrected image of the circle centre, distorted pixels),
+    ``center_px_alt`` (the same for the other normal), ``ellipse_center_px``
+    (the raw centre of the outer ellipse), ``center_cam_m`` (circle centre,
+    camera frame), ``normal_cam`` / ``normal_cam_alt``, ``ambiguity``
+    ("concentric", "continuity", "facing" or "none"),
+    ``concentric_discrepancy_px`` (primary, alternative), ``threshold``,
+    ``bbox_px`` (x0, y0, x1, y1), ``model_id`` (the model used for the
+    scale), ``minor_diameter_px``, ``n_edge_points``.
     """
 
     def __init__(
@@ -177,6 +234,7 @@ class WhyConDetector:
         gamma: float = 2.2,
         coarse: bool = True,
         threshold_position: float = 0.4,
+        blur_correction: float = 0.0,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -206,6 +264,9 @@ class WhyConDetector:
         if not 0.1 <= threshold_position <= 0.9:
             raise ValueError(f"threshold_position must be in [0.1, 0.9], got {threshold_position}")
         self.threshold_position = float(threshold_position)
+        if not 0.0 <= blur_correction <= 1.5:
+            raise ValueError(f"blur_correction must be in [0, 1.5], got {blur_correction}")
+        self.blur_correction = float(blur_correction)
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
         self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
@@ -466,7 +527,7 @@ class WhyConDetector:
         # light between black and white, found along rows and columns from
         # each boundary pair of the segmentation (whose threshold may differ).
         level = 0.5 * (black + white)
-        po, pi = _edge_points(lin[G], ring, inner, level)
+        po, pi, step = _edge_points(lin[G], ring, inner, level)
         # Most of the outer boundary must be there (~4 points per pixel of
         # diameter); where the ring touches other dark areas there is none.
         if len(po) < max(10.0, 2.5 * diam) or len(pi) < 6:
@@ -474,8 +535,8 @@ class WhyConDetector:
         po += (rx0 + ox, ry0 + oy)
         pi += (rx0 + ox, ry0 + oy)
         try:
-            Co_px, uo, (ao, bo), ctr_o = self._fit_undistorted(po)
-            Ci_px, _, (ai, bi), _ = self._fit_undistorted(pi)
+            Co_px, uo, (ao, bo), ctr_o, ang_o = self._fit_undistorted(po)
+            Ci_px, _, (ai, bi), ctr_i, ang_i = self._fit_undistorted(pi)
         except ValueError:
             return self._reject("fit")
         rms = float(np.sqrt(np.mean(sampson_distances(Co_px, uo) ** 2)))
@@ -487,6 +548,18 @@ class WhyConDetector:
             return self._reject("area_outer")
         if abs(math.pi * ai * bi / inner_area - 1.0) > tol + 2.0 / di:
             return self._reject("area_inner")
+        if self.blur_correction > 0:
+            # A blurred convex region's half-level contour lies ~sigma^2 / (2 R)
+            # inside its edge (both the ring's outline and the disk shrink).
+            # sigma (blur incl. the pixel's own area) from the mean rise per
+            # pixel at the crossings, relative to white - black.
+            w_out = float(lin[g_out])
+            sig2 = self.blur_correction * _blur_sigma_px(step / max(w_out - black, 1e-6)) ** 2
+            ko = 1.0 + sig2 / (2.0 * ao * bo)
+            ki = 1.0 + sig2 / (2.0 * ai * bi)
+            Co_px = conic_from_ellipse(ctr_o, (ao * ko, bo * ko), ang_o)
+            Ci_px = conic_from_ellipse(ctr_i, (ai * ki, bi * ki), ang_i)
+            ao, bo = ao * ko, bo * ko
         # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
         Co = self._K.T @ Co_px @ self._K
         Ci = self._K.T @ Ci_px @ self._K
@@ -509,11 +582,12 @@ class WhyConDetector:
 
     def _fit_undistorted(
         self, pts_px: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, tuple[float, float], tuple[float, float]]:
+    ) -> tuple[np.ndarray, np.ndarray, tuple[float, float], tuple[float, float], float]:
         """Ellipse through distorted pixel points (N, 2), in undistorted pixel coordinates.
 
         Returns the conic (3, 3), the undistorted points (N, 2), the semi-axes
-        (major, minor) and the centre, all in undistorted pixels. OpenCV's
+        (OpenCV's order), the centre, all in undistorted pixels, and the angle
+        of the first axis (radians). OpenCV's
         direct least-squares fit (Fitzgibbon's method; the pure numpy
         ``fit_ellipse_conic`` gives the same to 1e-5 px but costs 3x more).
         """
@@ -529,7 +603,7 @@ class WhyConDetector:
         if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h)):
             raise ValueError("no ellipse fits")
         C = conic_from_ellipse((cx, cy), (w / 2.0, h / 2.0), math.radians(ang))
-        return C, pts, (max(w, h) / 2.0, min(w, h) / 2.0), (cx, cy)
+        return C, pts, (w / 2.0, h / 2.0), (cx, cy), math.radians(ang)
 
     def _to_px(self, rays: np.ndarray) -> np.ndarray:
         """Rays (N, 3) -> distorted pixel coordinates (N, 2)."""
@@ -687,8 +761,11 @@ def _inner_disk(
 
 def _edge_points(
     L: np.ndarray, ring: np.ndarray, inner: np.ndarray, level: float
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
+
+    Also the mean rise of ``L`` over the pixel step that holds an outer
+    crossing (a measure of the blur; the outer edge faces a wide white).
 
     ``L`` (h, w) linear light; ``ring``/``inner`` masks with >= 3 pixels of
     margin around the ring. Every 4-neighbour pair with exactly one ring
@@ -699,7 +776,7 @@ def _edge_points(
     through ``level`` there (the ring touches another dark area) gives no
     point. A point is on the inner boundary when p's neighbour is in ``inner``.
     """
-    out_pts, out_in = [], []
+    out_pts, out_in, steps = [], [], []
     for horizontal in (True, False):
         if horizontal:
             ys, xs = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
@@ -731,6 +808,8 @@ def _edge_points(
                 ),
             )
         ok = np.where(level < a0, am <= level, np.where(level < a1, True, a2 > level))
+        mid = (level >= a0) & (level < a1) & ~is_in
+        steps.append(a1[mid] - a0[mid])
         pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
         q = p + d * pos
         pts = np.empty((q.size, 2))
@@ -742,7 +821,9 @@ def _edge_points(
         out_in.append(is_in)
     pts = np.concatenate(out_pts)
     is_inner = np.concatenate(out_in)
-    return pts[~is_inner], pts[is_inner]
+    st = np.concatenate(steps)
+    step = float(st.mean()) if st.size else 1.0
+    return pts[~is_inner], pts[is_inner], step
 
 
 def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> tuple[int, int, int]:

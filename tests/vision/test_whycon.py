@@ -256,3 +256,13 @@ def test_bad_input_is_a_clear_error(sc, fb_a):
         det.detect(img, {}, 0.0)
     with pytest.raises(ValueError, match="thresholds_per_frame"):
         WhyConDetector(CAM, thresholds_per_frame=0)
+
+
+def test_blur_sigma_estimate_inverts_the_edge_model():
+    from dynmarker.vision.whycon import _blur_sigma_px, _mean_step_of_blurred_edge
+
+    for sigma in (0.3, 0.7, 1.2, 2.5):
+        step = float(_mean_step_of_blurred_edge(np.array([sigma]))[0])
+        assert _blur_sigma_px(step) == pytest.approx(sigma, rel=0.02)
+    # A sharp step rises by nearly all of the contrast within one pixel.
+    assert float(_mean_step_of_blurred_edge(np.array([0.05]))[0]) > 0.95
