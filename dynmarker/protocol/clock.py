@@ -9,8 +9,13 @@ One exchange gives t1 (station sends ping), t2 (display receives it), t3
 The error of one sample is at most rtt / 2, and queueing only ever adds
 delay, so the sample with the smallest round trip is the most trustworthy.
 We keep the last ``window`` samples and report the one with the minimum
-RTT; an old window is forgotten so a clock jump on the display is followed
-within ``window`` samples. Pure: no clock reads, times are arguments.
+RTT.
+
+Each sample also *bounds* the true offset: it lies in [offset − rtt/2,
+offset + rtt/2]. When a new sample's interval is disjoint from the current
+best's (beyond ``jump_tolerance_s``, which absorbs clock drift over the
+window), the display's clock was stepped: the old samples are dropped at
+once instead of after ``window`` more pings. Pure: no clock reads.
 """
 
 from __future__ import annotations
@@ -45,13 +50,17 @@ class ClockSample:
 class ClockOffsetEstimator:
     """Minimum-RTT filter over a sliding window of ping/pong samples."""
 
-    def __init__(self, window: int = 16) -> None:
+    def __init__(self, window: int = 16, jump_tolerance_s: float = 0.002) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        if jump_tolerance_s < 0:
+            raise ValueError(f"jump_tolerance_s must be >= 0, got {jump_tolerance_s}")
         self._samples: deque[ClockSample] = deque(maxlen=window)
         self._best: ClockSample | None = None
+        self.jump_tolerance_s = jump_tolerance_s
         self.n_samples = 0
         self.n_rejected = 0
+        self.n_jumps = 0
 
     def add_sample(
         self, t1_station_s: float, t2_display_s: float, t3_display_s: float, t4_station_s: float
@@ -69,6 +78,12 @@ class ClockOffsetEstimator:
         if t4_station_s < t1_station_s or t3_display_s < t2_display_s or sample.rtt_s < 0:
             self.n_rejected += 1
             return None
+        best = self._best
+        if best is not None:
+            gap = abs(sample.offset_s - best.offset_s)
+            if gap > (sample.rtt_s + best.rtt_s) / 2 + self.jump_tolerance_s:
+                self._samples.clear()  # both cannot be right: the display clock stepped
+                self.n_jumps += 1
         self._samples.append(sample)
         self.n_samples += 1
         self._best = min(self._samples, key=lambda s: s.rtt_s)

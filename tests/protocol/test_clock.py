@@ -32,12 +32,29 @@ def test_min_rtt_sample_wins_and_error_bounded_by_half_rtt():
     assert est.station_to_display(100.0) == pytest.approx(100.5, abs=1e-3)
 
 
-def test_window_forgets_old_samples_after_a_clock_jump():
-    est = ClockOffsetEstimator(window=4)
+def test_window_forgets_old_samples_eventually():
+    est = ClockOffsetEstimator(window=4, jump_tolerance_s=1e9)  # jump detection off
     est.add_sample(*exchange(0.0, 0.2, 0.0001, 0.0001))  # tiny rtt, old offset
-    for k in range(4):
-        est.add_sample(*exchange(1.0 + k, 7.0, 0.002, 0.002))
-    assert est.offset_s == pytest.approx(7.0)
+    for k in range(3):
+        est.add_sample(*exchange(1.0 + k, 0.2005, 0.002, 0.002))
+    assert est.offset_s == pytest.approx(0.2)
+    est.add_sample(*exchange(5.0, 0.2005, 0.002, 0.002))
+    assert est.offset_s == pytest.approx(0.2005)
+
+
+def test_clock_step_is_followed_at_the_next_sample():
+    est = ClockOffsetEstimator(window=16)
+    for k in range(10):
+        est.add_sample(*exchange(k, 0.2, 0.0001, 0.0001))
+    est.add_sample(*exchange(10.0, 7.2, 0.003, 0.003))  # the display clock jumped by 7 s
+    assert est.offset_s == pytest.approx(7.2) and est.n_jumps == 1
+
+
+def test_noisy_samples_of_one_offset_are_not_a_jump():
+    est = ClockOffsetEstimator(window=16)
+    for k, (up, down) in enumerate([(0.0001, 0.0001), (0.010, 0.001), (0.001, 0.012)]):
+        est.add_sample(*exchange(k, 0.5, up, down))
+    assert est.n_jumps == 0 and est.offset_s == pytest.approx(0.5)
 
 
 def test_impossible_samples_are_rejected():

@@ -309,3 +309,15 @@ def test_show_encodes_valid_message():
     msg = parse_message(st.texts_to_send()[0])
     assert isinstance(msg, Show) and msg.config_id == 11 and msg.t_sent_station_s == 3.5
     assert encode_message(msg) == encode_message(parse_message(encode_message(msg)))
+
+
+def test_display_clock_jump_is_followed_after_one_ping():
+    st, dp, _, _ = open_pair(offset=0.3, ping_burst=1, ping_interval_s=1.0)
+    jump = 5.0  # the display's clock is stepped forward by 5 s
+    st.handle_timer(1.0)
+    pump(st, dp, 1.0, 0.3 + jump)
+    assert st.clock.offset_s == pytest.approx(0.3 + jump) and st.clock.n_jumps == 1
+    seq = st.show(1, spec_for(1), now=1.5)
+    ev, _ = pump(st, dp, 1.5, 0.3 + jump)
+    (disp,) = [e for e in ev if isinstance(e, ShowDisplayed)]
+    assert disp.seq == seq and disp.tb_s == pytest.approx(1.5)
