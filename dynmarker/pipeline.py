@@ -150,6 +150,7 @@ class StationPipeline:
         self.timeline = self._parts.timeline
         self.landing = self._parts.landing
         self._pending_shows: list[MarkerCommand] = []
+        self._current: MarkerCommand | None = None
         self._started = False
         self.n_frames = 0
         self.n_invalidated = 0
@@ -173,9 +174,10 @@ class StationPipeline:
         """Feed every event of the station session (others are ignored)."""
         self._parts.display_event(event)
 
-    def resend_current(self) -> MarkerCommand | None:
-        """The config that should be on screen (to re-send after a reconnect)."""
-        return self.controller.current
+    @property
+    def current(self) -> MarkerCommand | None:
+        """The last config asked for (what should be on screen)."""
+        return self._current
 
     def process_frame(self, image: np.ndarray, t_capture_s: float, now_s: float) -> StepResult:
         self.n_frames += 1
@@ -211,6 +213,8 @@ class StationPipeline:
 
     def _take_shows(self) -> list[MarkerCommand]:
         out, self._pending_shows = self._pending_shows, []
+        if out:
+            self._current = out[-1]
         return out
 
 

@@ -57,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-id-banks", dest="id_banks", action="store_false", default=True)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--per-run", action="store_true", help="include every run in the JSON")
+    parser.add_argument("--plot", default=None, help="write a PNG of every run's final errors")
 
 
 def one_landing(
@@ -189,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.range:
         out["detection_range"] = detection_range(sc)
+    if args.plot:
+        out["plot"] = str(plot_runs(args.plot, results, args.success_radius_m, args.scenario))
     if args.per_run:
         out["per_run"] = {st: sorted(rs, key=lambda r: r["seed"]) for st, rs in results.items()}
     if args.json:
@@ -203,6 +206,38 @@ def run(args: argparse.Namespace) -> int:
             )
         print(f"wall {out['wall_s']} s, {out['speedup_vs_realtime']}x real time ({jobs} jobs)")
     return 0
+
+
+def plot_runs(path: str, results: dict[str, list[dict]], radius_m: float, name: str) -> str:
+    """Final position error against final yaw error, one dot per landing and strategy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    colours = {"dynamic": "tab:green", "static_aruco": "tab:orange", "static_whycon": "tab:blue"}
+    for st, rs in results.items():
+        landed = [r for r in rs if r["landed"]]
+        n_fail = len(rs) - len(landed)
+        ax.scatter(
+            [100 * r["final_error_m"] for r in landed],
+            [r["yaw_error_deg"] for r in landed],
+            s=12,
+            color=colours.get(st),
+            label=f"{st}: {len(landed)}/{len(rs)} landed"
+            + (f", {n_fail} never landed" if n_fail else ""),
+        )
+    ax.axvline(100 * radius_m, color="0.5", lw=0.8, ls="--")
+    ax.set_xlabel("final position error [cm]")
+    ax.set_ylabel("final yaw error [deg]")
+    ax.set_title(f"Monte Carlo landings, fast mode, scenario {name}")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def scenario_of(args: argparse.Namespace):

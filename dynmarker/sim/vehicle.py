@@ -67,6 +67,9 @@ class VehicleParams:
     max_speed_z_mps: float = 0.5
     max_yaw_rate_radps: float = math.radians(60.0)
     land_speed_mps: float = 0.3
+    #: With no new command for this long the autopilot holds (an offboard setpoint
+    #: timeout, as PX4 and ArduPilot have): a stalled station never flies it blind.
+    command_timeout_s: float = 0.5
     land_hold_gain: float = 1.0  # 1/s, the landing mode's horizontal position hold
     t_body_cam_m: tuple[float, float, float] = (0.04, 0.0, 0.06)
     R_body_cam: np.ndarray = field(default_factory=lambda: R_BODY_CAM_DOWN.copy())
@@ -157,6 +160,8 @@ class Vehicle:
         # What the velocity loop has already compensated of the wind (starts caught up).
         self._wind_rejected = self.wind_world_mps.copy()
         self._land_hold_xy: np.ndarray | None = None
+        self._t_last_command_s = 0.0
+        self.n_command_timeouts = 0
         self.t_s = 0.0
         self.touchdown_t_s: float | None = None
         self.landed = False
@@ -173,6 +178,7 @@ class Vehicle:
         if self.landing_mode:
             return
         self._cmd = cmd
+        self._t_last_command_s = self.t_s
 
     def land(self) -> None:
         """The autopilot's landing mode: straight down, holding the horizontal position."""
@@ -193,6 +199,10 @@ class Vehicle:
 
     def _saturated_command_world(self) -> tuple[np.ndarray, float]:
         p = self.params
+        if not self.landing_mode and self.t_s - self._t_last_command_s > p.command_timeout_s:
+            if self._cmd != VelocityCommand.hover():
+                self.n_command_timeouts += 1
+                self._cmd = VelocityCommand.hover()
         v = np.asarray(self._cmd.v_body_mps, dtype=np.float64)
         v_world = rot_z(self.state.yaw_rad) @ v
         speed_xy = math.hypot(v_world[0], v_world[1])

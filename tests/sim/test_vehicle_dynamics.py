@@ -17,6 +17,9 @@ from dynmarker.sim.vehicle import (
     screen_pose,
 )
 
+#: These tests command once and fly on: no setpoint timeout.
+NO_TIMEOUT = {"command_timeout_s": 1e9}
+
 
 def fly(v: Vehicle, seconds: float, dt: float = 0.005) -> None:
     for _ in range(int(round(seconds / dt))):
@@ -24,7 +27,7 @@ def fly(v: Vehicle, seconds: float, dt: float = 0.005) -> None:
 
 
 def test_first_order_tracking_reaches_63_percent_after_tau():
-    v = Vehicle(np.array([0.0, 0.0, 2.0]), 0.0, VehicleParams(tau_s=0.3))
+    v = Vehicle(np.array([0.0, 0.0, 2.0]), 0.0, VehicleParams(tau_s=0.3, **NO_TIMEOUT))
     v.command(VelocityCommand((0.5, 0.0, 0.0)))
     fly(v, 0.3)
     assert v.state.v_world_mps[0] == pytest.approx(0.5 * (1 - math.exp(-1)), rel=1e-3)
@@ -34,14 +37,16 @@ def test_first_order_tracking_reaches_63_percent_after_tau():
 
 def test_body_command_is_rotated_by_yaw():
     # Yaw 90°: body forward is world +y.
-    v = Vehicle(np.array([0.0, 0.0, 2.0]), math.pi / 2)
+    v = Vehicle(np.array([0.0, 0.0, 2.0]), math.pi / 2, VehicleParams(**NO_TIMEOUT))
     v.command(VelocityCommand((0.4, 0.0, 0.0)))
     fly(v, 3.0)
     assert v.state.v_world_mps[:2] == pytest.approx([0.0, 0.4], abs=1e-4)
 
 
 def test_limits_saturate_speed_and_yaw_rate():
-    p = VehicleParams(max_speed_xy_mps=1.0, max_speed_z_mps=0.5, max_yaw_rate_radps=1.0)
+    p = VehicleParams(
+        max_speed_xy_mps=1.0, max_speed_z_mps=0.5, max_yaw_rate_radps=1.0, **NO_TIMEOUT
+    )
     v = Vehicle(np.array([0.0, 0.0, 5.0]), 0.0, p)
     v.command(VelocityCommand((3.0, 4.0, -2.0), 0.0))
     fly(v, 4.0)
@@ -56,7 +61,7 @@ def test_limits_saturate_speed_and_yaw_rate():
 
 
 def test_ground_contact_and_touchdown_time():
-    v = Vehicle(np.array([0.2, 0.0, 0.5]), 0.0)
+    v = Vehicle(np.array([0.2, 0.0, 0.5]), 0.0, VehicleParams(**NO_TIMEOUT))
     v.command(VelocityCommand((0.0, 0.0, -0.5)))
     fly(v, 3.0)
     assert v.state.p_world_m[2] == 0.0
@@ -88,6 +93,17 @@ def test_wind_is_deterministic_for_a_seed():
         fly(v, 3.0)
     assert np.array_equal(a.state.p_world_m, b.state.p_world_m)
     assert not np.array_equal(a.state.p_world_m, c.state.p_world_m)
+
+
+def test_without_new_commands_the_autopilot_holds():
+    v = Vehicle(np.array([0.0, 0.0, 2.0]), 0.0, VehicleParams(command_timeout_s=0.5))
+    v.command(VelocityCommand((0.0, 0.0, -0.4)))
+    fly(v, 0.4)
+    assert v.state.v_world_mps[2] < -0.2  # still descending within the timeout
+    fly(v, 3.0)
+    assert abs(v.state.v_world_mps[2]) < 1e-3  # then it holds
+    assert v.n_command_timeouts == 1
+    assert v.state.p_world_m[2] > 1.5
 
 
 def test_landing_mode_goes_straight_down_and_ignores_commands():
