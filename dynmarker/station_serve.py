@@ -121,7 +121,7 @@ async def _serve(args: argparse.Namespace, token: str | None) -> int:
             agent_url = display_ws_url(
                 "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host, port, token, tls=tls
             )
-            agent = await _start_agent(args, agent_url)
+            agent = await _start_agent(args, agent_url, _ca_file(args) if tls else None)
         if args.demo_agent or args.cycle:
             await _cycle(hub, args)
         else:
@@ -155,13 +155,26 @@ def _announce(app, args, port: int, token: str | None, tls: bool, ws_url: str) -
     print_display_url(urls[0], qr=not args.no_qr)
 
 
-async def _start_agent(args: argparse.Namespace, url: str) -> asyncio.subprocess.Process:
+def _ca_file(args: argparse.Namespace) -> str:
+    """The certificate the demo agent must trust: the given one, or --tls auto's."""
+    if getattr(args, "cert", None):
+        return str(args.cert)
+    from dynmarker.transports.tls import DEFAULT_CACHE_DIR
+
+    return str(DEFAULT_CACHE_DIR / "station.crt")
+
+
+async def _start_agent(
+    args: argparse.Namespace, url: str, ca_file: str | None
+) -> asyncio.subprocess.Process:
     cmd = [
         sys.executable, "-m", "dynmarker.transports.display_agent_cli",
         "--url", url, "--display-id", "demo-agent",
         "--refresh-hz", str(args.agent_refresh_hz),
         "--clock-offset-s", str(args.agent_clock_offset_s),
     ]  # fmt: skip
+    if ca_file is not None:
+        cmd += ["--ca-file", ca_file]
     proc = await asyncio.create_subprocess_exec(*cmd)
     print(
         f"station: started headless agent (pid {proc.pid}), clock "

@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import ssl
 import time
 from collections import OrderedDict, deque
 from collections.abc import Callable, Iterator
@@ -73,6 +74,7 @@ class DisplayAgent:
         delays: Callable[[], Iterator[float]] | None = None,
         log_max: int = 100_000,
         render_cache: int = 32,
+        ssl_context: ssl.SSLContext | None = None,
     ) -> None:
         if refresh_hz < 0 or not math.isfinite(refresh_hz):
             raise ValueError(f"refresh_hz must be >= 0, got {refresh_hz}")
@@ -84,6 +86,7 @@ class DisplayAgent:
         self.clock_offset_s = clock_offset_s
         self.reconnect = reconnect
         self.max_retries = max_retries
+        self.ssl_context = ssl_context
         self._delays = delays or (lambda: backoff())
         self.framebuffer = np.full((screen.height_px, screen.width_px), 255, dtype=np.uint8)
         self.displayed_log: deque[DisplayedFrame] = deque(maxlen=log_max)
@@ -135,6 +138,12 @@ class DisplayAgent:
                     f"{self.url} answered HTTP {status} instead of a WebSocket upgrade; "
                     "is the path /ws/display and is this a dynmarker station?"
                 ) from None
+            except ssl.SSLCertVerificationError as exc:
+                raise AgentFatalError(
+                    f"{self.url}: the station's certificate is not trusted ({exc.verify_message}); "
+                    "pass its certificate with --ca-file (for --tls auto it is station.crt in "
+                    "the station's cache directory)"
+                ) from None
             except ConnectionRefusedError:
                 why = f"cannot connect to {self.url}: connection refused (is the station running?)"
             except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as exc:
@@ -159,6 +168,7 @@ class DisplayAgent:
             ping_interval=5,
             ping_timeout=10,
             compression=None,  # tiny frames: deflate costs more latency than it saves bytes
+            **({"ssl": self.ssl_context} if self.ssl_context is not None else {}),
         ) as ws:
             self._ws = ws
             self.n_connections += 1

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import logging
 import re
+import ssl
 import sys
 
 from dynmarker.markers.screen import ScreenGeometry
@@ -47,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-retries", type=int, default=None, help="give up after this many failed attempts"
     )
+    parser.add_argument(
+        "--ca-file", help="PEM certificate to trust for wss:// (e.g. the station's self-signed one)"
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every displayed frame")
 
 
@@ -57,6 +61,12 @@ def run(args: argparse.Namespace) -> int:
         stream=sys.stderr,
     )
     try:
+        ssl_context = None
+        if args.ca_file:
+            try:
+                ssl_context = ssl.create_default_context(cafile=args.ca_file)
+            except (OSError, ssl.SSLError) as exc:
+                raise ValueError(f"cannot load --ca-file {args.ca_file}: {exc}") from None
         screen = ScreenGeometry(
             width_px=args.screen[0], height_px=args.screen[1], px_per_mm=args.ppmm
         )
@@ -69,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
             clock_offset_s=args.clock_offset_s,
             reconnect=not args.no_reconnect,
             max_retries=args.max_retries,
+            ssl_context=ssl_context,
         )
     except ValueError as exc:
         print(f"dynmarker-display: error: {exc}", file=sys.stderr)
