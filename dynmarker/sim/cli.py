@@ -132,8 +132,8 @@ def format_summary(s: dict) -> str:
         f"{'-' if h_aruco is None else h_aruco} m)",
         f"  frames                {s['frames']} ({s['frames_with_pose']} with a pose, "
         f"{s['invalidated_frames']} invalidated, {s['wrong_model_poses']} wrong-model poses)",
-        f"  delays (mean, ms)     d_ms {ms('d_ms_mean')}  d_mu {ms('d_mu_mean')}  "
-        f"d_cp {ms('d_cp_mean')}  d_cl {ms('d_cl_mean')}  d_diff {ms('d_diff_mean')}",
+        f"  delays (median, ms)   d_ms {ms('d_ms_p50')}  d_mu {ms('d_mu_p50')}  "
+        f"d_cp {ms('d_cp_p50')}  d_cl {ms('d_cl_p50')}  d_diff {ms('d_diff_p50')}",
     ]
     if s.get("run_dir"):
         lines.append(f"  run folder            {s['run_dir']}")

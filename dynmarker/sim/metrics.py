@@ -80,7 +80,12 @@ class Metrics:
         return sum(1 for f in self.frames if f.invalidated)
 
     def delay_stats_ms(self) -> dict[str, float | None]:
-        """Mean of each measured delay over the changes (the paper's d_*), ms."""
+        """Mean, median and max of each measured delay over the changes (the paper's d_*), ms.
+
+        d_cp runs from tb to the first pose paired with the new config, so a config
+        that is not detectable at once (a board still too small to read from where
+        the vehicle is) has a long d_cp; the median is the pipeline's own delay.
+        """
         d: dict[str, list[float]] = {"d_ms": [], "d_mu": [], "d_cp": [], "d_cl": [], "d_diff": []}
         for c in self.changes.values():
             if c.tb_s is None or c.tc_s is None:
@@ -95,6 +100,7 @@ class Metrics:
         out: dict[str, float | None] = {}
         for k, v in d.items():
             out[f"{k}_mean"] = round(1000 * float(np.mean(v)), 2) if v else None
+            out[f"{k}_p50"] = round(1000 * float(np.median(v)), 2) if v else None
             out[f"{k}_max"] = round(1000 * float(np.max(v)), 2) if v else None
         return out
 

@@ -219,7 +219,13 @@ class RealtimeSim:
                 cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
             )
         else:
-            print(f"open the display page: {link.display_url}", file=sys.stderr, flush=True)
+            print(
+                f"open the display page: {link.display_url}\n"
+                f"  (add &ppmm=<pixels per mm of that screen>; this scenario's screen has "
+                f"{self.screen.px_per_mm:.2f}); waiting for it to connect...",
+                file=sys.stderr,
+                flush=True,
+            )
         deadline = self.now() + (self.connect_timeout_s if self.display_kind == "headless" else 600)
         while not link.connected:
             if self._agent is not None and self._agent.poll() is not None:
