@@ -570,7 +570,8 @@ class WhyConDetector:
         # levels (the original takes the mean of their mean brightness).
         t_next = g_ring + self.threshold_position * (0.5 * (g_inner + g_out) - g_ring)
         t_next = min(max(int(round(t_next)), 1), 254)
-        return _Found(bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), (ao, bo), ctr_o)
+        semi = (max(ao, bo), min(ao, bo))
+        return _Found(bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o)
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
@@ -776,54 +777,36 @@ def _edge_points(
     through ``level`` there (the ring touches another dark area) gives no
     point. A point is on the inner boundary when p's neighbour is in ``inner``.
     """
-    out_pts, out_in, steps = [], [], []
-    for horizontal in (True, False):
-        if horizontal:
-            ys, xs = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
-            d = np.where(ring[ys, xs], 1, -1)
-            p = np.where(d > 0, xs, xs + 1)
-
-            def at(k, ys=ys, p=p, d=d):
-                return L[ys, p + k * d]
-
-            is_in = inner[ys, p + d]
-        else:
-            ys, xs = np.nonzero(ring[:-1, :] ^ ring[1:, :])
-            d = np.where(ring[ys, xs], 1, -1)
-            p = np.where(d > 0, ys, ys + 1)
-
-            def at(k, xs=xs, p=p, d=d):
-                return L[p + k * d, xs]
-
-            is_in = inner[p + d, xs]
-        am, a0, a1, a2 = at(-1), at(0), at(1), at(2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pos = np.where(
-                level < a0,
-                -1.0 + (level - am) / (a0 - am),  # inward: valid if am <= level
-                np.where(
-                    level < a1,
-                    (level - a0) / (a1 - a0),
-                    1.0 + (level - a1) / (a2 - a1),  # outward: valid if a2 > level
-                ),
-            )
-        ok = np.where(level < a0, am <= level, np.where(level < a1, True, a2 > level))
-        mid = (level >= a0) & (level < a1) & ~is_in
-        steps.append(a1[mid] - a0[mid])
-        pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
-        q = p + d * pos
-        pts = np.empty((q.size, 2))
-        if horizontal:
-            pts[:, 0], pts[:, 1] = q, ys[ok]
-        else:
-            pts[:, 0], pts[:, 1] = xs[ok], q
-        out_pts.append(pts)
-        out_in.append(is_in)
-    pts = np.concatenate(out_pts)
-    is_inner = np.concatenate(out_in)
-    st = np.concatenate(steps)
-    step = float(st.mean()) if st.size else 1.0
-    return pts[~is_inner], pts[is_inner], step
+    h, w = ring.shape
+    Lf, rf, inf = L.ravel(), ring.ravel(), inner.ravel()
+    # Both directions at once on flat indices: a row step is 1, a column step w.
+    hy, hx = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
+    vy, vx = np.nonzero(ring[:-1, :] ^ ring[1:, :])
+    first = np.concatenate([hy * w + hx, vy * w + vx])
+    unit = np.concatenate([np.ones(hy.size, np.intp), np.full(vy.size, w, np.intp)])
+    first_is_ring = rf[first]
+    d = np.where(first_is_ring, unit, -unit)  # outward from the ring pixel p
+    p = np.where(first_is_ring, first, first + unit)
+    am, a0, a1, a2 = Lf[p - d], Lf[p], Lf[p + d], Lf[p + 2 * d]
+    is_in = inf[p + d]
+    inward = level < a0
+    middle = ~inward & (level < a1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pos = np.where(
+            inward,
+            -1.0 + (level - am) / (a0 - am),  # valid if am <= level
+            np.where(middle, (level - a0) / (a1 - a0), 1.0 + (level - a1) / (a2 - a1)),
+        )
+    ok = np.where(inward, am <= level, middle | (a2 > level))
+    mid_out = middle & ~is_in
+    step = float((a1[mid_out] - a0[mid_out]).mean()) if mid_out.any() else 1.0
+    pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
+    horiz = (d == 1) | (d == -1)
+    off = np.where(d > 0, pos, -pos)
+    pts = np.empty((p.size, 2))
+    pts[:, 0] = p % w + np.where(horiz, off, 0.0)
+    pts[:, 1] = p // w + np.where(horiz, 0.0, off)
+    return pts[~is_in], pts[is_in], step
 
 
 def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> tuple[int, int, int]:

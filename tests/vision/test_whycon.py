@@ -110,6 +110,11 @@ def test_tilt_40_normal_and_perspective_corrected_centre(sc, fb_a, axis, off):
         err_c = np.linalg.norm(d.extra["center_px"] - centre_px)
         err_e = np.linalg.norm(d.extra["ellipse_center_px"] - centre_px)
         assert err_c < 0.1
+        # Outer diameter: the major axis (~ the head-on size); the minor axis
+        # shrinks by the cosine of the angle between normal and line of sight.
+        cos_view = float(T[:3, 2] @ truth) / np.linalg.norm(truth)
+        assert d.outer_diameter_px == pytest.approx(60, rel=0.05)
+        assert d.extra["minor_diameter_px"] == pytest.approx(60 * cos_view, rel=0.05)
         # The raw ellipse centre is measurably off: the correction matters here.
         assert err_e > 0.25
         assert np.linalg.norm(d.extra["center_cam_m"] - truth) < 0.005 * T[2, 3]
