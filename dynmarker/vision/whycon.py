@@ -189,6 +189,12 @@ class WhyConDetector:
       resolution (faster for rings from ~12 px), then at full resolution.
     * ``threshold_position``: where between the ring's and the disk's grey
       level the next frame's threshold goes (0.5 is the original's mean).
+    * ``surround_min``: outer boundary points are used only where the
+      profile two pixels outside the ring reaches this fraction of the way
+      from the edge level to the surround's white (the ring nearly touching
+      the ground around a screen it fills would otherwise look stretched
+      toward it: -3.5 % range at 10.5 px instead of -1.7 %); if that leaves
+      too few points, all are used.
     * ``blur_correction``: grow both ellipses by this fraction of the
       first-order shrinkage of a blurred convex edge, sigma^2 / (2 R), with
       sigma estimated from the edges' steepness. Off (0) by default: on the
@@ -235,6 +241,7 @@ class WhyConDetector:
         coarse: bool = True,
         threshold_position: float = 0.4,
         blur_correction: float = 0.0,
+        surround_min: float = 0.5,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -267,6 +274,7 @@ class WhyConDetector:
         if not 0.0 <= blur_correction <= 1.5:
             raise ValueError(f"blur_correction must be in [0, 1.5], got {blur_correction}")
         self.blur_correction = float(blur_correction)
+        self.surround_min = float(surround_min)
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
         self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
@@ -527,10 +535,19 @@ class WhyConDetector:
         # light between black and white, found along rows and columns from
         # each boundary pair of the segmentation (whose threshold may differ).
         level = 0.5 * (black + white)
-        po, pi, step = _edge_points(lin[G], ring, inner, level)
-        # Most of the outer boundary must be there (~4 points per pixel of
-        # diameter); where the ring touches other dark areas there is none.
-        if len(po) < max(10.0, 2.5 * diam) or len(pi) < 6:
+        w_out = float(lin[g_out])
+        L = lin[G]
+        po, pi, step = _edge_points(
+            L, ring, inner, level, bright_min=level + self.surround_min * (w_out - level)
+        )
+        if len(po) < max(10.0, 1.5 * diam):
+            # Too much of the outline faces dim surroundings: use it all (the
+            # fit is then biased a little outward there, but the ring is found).
+            po, pi, step = _edge_points(L, ring, inner, level)
+        # Enough of the outer boundary must be there (all of it gives ~4
+        # points per pixel of diameter); where the ring touches other dark
+        # areas there is none.
+        if len(po) < max(10.0, 1.5 * diam) or len(pi) < 6:
             return self._reject("few_points")
         po += (rx0 + ox, ry0 + oy)
         pi += (rx0 + ox, ry0 + oy)
@@ -553,7 +570,6 @@ class WhyConDetector:
             # inside its edge (both the ring's outline and the disk shrink).
             # sigma (blur incl. the pixel's own area) from the mean rise per
             # pixel at the crossings, relative to white - black.
-            w_out = float(lin[g_out])
             sig2 = self.blur_correction * _blur_sigma_px(step / max(w_out - black, 1e-6)) ** 2
             ko = 1.0 + sig2 / (2.0 * ao * bo)
             ki = 1.0 + sig2 / (2.0 * ai * bi)
@@ -761,7 +777,11 @@ def _inner_disk(
 
 
 def _edge_points(
-    L: np.ndarray, ring: np.ndarray, inner: np.ndarray, level: float
+    L: np.ndarray,
+    ring: np.ndarray,
+    inner: np.ndarray,
+    level: float,
+    bright_min: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
 
@@ -798,6 +818,10 @@ def _edge_points(
             np.where(middle, (level - a0) / (a1 - a0), 1.0 + (level - a1) / (a2 - a1)),
         )
     ok = np.where(inward, am <= level, middle | (a2 > level))
+    if bright_min is not None:
+        # Outer points whose surround stays dim (the ring nearly touches
+        # other dark areas there) are biased outward: leave them out.
+        ok &= is_in | (a2 >= bright_min)
     mid_out = middle & ~is_in
     step = float((a1[mid_out] - a0[mid_out]).mean()) if mid_out.any() else 1.0
     pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]

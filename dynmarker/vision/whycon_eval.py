@@ -176,7 +176,7 @@ def time_detector(
     repeats: int = 5,
     seed: int = 0,
 ) -> dict[str, float]:
-    """Per-frame detect time, ms (p50, p95), tracking and cold, on a slowly moving marker.
+    """Per-frame detect time, ms (p50, p95, min), tracking and cold, on a slowly moving marker.
 
     Frames are rendered first and timed afterwards (only ``detect`` is
     timed). "cold": whole-frame search (``track=False``) with the threshold
@@ -208,6 +208,7 @@ def time_detector(
         ms = np.array(ts) * 1e3
         out[f"{mode}_ms_p50"] = float(np.median(ms))
         out[f"{mode}_ms_p95"] = float(np.percentile(ms, 95))
+        out[f"{mode}_ms_min"] = float(ms.min())  # the uncontended cost, on a busy machine
         out[f"{mode}_detected_frac"] = found / len(ts)
     return out
 
