@@ -55,7 +55,7 @@ BOARD_TIMING = ArucoBoard(
 )
 WHYCON_SIZES_PX = (6, 7, 8, 9, 10, 11, 12, 13, 14, 16, 18, 20, 24, 30)
 ARUCO_SIZES_PX = (10, 11, 12, 13, 14, 15, 16, 17, 18, 20, 22, 26, 30)
-PLOT_DISTANCES_M = tuple(float(d) for d in np.round(np.geomspace(0.5, 12.0, 14), 3))
+PLOT_DISTANCES_M = tuple(float(d) for d in np.round(np.geomspace(0.5, 12.0, 20), 3))
 MIN_RATE = 0.95
 
 
@@ -79,14 +79,18 @@ def _pcts(values_ms: list[float]) -> tuple[float, float]:
     return round(p50, 3), round(p95, 3)
 
 
-def _time_calls(fn: Callable[[int], object], n: int) -> tuple[list[float], int]:
-    times, hits = [], 0
+def _time_calls(fn: Callable[[int], object], n: int) -> tuple[list[float], int, list[float]]:
+    """Wall-clock ms per call, detections, and CPU ms per call (all threads of the process:
+    the work done, whatever else the machine is busy with)."""
+    times, cpu, hits = [], [], 0
     for k in range(n):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         out = fn(k)
         times.append(1000.0 * (time.perf_counter() - t0))
+        cpu.append(1000.0 * (time.process_time() - c0))
         hits += out is not None
-    return times, hits
+    return times, hits, cpu
 
 
 def _trajectory(n: int, d0: float, d1: float, seed: int) -> list[np.ndarray]:
@@ -122,33 +126,33 @@ def timing(camera: CameraModel, frames: int, seed: int = 0) -> dict:
         det = wc(camera)
         _whycon_detect(det, imgs[0], models, 0.0, track=True)  # warm-up
         det.reset()
-        t, hits = _time_calls(
+        t, hits, cpu = _time_calls(
             lambda k: _whycon_detect(det, imgs[k], models, 0.033 * k, track=True), frames
         )
-        out["whycon_track_ms"] = (*_pcts(t), hits)
+        out["whycon_track_ms"] = (*_pcts(t), hits, _pcts(cpu)[0])
         cold = wc(camera)
 
         def cold_detect(k: int):
             cold.reset()
             return _whycon_detect(cold, imgs[k], models, 0.033 * k, track=False)
 
-        t, hits = _time_calls(cold_detect, frames)
-        out["whycon_cold_ms"] = (*_pcts(t), hits)
+        t, hits, cpu = _time_calls(cold_detect, frames)
+        out["whycon_cold_ms"] = (*_pcts(t), hits, _pcts(cpu)[0])
     fb = render(BOARD_TIMING, SCREEN)
     models_b = {1: BOARD_TIMING.model_3d()}
     imgs = [sc.capture(fb, T, rng=rng) for T in _trajectory(frames, 1.6, 0.8, seed + 1)]
     det_a = ArucoBoardDetector(camera)
     det_a.detect(imgs[0], models_b, 0.0)  # warm-up
     det_a.reset()
-    t, hits = _time_calls(lambda k: det_a.detect(imgs[k], models_b, 0.033 * k), frames)
-    out["aruco_board_ms"] = (*_pcts(t), hits)
+    t, hits, cpu = _time_calls(lambda k: det_a.detect(imgs[k], models_b, 0.033 * k), frames)
+    out["aruco_board_ms"] = (*_pcts(t), hits, _pcts(cpu)[0])
 
     def aruco_cold(k: int):
         det_a.reset()
         return det_a.detect(imgs[k], models_b, 0.033 * k)
 
-    t, hits = _time_calls(aruco_cold, frames)
-    out["aruco_board_cold_ms"] = (*_pcts(t), hits)
+    t, hits, cpu = _time_calls(aruco_cold, frames)
+    out["aruco_board_cold_ms"] = (*_pcts(t), hits, _pcts(cpu)[0])
     return out
 
 
@@ -283,7 +287,7 @@ def whycon_tilt40(fam: _Family, frames: int, seed: int, diameter_px: float = 50.
 
 def range_curves(camera: CameraModel, frames: int, seed: int) -> dict:
     """Detection rate and median position error against distance, both families."""
-    out: dict = {"distances_m": list(PLOT_DISTANCES_M)}
+    out: dict = {"distances_m": list(PLOT_DISTANCES_M), "fx_px": camera.fx}
     families = ["aruco_board"] + (["whycon"] if _whycon_detector_cls() else [])
     for name in families:
         fam = _Family(name, camera)
@@ -320,7 +324,11 @@ def plot_range(curves: dict, path: str) -> None:
     ax1.set_ylabel("detection rate (%)")
     ax1.set_ylim(-3, 103)
     ax1.legend(loc="lower left")
-    ax1.set_title('Range: 640x480 preset (fx 457 px), 17" screen, tilt 0-10 deg, synthetic camera')
+    ax1.set_title(
+        "15 cm markers, 640x480 preset (fx 457 px), tilt 0-10 deg, synthetic camera", fontsize=10
+    )
+    fx = float(curves.get("fx_px", 457.0))
+
     ax2.set_yscale("log")
     ax2.set_ylabel("median position error (% of distance)")
     ax2.set_xlabel("distance camera - marker (m)")
@@ -329,13 +337,27 @@ def plot_range(curves: dict, path: str) -> None:
     ax2.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
     ax2.grid(True, which="both", alpha=0.3)
     ax1.grid(True, alpha=0.3)
+    ax2.set_xlim(0.45, 13.5)
+    ticks_px = [100, 50, 30, 20, 14, 10, 7]
+    top = ax1.twiny()  # the same log distance axis, labelled with the apparent size
+    top.set_xscale("log")
+    top.set_xlim(ax2.get_xlim())
+    top.set_xticks([fx * MARKER_M / p for p in ticks_px], labels=[str(p) for p in ticks_px])
+    top.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    top.set_xlabel("apparent size (px): WhyCon outer diameter, ArUco side", fontsize=9)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def run_all(frames: int = 40, timing_frames: int = 200, seed: int = 0, plot: str | None = None):
+def run_all(
+    frames: int = 40,
+    timing_frames: int = 200,
+    seed: int = 0,
+    plot: str | None = None,
+    only: str = "all",
+):
     result: dict = {
         "frames_per_point": frames,
         "timing_frames": timing_frames,
@@ -346,17 +368,29 @@ def run_all(frames: int = 40, timing_frames: int = 200, seed: int = 0, plot: str
     whycon_ok = _whycon_detector_cls() is not None
     if not whycon_ok:
         result["notes"].append("dynmarker.vision.whycon not importable: WhyCon keys are null")
-    for res, cam_name in (("640", "640x480"), ("1280", "1280x720")):
-        t = timing(preset(cam_name), timing_frames, seed)
-        for key in ("whycon_track_ms", "whycon_cold_ms", "aruco_board_ms", "aruco_board_cold_ms"):
-            base = key[: -len("_ms")]
-            p50, p95, hits = t.get(key, (None, None, None))
-            result[f"{base}_ms_p50_{res}"] = p50
-            result[f"{base}_ms_p95_{res}"] = p95
-            result[f"{base}_detected_{res}"] = None if hits is None else f"{hits}/{timing_frames}"
-    for key in ("whycon_track", "whycon_cold", "aruco_board", "aruco_board_cold"):
-        result[f"{key}_ms_p50"] = result[f"{key}_ms_p50_640"]
-        result[f"{key}_ms_p95"] = result[f"{key}_ms_p95_640"]
+    if only in ("all", "timing"):
+        for res, cam_name in (("640", "640x480"), ("1280", "1280x720")):
+            t = timing(preset(cam_name), timing_frames, seed)
+            for key in (
+                "whycon_track_ms",
+                "whycon_cold_ms",
+                "aruco_board_ms",
+                "aruco_board_cold_ms",
+            ):
+                base = key[: -len("_ms")]
+                p50, p95, hits, cpu50 = t.get(key, (None, None, None, None))
+                result[f"{base}_ms_p50_{res}"] = p50
+                result[f"{base}_ms_p95_{res}"] = p95
+                result[f"{base}_cpu_ms_p50_{res}"] = cpu50
+                result[f"{base}_detected_{res}"] = (
+                    None if hits is None else f"{hits}/{timing_frames}"
+                )
+        for key in ("whycon_track", "whycon_cold", "aruco_board", "aruco_board_cold"):
+            result[f"{key}_ms_p50"] = result[f"{key}_ms_p50_640"]
+            result[f"{key}_ms_p95"] = result[f"{key}_ms_p95_640"]
+    if only == "timing":
+        result["loadavg_1min_end"] = round(os.getloadavg()[0], 2)
+        return result
 
     cam = preset("640x480")
     aruco = _Family("aruco_board", cam)
@@ -413,6 +447,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timing-frames", type=int, default=200, help="frames per timing run")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
+        "--only",
+        choices=("all", "timing"),
+        default="all",
+        help="'timing': only the per-frame times (quick, for re-measuring)",
+    )
+    parser.add_argument(
         "--plot",
         metavar="PNG",
         help="write the range plot (detection rate and "
@@ -424,7 +464,7 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 5 or args.timing_frames < 10:
         print("--frames must be >= 5 and --timing-frames >= 10")
         return 2
-    result = run_all(args.frames, args.timing_frames, args.seed, args.plot)
+    result = run_all(args.frames, args.timing_frames, args.seed, args.plot, args.only)
     if args.json:
         print(json.dumps(result, indent=2, default=_json_default))
         return 0
