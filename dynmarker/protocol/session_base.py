@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from dynmarker.protocol import close_codes
 from dynmarker.protocol.events import ErrorReceived, ProtocolViolation
 from dynmarker.protocol.messages import Error, ProtocolError, encode_message, parse_message
 from dynmarker.protocol.ratelimit import TokenBucket
@@ -16,6 +17,8 @@ from dynmarker.protocol.ratelimit import TokenBucket
 #: At most this many error replies per second: a peer that floods garbage
 #: must not make us flood it back.
 ERROR_REPLIES_PER_S = 20.0
+#: Refused messages in a row after which the connection is closed (at least one burst).
+FLOOD_STREAK = 1000
 
 
 class SessionBase:
@@ -34,6 +37,7 @@ class SessionBase:
         self.n_received = 0
         self.n_violations = 0
         self.n_rate_limited = 0
+        self._limited_streak = 0
         self.close_code: int | None = None
         self.close_reason = ""
 
@@ -44,10 +48,19 @@ class SessionBase:
         if self.close_code is not None:
             return
         self.n_received += 1
-        if self._rate_limit is not None and not self._rate_limit.allow(now):
-            self.n_rate_limited += 1
-            self._refuse(ProtocolError("rate_limited", "too many messages; slow down"), now)
-            return
+        if self._rate_limit is not None:
+            if not self._rate_limit.allow(now):
+                self.n_rate_limited += 1
+                self._limited_streak += 1
+                self._refuse(ProtocolError("rate_limited", "too many messages; slow down"), now)
+                if self._limited_streak > max(FLOOD_STREAK, self._rate_limit.burst):
+                    # Not slowing down after a whole burst of refusals: a flood, not a peer.
+                    self._request_close(
+                        close_codes.RATE_LIMITED,
+                        f"rate_limited: over {self._rate_limit.rate_per_s:g} messages/s",
+                    )
+                return
+            self._limited_streak = 0
         try:
             msg = parse_message(text)
         except ProtocolError as exc:

@@ -82,3 +82,13 @@ async def test_agent_cli_wrong_path_says_http_status(make_station):
     _, err = await asyncio.wait_for(proc.communicate(), 30)
     assert proc.returncode == 1
     assert "HTTP 404" in err.decode() and "/ws/display" in err.decode()
+
+
+def test_serve_says_so_when_the_port_is_taken(capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        rc = station_serve.run(parse(station_serve, ["--port", str(port), "--no-qr"]))
+    assert rc == 1
+    assert f"cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err

@@ -144,3 +144,18 @@ async def test_a_display_that_never_reads_does_not_stall_shows_or_other_displays
             assert agent.displayed_log[-1].config_id == last
     finally:
         await runner.cleanup()
+
+
+async def test_a_flood_that_does_not_slow_down_is_closed_with_4429():
+    hub = DisplayHub(rate_per_s=50.0, rate_burst=10.0)
+    runner, port = await start_server(make_app(hub, web_routes=False), "127.0.0.1", 0)
+    try:
+        async with connect(f"ws://127.0.0.1:{port}/ws/display") as ws:
+            await ws.send(hello())
+            for _ in range(1200):
+                await ws.send('{"version":1,"type":"bogus"}')
+            msgs, code, reason = await frames_until_close(ws)
+            assert code == 4429 and reason.startswith("rate_limited")
+            assert "rate_limited" in {m.get("code") for m in msgs}
+    finally:
+        await runner.cleanup()
