@@ -242,7 +242,17 @@ class ArucoBoardDetector:
             for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
                 out.append(MarkerObservation(int(i), c.reshape(4, 2).astype(np.float64), "opencv"))
         if self.small_marker_max_side_px > 0 and rejected is not None and len(rejected):
-            out.extend(self._decode_small(lin, rejected, dictionary))
+            rej = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2)
+            if out:
+                # Quads inside a decoded marker are its own cells: not candidates.
+                centres = rej.mean(axis=1)
+                inside = np.zeros(len(rej), bool)
+                for m in out:
+                    lo, hi = m.corners_px.min(axis=0), m.corners_px.max(axis=0)
+                    inside |= np.all((centres >= lo) & (centres <= hi), axis=1)
+                rej = rej[~inside]
+            if len(rej):
+                out.extend(self._decode_small(lin, rej, dictionary))
         # One observation per id: keep the largest (a duplicate is a reflection or noise).
         best: dict[int, MarkerObservation] = {}
         for m in out:
@@ -282,8 +292,10 @@ class ArucoBoardDetector:
         black = np.median(grid[:, border_mask], axis=1)
         white = np.median(quiet, axis=1)
         thr = 0.5 * (black + white)
-        plausible = (white - black >= 12.0) & (
-            np.mean(grid[:, border_mask] < thr[:, None], axis=1) >= 0.8
+        plausible = (
+            (white - black >= 12.0)
+            & (np.mean(grid[:, border_mask] < thr[:, None], axis=1) >= 0.8)
+            & (np.mean(quiet > thr[:, None], axis=1) >= 0.7)
         )
         q = q[plausible]
         if not len(q):
@@ -425,20 +437,21 @@ class ArucoBoardDetector:
         cx = (r0 * ny - ny0 * rho) / det
         cy = (nx0 * rho - r0 * nx) / det
         ok_lines = safe.all(axis=1) & (good.sum(axis=-1) >= 4).all(axis=1)
-        out: list[MarkerObservation] = []
-        for i, m in enumerate(markers):
-            if not ok_lines[i]:
-                self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + 1
-                out.append(m)
-                continue
-            refined = cam.project_points(np.column_stack([cx[i], cy[i], np.ones(4)]))
-            if np.max(np.linalg.norm(refined - c[i], axis=1)) > max(1.5, 0.1 * length[i].mean()):
-                # The lines disagree with the detector: keep its corners.
-                self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + 1
-                out.append(m)
-                continue
-            out.append(MarkerObservation(m.marker_id, refined, m.decoder))
-        return out
+        cx = np.where(ok_lines[:, None], cx, 0.0)
+        cy = np.where(ok_lines[:, None], cy, 0.0)
+        refined = cam.project_points(
+            np.column_stack([cx.ravel(), cy.ravel(), np.ones(cx.size)])
+        ).reshape(M, 4, 2)
+        moved = np.linalg.norm(refined - c, axis=2).max(axis=1)
+        # Lines that disagree with the detector by much: keep its corners.
+        ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * length.mean(axis=1)))
+        n_bad = int(M - ok.sum())
+        if n_bad:
+            self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + n_bad
+        return [
+            MarkerObservation(m.marker_id, refined[i], m.decoder) if ok[i] else m
+            for i, m in enumerate(markers)
+        ]
 
     # ------------------------------------------------------------ board pose
 
