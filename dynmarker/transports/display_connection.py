@@ -26,7 +26,7 @@ _CLOSE = object()
 
 
 class DisplayConnection:
-    """A connected display: its session, outgoing queue, writer and timer tasks."""
+    """A connected display: its session, bounded outgoing queue, writer task and timer."""
 
     def __init__(
         self,
@@ -55,6 +55,7 @@ class DisplayConnection:
         # The session's timer as one loop callback, moved only when its deadline moves.
         self._timer_handle: asyncio.TimerHandle | None = None
         self._timer_deadline: float | None = None
+        self._closed = False
         self._tasks = [
             asyncio.create_task(self._writer(), name=f"ws-writer-{session.session_id}"),
         ]
@@ -138,8 +139,6 @@ class DisplayConnection:
             except (ConnectionError, RuntimeError) as exc:  # the socket went away
                 log.debug("send to %s failed: %s", self.peer, exc)
                 return
-
-    _closed = False
 
     def _schedule_timer(self) -> None:
         deadline = None if self._closed else self.session.get_timer()
