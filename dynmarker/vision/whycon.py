@@ -322,7 +322,8 @@ class WhyConDetector:
         img = self._check_image(image)
         if not models:
             raise ValueError("models is empty: need at least one WhyConModel")
-        ratios = np.array([m.diameter_ratio for m in models.values()], dtype=np.float64)
+        # Plain floats: a handful of models, compared a few times per frame.
+        ratios = [float(m.diameter_ratio) for m in models.values()]
         ids = list(models)
 
         found: _Found | None = None
@@ -354,7 +355,7 @@ class WhyConDetector:
             raise ValueError(f"image: expected shape {expect} (the camera's), got {img.shape}")
         return np.ascontiguousarray(img)
 
-    def _search_window(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
+    def _search_window(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
         assert self._last_bbox is not None
         x0, y0, x1, y1 = self._last_bbox
         m = max(8, int(math.ceil(self.track_margin * max(x1 - x0, y1 - y0))))
@@ -363,7 +364,7 @@ class WhyConDetector:
         wx1, wy1 = min(W, x1 + m), min(H, y1 + m)
         return self._search_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios)
 
-    def _search_frame(self, img: np.ndarray, ratios: np.ndarray) -> _Found | None:
+    def _search_frame(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
         # Thresholds in order: the adapted one, the last one that worked, then
         # the bisection sequence, carrying on where the last frame stopped.
         found = self._search_frame_at(img, self._threshold, ratios)
@@ -390,7 +391,7 @@ class WhyConDetector:
                 self._threshold = t
         return found
 
-    def _search_frame_at(self, img: np.ndarray, thr: int, ratios: np.ndarray) -> _Found | None:
+    def _search_frame_at(self, img: np.ndarray, thr: int, ratios: list[float]) -> _Found | None:
         """The whole frame at one threshold: half resolution first, then full."""
         H, W = img.shape
         if self.coarse:
@@ -399,7 +400,7 @@ class WhyConDetector:
                 return found
         return self._search_region(img, 0, 0, W, H, thr, ratios)
 
-    def _search_coarse(self, img: np.ndarray, thr: int, ratios: np.ndarray) -> _Found | None:
+    def _search_coarse(self, img: np.ndarray, thr: int, ratios: list[float]) -> _Found | None:
         """Candidates on a 2x downscaled frame, each verified in a full-resolution window.
 
         Labelling a quarter of the pixels is ~4x cheaper; rings from ~12 px
@@ -441,7 +442,7 @@ class WhyConDetector:
         return None
 
     def _search_region(
-        self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: np.ndarray
+        self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: list[float]
     ) -> _Found | None:
         sub = img[y0:y1, x0:x1]
         _, dark = cv2.threshold(sub, thr, 255, cv2.THRESH_BINARY_INV)
@@ -465,8 +466,9 @@ class WhyConDetector:
         if idx.size == 0:
             return None
         c = cents[1:][idx]
-        cxi = np.clip(np.rint(c[:, 0]).astype(np.intp), 0, ww - 1)
-        cyi = np.clip(np.rint(c[:, 1]).astype(np.intp), 0, hh - 1)
+        # A component's centroid lies within its bounding box: no clipping needed.
+        cxi = np.rint(c[:, 0]).astype(np.intp)
+        cyi = np.rint(c[:, 1]).astype(np.intp)
         # The centroid of a ring lies in its hole: a bright pixel.
         idx = idx[dark[cyi, cxi] == 0]
         if idx.size == 0:
@@ -490,7 +492,7 @@ class WhyConDetector:
         thr: int,
         ox: int,
         oy: int,
-        ratios: np.ndarray,
+        ratios: list[float],
     ) -> _Found | None:
         bx, by, bw, bh, ring_area = (int(v) for v in st)
         # Is it a ring? ROI: the bounding box and 3 pixels around it (the
@@ -511,7 +513,7 @@ class WhyConDetector:
         # Area ratio, coarse: must be near some model's ratio.
         rho_bin = math.sqrt(inner_area / (inner_area + ring_area))
         slack = self.accept_ratio_tolerance + 1.5 / max(diam, 1.0)
-        if np.min(np.abs(ratios - rho_bin)) > slack:
+        if min(abs(r - rho_bin) for r in ratios) > slack:
             return self._reject("area_ratio")
         # Roundness, part 1 (as the original): an ellipse fills pi/4 of its
         # bounding box, less when turned (down to ~0.63 at 60 degrees of tilt).
@@ -556,7 +558,8 @@ class WhyConDetector:
             Ci_px, _, (ai, bi), ctr_i, ang_i = self._fit_undistorted(pi)
         except ValueError:
             return self._reject("fit")
-        rms = float(np.sqrt(np.mean(sampson_distances(Co_px, uo) ** 2)))
+        res = sampson_distances(Co_px, uo)
+        rms = math.sqrt(float(res @ res) / res.size)
         if rms > self.max_fit_rms_px + 0.01 * diam:
             return self._reject("fit_rms")
         # Roundness, part 2: the pixel counts against the fitted ellipses' areas.
@@ -638,7 +641,7 @@ class WhyConDetector:
         f: _Found,
         models: Mapping[int, WhyConModel],
         ids: list[int],
-        ratios: np.ndarray,
+        ratios: list[float],
         t_capture_s: float,
     ) -> Detection | None:
         try:
@@ -653,9 +656,9 @@ class WhyConDetector:
         cia, cib = rays_i
         ria = float(r_i[0])
         ratio = ria / roa
-        err = np.abs(ratios - ratio)
-        order = np.argsort(err)
-        best = int(order[0])
+        err = [abs(r - ratio) for r in ratios]
+        order = sorted(range(len(err)), key=err.__getitem__)
+        best = order[0]
         # Blur shrinks a small inner disk more than the ring: widen by size.
         slack = self.ratio_slack_px / max(f.outer_px, 1.0)
         if err[best] > self.accept_ratio_tolerance + slack:
@@ -759,7 +762,7 @@ def _inner_disk(
     G: np.ndarray, thr: int, cx: float, cy: float
 ) -> tuple[np.ndarray, tuple[int, int, int, int, int], tuple[float, float]] | None:
     """The bright 4-connected component under (cx, cy), if enclosed: mask, stats, centroid."""
-    bright = (G > thr).astype(np.uint8)
+    _, bright = cv2.threshold(G, thr, 1, cv2.THRESH_BINARY)
     _, blab, bst, bcent = cv2.connectedComponentsWithStats(bright, connectivity=4)
     h, w = G.shape
     xi, yi = int(round(cx)), int(round(cy))
@@ -823,7 +826,8 @@ def _edge_points(
         # other dark areas there) are biased outward: leave them out.
         ok &= is_in | (a2 >= bright_min)
     mid_out = middle & ~is_in
-    step = float((a1[mid_out] - a0[mid_out]).mean()) if mid_out.any() else 1.0
+    n_mid = int(np.count_nonzero(mid_out))
+    step = float((a1[mid_out] - a0[mid_out]).sum()) / n_mid if n_mid else 1.0
     pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
     horiz = (d == 1) | (d == -1)
     off = np.where(d > 0, pos, -pos)
