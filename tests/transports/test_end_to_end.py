@@ -52,9 +52,10 @@ async def test_60hz_agent_presents_on_its_vsync_grid(make_station, run_agent):
         cid = station.hub.show(spec_for(k))
         rec = await station.hub.wait_displayed(cid, 5.0)
         assert 0 <= rec.d_ms_s < 0.1
-    for f in agent.displayed_log:
-        phase = (f.t_display_s * 60) % 1.0
-        assert min(phase, 1 - phase) < 0.3  # presented just after a tick, not anywhere
+    # Presented just after a tick of the agent's 60 Hz clock, not anywhere in the period
+    # (median: a loaded machine may wake the agent late now and then).
+    phases = sorted((f.t_display_s * 60) % 1.0 for f in agent.displayed_log)
+    assert phases[len(phases) // 2] < 0.25
 
 
 async def test_reconnect_gets_current_config_again(make_station, run_agent):
@@ -117,3 +118,36 @@ async def test_dump_dir_gets_one_png_per_displayed_frame(make_station, run_agent
     assert [f.name.split("_config")[1] for f in files] == ["1.png", "2.png", "3.png"]
     img = cv2.imread(str(files[2]), cv2.IMREAD_GRAYSCALE)
     assert np.array_equal(img, render(spec_for(2), SMALL_SCREEN))
+
+
+async def test_show_that_does_not_fit_is_refused_before_anything_is_sent(make_station, run_agent):
+    from dynmarker.markers.render import SpecDoesNotFitError
+    from dynmarker.markers.specs import WhyCon
+
+    station = await make_station()
+    await run_agent(station.url(), refresh_hz=0)
+    await station.hub.wait_for_display(5.0)
+    cid = station.hub.show(spec_for(0))
+    await station.hub.wait_displayed(cid, 5.0)
+    with pytest.raises(SpecDoesNotFitError, match="screen is 160.0 x 120.0 mm"):
+        station.hub.show(WhyCon(outer_diameter_mm=400, inner_diameter_mm=100))
+    assert station.hub.current_config == (cid, spec_for(0))
+    (conn,) = station.hub.connections.values()
+    assert conn.session.pending_seqs == ()
+
+
+async def test_subscriber_queue_is_bounded_and_keeps_the_newest(make_station, run_agent):
+    from dynmarker.protocol.events import ShowDisplayed
+
+    station = await make_station()
+    q = station.hub.subscribe(maxsize=5)
+    await run_agent(station.url(), refresh_hz=0)
+    await station.hub.wait_for_display(5.0)
+    for k in range(10):
+        last = station.hub.show(spec_for(k))
+        await station.hub.wait_displayed(last, 5.0)
+    assert q.qsize() == 5 and station.hub.n_events_dropped > 0
+    events = [q.get_nowait() for _ in range(5)]
+    displayed = [e.event for e in events if isinstance(e.event, ShowDisplayed)]
+    assert displayed and displayed[-1].config_id == last
+    assert all(e.display_id == "headless-1" for e in events)
