@@ -14,7 +14,9 @@ Pipeline for one frame:
    *exact* dictionary match in one of the four rotations (no error
    correction: a false marker on textured ground is worse than a miss);
 4. the detected ids name the config (id banks: consecutive configs use
-   disjoint ids). Markers of the chosen config give the board pose with
+   disjoint ids); with a first pose, the board's missing markers are decoded
+   where the pose projects them (guided decoding, exact code required).
+   Markers of the chosen config give the board pose with
    ``cv2.solvePnPGeneric(SOLVEPNP_IPPE)`` (planar, both solutions of the
    planar ambiguity) and ``cv2.solvePnPRefineLM``. When the two solutions
    fit about equally well (a single small or far marker: the "flip"), the
@@ -143,6 +145,7 @@ class ArucoBoardDetector:
         ambiguity_abs_px: float = 0.5,
         prior_max_age_s: float = 1.0,
         track_max_age_s: float = 0.5,
+        guided_decoding: bool = True,
     ) -> None:
         _dictionary(dictionary)
         if not 0.2 <= gamma <= 5.0:
@@ -166,6 +169,7 @@ class ArucoBoardDetector:
             tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
         )
         self._min_side_px = float(min_side_px)
+        self.guided_decoding = bool(guided_decoding)
 
         self.track_max_age_s = float(track_max_age_s)
         self._last_bbox: tuple[float, float, float, float] | None = None
@@ -567,10 +571,13 @@ class ArucoBoardDetector:
             extra["tied_configs"] = tied
         if unknown:
             extra["unknown_ids"] = sorted(set(unknown))
-        return self._board_pose(models[best], counts[best], prior, t_capture_s, config_id, extra)
+        return self._board_pose(
+            lin, models[best], counts[best], prior, t_capture_s, config_id, extra
+        )
 
     def _board_pose(
         self,
+        lin: np.ndarray,
         model: ArucoBoardModel,
         observations: list[MarkerObservation],
         prior: np.ndarray | None,
@@ -580,6 +587,7 @@ class ArucoBoardDetector:
     ) -> Detection | None:
         obs = list(observations)
         K, dist = self.camera.K, self.camera.dist
+        guided_done = not self.guided_decoding
         while obs:
             obj = np.vstack([model.corners_marker_m[o.marker_id] for o in obs])
             img = np.vstack([o.corners_px for o in obs])
@@ -592,7 +600,14 @@ class ArucoBoardDetector:
             res = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
             rms = float(np.sqrt(np.mean(res**2)))
             if rms <= self.max_reprojection_error_px:
-                break
+                if guided_done:
+                    break
+                guided_done = True
+                found = self._decode_guided(lin, model, obs, rvec, tvec)
+                if not found:
+                    break
+                obs.extend(found)  # solve again with the recovered markers
+                continue
             if len(obs) == 1:
                 return None
             # Drop the marker that fits worst (a misread id or a bad corner) and retry.
@@ -629,6 +644,68 @@ class ArucoBoardDetector:
             T_cam_marker_alt=T_alt,
             extra=extra,
         )
+
+    def _decode_guided(
+        self,
+        lin: np.ndarray,
+        model: ArucoBoardModel,
+        obs: list[MarkerObservation],
+        rvec: np.ndarray,
+        tvec: np.ndarray,
+    ) -> list[MarkerObservation]:
+        """The board's other markers, looked for where the pose puts them.
+
+        Each missing marker's quad is projected, its corners refined from the
+        edges, and its cells sampled; it counts only if every cell is clearly
+        black or white and the bits are exactly that id's, in that
+        orientation. No contour is needed, so markers the detector missed
+        (blur, noise, a few pixels per cell) come back.
+        """
+        seen = {o.marker_id for o in obs}
+        missing = [m for m in model.ids if m not in seen]
+        if not missing:
+            return []
+        codes, _ = _code_table(model.dictionary)
+        cells = codes.shape[1] + 2
+        obj = np.vstack([model.corners_marker_m[m] for m in missing])
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, self.camera.K, self.camera.dist)
+        q = proj.reshape(-1, 4, 2).astype(np.float64)
+        h, w = lin.shape
+        side = np.linalg.norm(q - np.roll(q, -1, axis=1), axis=2)
+        inside = (
+            (q[..., 0].min(axis=1) >= 3)
+            & (q[..., 1].min(axis=1) >= 3)
+            & (q[..., 0].max(axis=1) <= w - 4)
+            & (q[..., 1].max(axis=1) <= h - 4)
+            & (side.min(axis=1) >= 0.5 * cells)
+        )
+        if not inside.any():
+            return []
+        ids = [m for m, ok in zip(missing, inside, strict=True) if ok]
+        cand = [MarkerObservation(m, c, "guided") for m, c in zip(ids, q[inside], strict=True)]
+        refined = self._refine_edges(lin, cand, cells)
+        qr = np.stack([m.corners_px for m in refined])
+        grid, quiet = self._sample_cells(lin, qr, cells)
+        border_mask = np.ones((cells, cells), bool)
+        border_mask[1:-1, 1:-1] = False
+        border = grid[:, border_mask]
+        black = np.median(border, axis=1)
+        white = np.median(quiet, axis=1)
+        thr = 0.5 * (black + white)
+        inner = grid[:, 1:-1, 1:-1]
+        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
+        ok = (
+            (white - black >= 12.0)
+            & (border.max(axis=1) < thr)
+            & (np.mean(quiet <= thr[:, None], axis=1) <= 0.15)
+            & (margin >= 0.1 * (white - black))
+        )
+        out = []
+        for i in np.flatnonzero(ok):
+            bits = (inner[i] > thr[i]).astype(np.uint8)
+            if np.array_equal(bits, codes[ids[i]]):
+                out.append(refined[i])
+        return out
 
     def _ippe(self, obj: np.ndarray, img: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """Both IPPE solutions (rvec, tvec, rms), in front of the screen, best first."""

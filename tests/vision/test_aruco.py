@@ -288,3 +288,31 @@ def test_draw_detection_outputs_bgr_with_the_outline(sc, fbs):
     colourful = np.abs(out[..., 1].astype(int) - out[..., 0].astype(int)) > 60
     assert colourful.sum() > 200
     assert np.array_equal(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)[:20, :20], out[:20, :20])
+
+
+def test_guided_decoding_recovers_the_markers_the_detector_missed(fbs):
+    # Heavy noise on ~23 px markers: OpenCV's own decoding loses some markers.
+    sc = SyntheticCamera(CAM, SCREEN, blur_sigma_px=0.8, read_noise=0.018, shot_noise=0.09)
+    rng = np.random.default_rng(5)
+    models = {1: MODELS[1]}
+    plain = ArucoBoardDetector(CAM, guided_decoding=False)
+    guided = ArucoBoardDetector(CAM)
+    n_plain, n_guided, n_by_guided = 0, 0, 0
+    for _ in range(10):
+        T = viewing_T_cam_marker(
+            1.0,
+            tilt_rad=math.radians(10),
+            tilt_azimuth_rad=rng.uniform(0, 2 * math.pi),
+            yaw_rad=rng.uniform(-math.pi, math.pi),
+        )
+        img = sc.capture(fbs["a"], T, rng=rng)
+        a = plain.detect(img, models, 0.0, track=False)
+        b = guided.detect(img, models, 0.0, track=False)
+        n_plain += len(a.markers_used)
+        n_guided += len(b.markers_used)
+        n_by_guided += sum(v == "guided" for v in b.extra["decoders"].values())
+        assert set(a.markers_used) <= set(b.markers_used)
+        assert np.linalg.norm(b.T_cam_marker[:3, 3] - T[:3, 3]) < 0.01
+    assert n_by_guided >= 5
+    assert n_guided == n_plain + n_by_guided
+    assert n_guided >= 0.95 * 60
