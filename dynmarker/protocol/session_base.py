@@ -35,6 +35,8 @@ class SessionBase:
         self._error_budget = TokenBucket(ERROR_REPLIES_PER_S, ERROR_REPLIES_PER_S)
         self.state: Any = None
         self.n_received = 0
+        #: when the peer last sent anything (this side's clock), None before the first frame
+        self.t_last_received_s: float | None = None
         self.n_violations = 0
         self.n_rate_limited = 0
         self._limited_streak = 0
@@ -48,6 +50,7 @@ class SessionBase:
         if self.close_code is not None:
             return
         self.n_received += 1
+        self.t_last_received_s = now
         if self._rate_limit is not None:
             if not self._rate_limit.allow(now):
                 self.n_rate_limited += 1

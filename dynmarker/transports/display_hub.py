@@ -291,10 +291,7 @@ class DisplayHub:
                 f"{why}: open the URL the station printed (it carries ?token=)",
                 close_codes.UNAUTHORIZED,
             )
-        elif any(
-            c is not conn and c.session.is_open and c.display_id == hello.display_id
-            for c in self.connections.values()
-        ):
+        elif self._controller_alive(conn, hello.display_id):
             s.refuse(
                 "duplicate_display",
                 f"display id {hello.display_id!r} is already connected and controlling; "
@@ -310,6 +307,31 @@ class DisplayHub:
                 except ValueError:
                     pass  # does not fit this screen: the next show will say so to the caller
         conn.flush()
+
+    def _controller_alive(self, newcomer: DisplayConnection, display_id: str) -> bool:
+        """Is another live connection controlling ``display_id``? Closes a silent one.
+
+        A display that lost its Wi-Fi comes back on a new connection while the
+        old one may linger half-open until the heartbeat notices. The old one
+        answers pings every ``ping_interval_s``; silent for 2.5 of them, it is
+        dead, and the newcomer (which passed the same access checks) takes over.
+        """
+        now = self.clock()
+        stale_after_s = 2.5 * self.timings.ping_interval_s
+        for c in list(self.connections.values()):
+            if c is newcomer or not c.session.is_open or c.display_id != display_id:
+                continue
+            last = c.session.t_last_received_s
+            if last is not None and now - last > stale_after_s:
+                c.session.refuse(
+                    "duplicate_display",
+                    f"silent for {now - last:.1f} s, replaced by a new connection",
+                    close_codes.DUPLICATE_DISPLAY,
+                )
+                c.flush()
+                continue
+            return True
+        return False
 
     def _record(self, conn: DisplayConnection, ev: ShowDisplayed) -> None:
         spec = self._specs.get(ev.config_id)

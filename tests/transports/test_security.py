@@ -159,3 +159,20 @@ async def test_a_flood_that_does_not_slow_down_is_closed_with_4429():
             assert "rate_limited" in {m.get("code") for m in msgs}
     finally:
         await runner.cleanup()
+
+
+async def test_a_silent_controller_is_replaced_by_a_new_connection_with_its_id(make_station):
+    station = await make_station()  # pings every 0.2 s: silent for 0.5 s means dead
+    async with connect(station.url()) as first:
+        await first.send(hello("tablet"))
+        assert json.loads(await first.recv())["type"] == "welcome"
+        # The first never answers a ping again (a half-open socket after a Wi-Fi drop).
+        await asyncio.sleep(0.8)
+        async with connect(station.url()) as second:
+            await second.send(hello("tablet"))
+            while json.loads(await second.recv())["type"] != "welcome":
+                pass
+            _, code, reason = await frames_until_close(first)
+            assert code == 4409 and "replaced by a new connection" in reason
+            (info,) = station.hub.displays()
+            assert info.display_id == "tablet"
