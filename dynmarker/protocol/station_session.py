@@ -340,6 +340,8 @@ class StationSession(SessionBase):
         """Emit the event for an ack, or hold it until the clock is synced."""
         if not self.clock.synced:
             self._unsynced.append((stage, pending, t_display_s, t_ack_s))
+            if len(self._unsynced) > _MAX_PENDING:  # a display that never answers pings
+                del self._unsynced[0]
             return
         if stage == "received":
             self._events.append(

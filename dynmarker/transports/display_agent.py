@@ -40,6 +40,7 @@ DEFAULT_SCREEN = ScreenGeometry(width_px=1280, height_px=720, px_per_mm=4.0)
 #: The station refuses frames above 256 KiB with an error; accept up to 4 MiB
 #: so an oversized one is refused politely rather than killing the socket.
 MAX_FRAME_BYTES = 4 * 1024 * 1024
+_MAX_PENDING_DUMPS = 64
 _FATAL_ERROR_CODES = {"unsupported_version", "unauthorized"}
 
 
@@ -94,6 +95,7 @@ class DisplayAgent:
         self.welcomed = asyncio.Event()
         self.n_connections = 0
         self.n_renders = 0
+        self.n_dumps_skipped = 0
         self._cache: OrderedDict[MarkerSpec, np.ndarray] = OrderedDict()
         self._cache_max = render_cache
         self._ws: ClientConnection | None = None
@@ -276,6 +278,10 @@ class DisplayAgent:
         self.displayed_log.append(DisplayedFrame(event.seq, event.config_id, event.spec, t))
         log.debug("displayed seq %d config %d (%s)", event.seq, event.config_id, event.spec.kind)
         if self.dump_dir is not None:
+            if len(self._dump_tasks) >= _MAX_PENDING_DUMPS:
+                self.n_dumps_skipped += 1  # the disk is slower than the changes: bounded
+                log.warning("disk too slow: frame %d not dumped", event.seq)
+                return
             task = asyncio.create_task(asyncio.to_thread(self._dump, event, image))
             self._dump_tasks.add(task)
             task.add_done_callback(self._dump_tasks.discard)
