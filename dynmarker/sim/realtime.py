@@ -85,7 +85,6 @@ def display_agent_command(
             repr(refresh_hz),
             "--clock-offset-s",
             repr(clock_offset_s),
-            "--no-reconnect",
         ]
     code = (
         "import asyncio, sys\n"
@@ -163,6 +162,10 @@ class RealtimeSim:
         self.url = link.display_url
         try:
             await self._connect_display(link)
+            # The flight starts now: station times in the log count from here, like
+            # the vehicle's clock (the initial show went out just before).
+            self._t0 = self.now()
+            self.recorder.t_offset_s = self._t0
             self.vehicle.t_s = 0.0
             tasks = [
                 asyncio.create_task(self._physics(), name="sim-physics"),
