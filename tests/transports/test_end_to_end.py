@@ -110,7 +110,7 @@ async def test_dump_dir_gets_one_png_per_displayed_frame(make_station, run_agent
     await station.hub.wait_for_display(5.0)
     for k in range(3):
         await station.hub.wait_displayed(station.hub.show(spec_for(k)), 5.0)
-    for _ in range(50):
+    for _ in range(500):  # the writes run in threads; cv2's first import can be slow
         if len(list(tmp_path.glob("*.png"))) == 3:
             break
         await asyncio.sleep(0.02)
