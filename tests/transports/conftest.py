@@ -19,8 +19,8 @@ from dynmarker.transports.server import make_app, start_server  # noqa: E402
 async def make_station():
     runners = []
 
-    async def factory(token=None, **app_kw):
-        hub = DisplayHub(timings=StationTimings(ping_interval_s=0.2))
+    async def factory(token=None, timings=None, **app_kw):
+        hub = DisplayHub(timings=timings or StationTimings(ping_interval_s=0.2))
         app = make_app(hub, token=token, web_routes=False, **app_kw)
         runner, port = await start_server(app, "127.0.0.1", 0)
         runners.append(runner)

@@ -36,8 +36,14 @@ async def test_agent_clock_ahead_by_123_4_ms_is_estimated_within_1_ms(make_stati
     station = await make_station()
     await run_agent(station.url(), clock_offset_s=0.1234)
     info = await station.hub.wait_for_display(5.0)
-    await asyncio.sleep(0.3)  # the ping burst
-    (info,) = station.hub.displays()
+    # The error is bounded by rtt/2 of the best sample: wait for one under 2 ms (pings
+    # every 0.2 s; on an idle machine the burst's first sample already is).
+    for _ in range(100):
+        (info,) = station.hub.displays()
+        if info.clock_rtt_s < 0.002:
+            break
+        await asyncio.sleep(0.05)
+    assert info.clock_rtt_s < 0.002
     assert abs(info.clock_offset_s - 0.1234) < 0.001
     config_id = station.hub.show(spec_for(1))
     rec = await station.hub.wait_displayed(config_id, 5.0)

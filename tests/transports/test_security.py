@@ -9,6 +9,7 @@ from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
 
 from dynmarker.protocol.display_session import DisplaySession
+from dynmarker.protocol.station_session import StationTimings
 from dynmarker.transports.display_agent import AgentFatalError
 from dynmarker.transports.display_hub import DisplayHub
 from dynmarker.transports.server import make_app, start_server
@@ -74,7 +75,8 @@ async def test_listed_origin_admitted(make_station):
 
 
 async def test_second_display_with_same_id_refused_first_keeps_control(make_station):
-    station = await make_station()
+    # Rare pings: the raw first client never answers them, yet must count as alive here.
+    station = await make_station(timings=StationTimings(ping_interval_s=30.0))
     async with connect(station.url()) as first:
         await first.send(hello("tablet"))
         assert json.loads(await first.recv())["type"] == "welcome"
