@@ -122,9 +122,13 @@ class LandingRecorder:
 
     def on_displayed(self, ev: ShowDisplayed, tb_true_s: float | None) -> None:
         off = self.t_offset_s
-        self.metrics.marker_changes_displayed += 1
         tb_true = None if tb_true_s is None else tb_true_s - off
         ch = self.metrics.changes.get(ev.config_id)
+        if ch is not None and ch.tb_s is not None:
+            # The same config shown again (re-sent after a reconnect): not a change.
+            self.log.write("redisplayed", ev.tc_s - off, seq=ev.seq, config_id=ev.config_id)
+            return
+        self.metrics.marker_changes_displayed += 1
         if ch is not None:
             ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s - off, ev.tc_s - off, tb_true
         self.log.write(
@@ -354,6 +358,9 @@ class FastSim:
         )
         self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
         self._unsent: list = []
+        self._disconnected = False
+        self._last_sent = None
+        self.n_disconnects = 0
         self._last_arrival_s = -math.inf
         self._done = False
         self._acquired = False
@@ -369,6 +376,8 @@ class FastSim:
         self.display.receive(text)
 
     def _deliver_to_station(self, text: str) -> None:
+        if self._disconnected:
+            return
         self.session.receive_text(text, self.clock.now_s)
         self._station_flush()
 
@@ -378,6 +387,10 @@ class FastSim:
             if isinstance(ev, DisplayConnected):
                 if not self.session.is_open:
                     self.session.accept(now)
+                # As the hub does: a display that (re)connects gets the current config.
+                current = self._last_sent
+                if current is not None and self.session.is_open:
+                    self.session.show(current.config_id, current.displayed_spec, now)
             elif isinstance(ev, ShowDisplayed):
                 tb_true = self._true_presented_s(ev.config_id)
                 self.recorder.on_displayed(ev, tb_true)
@@ -395,10 +408,11 @@ class FastSim:
     def _send_shows(self, cmds) -> None:
         now = self.clock.now_s
         for cmd in cmds:
-            if not self.session.is_open:
+            if self._disconnected or not self.session.is_open:
                 self._unsent.append(cmd)
                 continue
             seq = self.session.show(cmd.config_id, cmd.displayed_spec, now)
+            self._last_sent = cmd
             self.pipeline.on_show_sent(cmd, seq, now)
             self.recorder.on_sent(cmd, seq, now)
         for text in self.session.texts_to_send():
@@ -485,6 +499,23 @@ class FastSim:
         else:
             self.clock.call_at(now + sc.command_latency_s, lambda: self.vehicle.command(cmd))
 
+    def _disconnect(self) -> None:
+        """The display's socket closes: both sessions end (links are down meanwhile)."""
+        self._disconnected = True
+        self.station_timer.cancel()
+        self.n_disconnects += 1
+
+    def _reconnect(self) -> None:
+        """The display connects again: a new session on each side, a new hello."""
+        self._disconnected = False
+        self.session = StationSession(
+            f"sim-station-{self.n_disconnects + 1}",
+            self.clock.now_s,
+            timings=StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
+        )
+        self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
+        self.display.reconnect()
+
     def _clock_jump(self) -> None:
         self.display.jump_clock(self.options.faults.clock_jump_s)
 
@@ -495,8 +526,12 @@ class FastSim:
         sc = self.scenario
         self.clock.call_at(0.0, self._physics)
         self.clock.call_at(self._cam_phase_s, self._capture)
-        if self.options.faults.clock_jump_at_s is not None:
-            self.clock.call_at(self.options.faults.clock_jump_at_s, self._clock_jump)
+        f = self.options.faults
+        if f.clock_jump_at_s is not None:
+            self.clock.call_at(f.clock_jump_at_s, self._clock_jump)
+        if f.disconnect_at_s is not None:
+            self.clock.call_at(f.disconnect_at_s, self._disconnect)
+            self.clock.call_at(f.disconnect_at_s + f.disconnect_for_s, self._reconnect)
         self.display.flush()
         self.clock.run_until(sc.max_time_s, stop=lambda: self._done)
         wall = time.perf_counter() - wall0
@@ -515,6 +550,7 @@ class FastSim:
             "never_acquired": self.never_acquired,
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
+            "display_connections": self.display.n_connections,
             "wall_s": round(wall, 3),
             "speedup_vs_realtime": round(t_end / wall, 2) if wall > 0 else None,
         }

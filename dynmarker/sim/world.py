@@ -188,6 +188,8 @@ class SessionTimer:
         self._t_s: float | None = None
 
     def rearm(self) -> None:
+        if self.session is None:
+            return
         t = self.session.get_timer()
         t_station = None if t is None else t - self.offset_s
         if t_station == self._t_s and self._handle is not None:
@@ -198,6 +200,14 @@ class SessionTimer:
         self._t_s = t_station
         if t_station is not None:
             self._handle = self.clock.call_at(t_station, self._fire)
+
+    def cancel(self) -> None:
+        """Stop driving this session (it was closed)."""
+        if self._handle is not None:
+            self._handle.cancel()
+        self._handle = None
+        self._t_s = None
+        self.session = None
 
     def _fire(self) -> None:
         self._handle = None
@@ -237,8 +247,10 @@ class VirtualDisplay:
         self.clock_offset_s = clock_offset_s
         self.vsync_phase_s = vsync_phase_s
         self.never_ack_displayed = never_ack_displayed
+        self.display_id = display_id
         self.session = DisplaySession(display_id, screen, self.display_now_s, refresh_hz=refresh_hz)
         self.timer = SessionTimer(clock, self.session, self.flush, clock_offset_s)
+        self.n_connections = 1
         self._pending: dict[int, tuple[int, MarkerSpec]] = {}
         self.n_shows = 0
         self.flush()
@@ -272,16 +284,31 @@ class VirtualDisplay:
         k = math.floor((now - self.vsync_phase_s) / period) + 1
         return self.vsync_phase_s + k * period + self.presentation_delay_s
 
+    def reconnect(self) -> None:
+        """The connection was lost and is made again: a new session, a new hello.
+
+        The screen keeps showing what it showed; shows of the old session that
+        were still waiting for their vsync are presented but acked to nobody.
+        """
+        self.timer.cancel()
+        self.session = DisplaySession(
+            self.display_id, self.screen, self.display_now_s, refresh_hz=self.refresh_hz
+        )
+        self.timer = SessionTimer(self.clock, self.session, self.flush, self.clock_offset_s)
+        self.n_connections += 1
+        self.flush()
+
     def _on_show(self, ev: ShowRequested) -> None:
         self.n_shows += 1
         # Rendering happens before the next vsync (the agent renders at once).
         self.history.cache.get(ev.spec)
-        self.clock.call_at(self._next_present_s(), lambda ev=ev: self._present(ev))
+        session = self.session
+        self.clock.call_at(self._next_present_s(), lambda: self._present(ev, session))
 
-    def _present(self, ev: ShowRequested) -> None:
+    def _present(self, ev: ShowRequested, session: DisplaySession) -> None:
         # Shows reach here in seq order (the session drops stale ones), so the
         # newest request is always the last presented.
         self.history.add(self.clock.now_s, ev.config_id, ev.spec)
-        if not self.never_ack_displayed:
-            self.session.presented(ev.seq, self.display_now_s)
+        if not self.never_ack_displayed and session is self.session:
+            session.presented(ev.seq, self.display_now_s)
         self.flush()

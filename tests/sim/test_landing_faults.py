@@ -17,15 +17,32 @@ def short(seed: int, **over):
     return sc.with_overrides(**base)
 
 
-@pytest.mark.parametrize("fault", ["display_disconnect", "display_clock_jump", "message_loss"])
+@pytest.mark.parametrize("fault", ["display_clock_jump", "message_loss"])
 def test_recoverable_fault_still_lands_safely(fault):
     s = run_fast(short(4), SimOptions(faults=FAULT_CLASSES[fault])).summary
     assert s["landed"], s
     assert s["final_error_m"] < 0.08
     assert s["unsafe_descents"] == 0
     assert s["wrong_model_poses"] == 0
-    if fault in ("display_disconnect", "message_loss"):
+    if fault == "message_loss":
         assert s["messages_dropped"] > 0  # the fault really hit the protocol
+
+
+def test_display_disconnect_across_the_switch_resumes_and_lands():
+    # With this rig and seed the WhyCon -> ArUco switch falls at ~8.4 s: the display is
+    # gone from 7.5 s to 9.5 s, so the switch waits for the reconnection.
+    res = run_fast(short(4), SimOptions(faults=Faults(disconnect_at_s=7.5, disconnect_for_s=2.0)))
+    s = res.summary
+    assert s["display_connections"] == 2
+    assert s["landed"] and s["final_error_m"] < 0.08
+    assert s["unsafe_descents"] == 0 and s["wrong_model_poses"] == 0
+    shows = [r for r in res.log.records if r["type"] == "show"]
+    redisplayed = [r for r in res.log.records if r["type"] == "redisplayed"]
+    # The station re-sent what was on screen to the new session, and sent the board
+    # only once the display was back.
+    assert redisplayed and redisplayed[0]["t_s"] >= 9.5
+    assert any(r["spec"]["kind"] == "aruco_board" and r["t_s"] >= 9.5 for r in shows)
+    assert not any(7.5 <= r["t_s"] < 9.5 for r in shows)
 
 
 def test_display_that_never_acks_holds_the_vehicle_without_id_banks():
