@@ -229,9 +229,18 @@ class ArucoBoardDetector:
         return self._detect_markers_linear(lin, dictionary or self.dictionary)
 
     def _detect_markers_linear(
-        self, lin: np.ndarray, dictionary: str, roi: tuple[int, int, int, int] | None = None
+        self,
+        lin: np.ndarray,
+        dictionary: str,
+        roi: tuple[int, int, int, int] | None = None,
+        wanted: set[int] | None = None,
     ) -> list[MarkerObservation]:
-        """Markers in the linearised image, or only inside roi = (x0, y0, x1, y1)."""
+        """Markers in the linearised image, or only inside roi = (x0, y0, x1, y1).
+
+        With ``wanted`` (the ids of the models), the small-marker decoder only
+        runs when OpenCV decoded none of them: otherwise guided decoding, from
+        the board pose, finds the rest for less.
+        """
         if roi is None:
             corners, ids, rejected = self._cv_detector(dictionary).detectMarkers(lin)
         else:
@@ -245,7 +254,13 @@ class ArucoBoardDetector:
         if ids is not None and len(ids):
             for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
                 out.append(MarkerObservation(int(i), c.reshape(4, 2).astype(np.float64), "opencv"))
-        if self.small_marker_max_side_px > 0 and rejected is not None and len(rejected):
+        run_small = wanted is None or not any(m.marker_id in wanted for m in out)
+        if (
+            run_small
+            and self.small_marker_max_side_px > 0
+            and rejected is not None
+            and len(rejected)
+        ):
             rej = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2)
             if out:
                 # Quads inside a decoded marker are its own cells: not candidates.
@@ -550,7 +565,8 @@ class ArucoBoardDetector:
         counts: dict[int, list[MarkerObservation]] = {}
         unknown: list[int] = []
         for dictionary, cids in by_dict.items():
-            markers = self._detect_markers_linear(lin, dictionary, roi)
+            wanted = {i for c in cids for i in models[c].corners_marker_m}
+            markers = self._detect_markers_linear(lin, dictionary, roi, wanted)
             for obs in markers:
                 owners = [c for c in cids if obs.marker_id in models[c].corners_marker_m]
                 if not owners:
@@ -604,6 +620,10 @@ class ArucoBoardDetector:
                     break
                 guided_done = True
                 found = self._decode_guided(lin, model, obs, rvec, tvec)
+                if not found and alt is not None:
+                    # Few markers and the other planar solution: if the board's
+                    # other markers are where *it* puts them, it was the right one.
+                    found = self._decode_guided(lin, model, obs, alt[0], alt[1])
                 if not found:
                     break
                 obs.extend(found)  # solve again with the recovered markers
