@@ -145,7 +145,7 @@ class StationPipeline:
         self.T_body_cam = np.asarray(T_body_cam, dtype=np.float64)
         self.config = config or PipelineConfig()
         # Shared bookkeeping; the control parts plug in below.
-        self._parts = _make_parts(camera, screen, self.T_body_cam, self.config)
+        self._parts = _Parts(camera, screen, self.T_body_cam, self.config)
         self.controller = self._parts.controller
         self.timeline = self._parts.timeline
         self.landing = self._parts.landing
@@ -206,7 +206,8 @@ class StationPipeline:
         return res
 
     def tick(self, now_s: float) -> StepResult:
-        """No frame arrived (video stalled): the landing logic still runs on time."""
+        """No frame arrived (video stalled): run the landing logic without a pose
+        (it holds, then climbs to re-acquire), so a host can keep commanding."""
         res = StepResult(t_capture_s=now_s, t_s=now_s)
         self._parts.control(res, None, now_s)
         return res
@@ -219,7 +220,7 @@ class StationPipeline:
 
 
 # --------------------------------------------------------------------------
-# The parts. They use dynmarker.control when its modules are present.
+# Geometry helpers and the glue to dynmarker.control and dynmarker.vision.
 
 
 def desired_T_cam_marker(T_body_cam: np.ndarray, height_m: float) -> np.ndarray:
@@ -241,19 +242,6 @@ def levelled_T_cam_marker(det: Detection) -> np.ndarray:
     T = det.T_cam_marker
     yaw = math.atan2(T[1, 0], T[0, 0]) if det.yaw_observable else 0.0
     return make_T(rot_z(yaw), T[:3, 3])
-
-
-def height_of_body_m(T_cam_marker: np.ndarray, T_body_cam: np.ndarray) -> float:
-    """Height of the body origin above the screen plane for a level camera, m."""
-    p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
-    return float(T_cam_marker[2, 3] - p_cam_body[2])
-
-
-def horizontal_error_m(T_cam_marker: np.ndarray, T_body_cam: np.ndarray) -> float:
-    """Horizontal distance of the body origin from the screen centre (level camera), m."""
-    p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
-    d = T_cam_marker[:3, 3] - p_cam_body
-    return float(math.hypot(d[0], d[1]))
 
 
 class _Parts:
@@ -302,7 +290,6 @@ class _Parts:
         )
         self.predictor = RelativePosePredictor() if lo.predictor else None
         self._centred_since: float | None = None
-        self._last_capture_s: float | None = None
         self._whycon = None
         self._aruco = None
 
@@ -470,7 +457,3 @@ class _Parts:
             self.predictor.commanded(
                 now_s, R_marker_vcam @ vt.v_cam_mps, float((R_marker_vcam @ vt.w_cam_radps)[2])
             )
-
-
-def _make_parts(camera, screen, T_body_cam, config: PipelineConfig) -> _Parts:
-    return _Parts(camera, screen, T_body_cam, config)
