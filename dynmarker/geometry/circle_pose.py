@@ -43,12 +43,13 @@ class CirclePose:
 
 
 def _check_conic(C: np.ndarray) -> np.ndarray:
-    C = np.asarray(C, dtype=np.float64)
+    if not (type(C) is np.ndarray and C.dtype == np.float64):
+        C = np.asarray(C, dtype=np.float64)
     if C.shape != (3, 3):
         raise ValueError(f"conic: expected shape (3, 3), got {C.shape}")
-    if not np.all(np.isfinite(C)):
+    if not np.isfinite(C).all():
         raise ValueError("conic: contains non-finite values")
-    return (C + C.T) / 2.0
+    return (C + C.T) * 0.5
 
 
 def conic_from_circle(
@@ -135,24 +136,24 @@ def sampson_distances(C: np.ndarray, points: np.ndarray) -> np.ndarray:
     return alg / np.maximum(2.0 * np.hypot(gx, gy), 1e-300)
 
 
-def _cone_eigen(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues l1 >= l2 > 0 > l3 of the (sign-normalised) cone and eigenvectors (columns)."""
-    w, V = np.linalg.eigh(C)
-    if w[1] <= 0:
-        w, V = -w[::-1], V[:, ::-1]
-    if not (w[0] < 0 < w[1]):
-        raise ValueError(f"conic is not a real ellipse seen by the camera (eigenvalues {w})")
-    # eigh is ascending: (l3, l2, l1) -> (l1, l2, l3).
-    return w[::-1].copy(), V[:, ::-1].copy()
-
-
 def candidate_normals(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The two plane normals (3,) whose cut of the cone ``C`` is a circle (unoriented)."""
     C = _check_conic(C)
-    (l1, l2, l3), V = _cone_eigen(C)
+    w, V = np.linalg.eigh(C)  # ascending
+    # Rows of V: x, y, z components of the eigenvectors for (l3, l2, l1).
+    (l3, l2, l1), ((v30, _, v10), (v31, _, v11), (v32, _, v12)) = w.tolist(), V.tolist()
+    if l2 <= 0:  # two negative eigenvalues: flip the sign of the cone
+        l1, l2, l3 = -l3, -l2, -l1
+        v10, v11, v12, v30, v31, v32 = v30, v31, v32, v10, v11, v12
+    if not (l3 < 0 < l2):
+        raise ValueError(f"conic is not a real ellipse seen by the camera (eigenvalues {w})")
+    # Plain floats from here: two 3-vectors (this runs once per detection).
     a = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3))
     b = math.sqrt(max(l2 - l3, 0.0) / (l1 - l3))
-    return a * V[:, 0] + b * V[:, 2], -a * V[:, 0] + b * V[:, 2]
+    return (
+        np.array([a * v10 + b * v30, a * v11 + b * v31, a * v12 + b * v32]),
+        np.array([-a * v10 + b * v30, -a * v11 + b * v31, -a * v12 + b * v32]),
+    )
 
 
 def plane_cuts(

@@ -450,8 +450,22 @@ class WhyConDetector:
         if n <= 1:
             return None
         st = stats[1:]
-        bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
         hh, ww = sub.shape
+        if n <= 33:
+            idx = self._candidates_few(st, cents, dark, ww, hh)
+        else:
+            idx = self._candidates_many(st, cents, dark, ww, hh)
+        for i in idx[: self.max_candidates]:
+            f = self._verify(sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios)
+            if f is not None:
+                return f
+        return None
+
+    def _candidates_many(
+        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int
+    ) -> list[int]:
+        """Indices into ``st`` of components that could be rings, largest first (vectorised)."""
+        bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
         lo = self.min_outer_px
         ok = (bw >= lo) & (bh >= lo) & (area >= 8)
         # A ring never touches the region's border: it is closed and has a quiet zone.
@@ -464,21 +478,37 @@ class WhyConDetector:
         ok &= (aspect > 0.25) & (aspect < 4.0)
         idx = np.flatnonzero(ok)
         if idx.size == 0:
-            return None
+            return []
         c = cents[1:][idx]
         # A component's centroid lies within its bounding box: no clipping needed.
         cxi = np.rint(c[:, 0]).astype(np.intp)
         cyi = np.rint(c[:, 1]).astype(np.intp)
         # The centroid of a ring lies in its hole: a bright pixel.
         idx = idx[dark[cyi, cxi] == 0]
-        if idx.size == 0:
-            return None
-        idx = idx[np.argsort(-area[idx], kind="stable")][: self.max_candidates]
-        for i in idx:
-            f = self._verify(sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios)
-            if f is not None:
-                return f
-        return None
+        return idx[np.argsort(-area[idx], kind="stable")].tolist()
+
+    def _candidates_few(
+        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int
+    ) -> list[int]:
+        """The same tests as ``_candidates_many`` in plain Python: faster for a few components
+        (a tracking window)."""
+        lo = self.min_outer_px
+        m = _ROI_MARGIN
+        out = []
+        for i, ((bx, by, bw, bh, area), (cx, cy)) in enumerate(
+            zip(st.tolist(), cents[1:].tolist(), strict=True)
+        ):
+            if bw < lo or bh < lo or area < 8:
+                continue
+            if bx < m or by < m or bx + bw > ww - m or by + bh > hh - m:
+                continue
+            if not 0.12 < area / (bw * bh) < 0.80 or not 0.25 < bw / bh < 4.0:
+                continue
+            if dark[int(round(cy)), int(round(cx))] != 0:
+                continue
+            out.append((-area, i))
+        out.sort()
+        return [i for _, i in out]
 
     # ------------------------------------------------------------------ verify
 
@@ -554,8 +584,10 @@ class WhyConDetector:
         po += (rx0 + ox, ry0 + oy)
         pi += (rx0 + ox, ry0 + oy)
         try:
-            Co_px, uo, (ao, bo), ctr_o, ang_o = self._fit_undistorted(po)
-            Ci_px, _, (ai, bi), ctr_i, ang_i = self._fit_undistorted(pi)
+            # One undistortion call for both boundaries.
+            both = self._undistort(np.concatenate([po, pi]))
+            Co_px, uo, (ao, bo), ctr_o, ang_o = self._fit_ellipse(both[: len(po)])
+            Ci_px, _, (ai, bi), ctr_i, ang_i = self._fit_ellipse(both[len(po) :])
         except ValueError:
             return self._reject("fit")
         res = sampson_distances(Co_px, uo)
@@ -600,25 +632,27 @@ class WhyConDetector:
         """Linear light in [0, 1] -> 8-bit grey value (float), the camera's encoding."""
         return 255.0 * max(0.0, min(1.0, lin)) ** (1.0 / self.gamma)
 
-    def _fit_undistorted(
-        self, pts_px: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, tuple[float, float], tuple[float, float], float]:
-        """Ellipse through distorted pixel points (N, 2), in undistorted pixel coordinates.
+    def _undistort(self, pts_px: np.ndarray) -> np.ndarray:
+        """Distorted pixel points (N, 2) -> undistorted pixel points (N, 2)."""
+        if not self._has_dist:
+            return pts_px
+        # 5 fixed-point iterations (OpenCV's default): < 3e-4 px at the
+        # corners of the preset lenses.
+        return cv2.undistortPoints(
+            pts_px.reshape(-1, 1, 2), self._K, self._dist, P=self._K
+        ).reshape(-1, 2)
 
-        Returns the conic (3, 3), the undistorted points (N, 2), the semi-axes
-        (OpenCV's order), the centre, all in undistorted pixels, and the angle
-        of the first axis (radians). OpenCV's
-        direct least-squares fit (Fitzgibbon's method; the pure numpy
+    @staticmethod
+    def _fit_ellipse(
+        pts: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, tuple[float, float], tuple[float, float], float]:
+        """Ellipse through undistorted pixel points (N, 2).
+
+        Returns the conic (3, 3), the points, the semi-axes (OpenCV's order),
+        the centre and the angle of the first axis (radians). OpenCV's direct
+        least-squares fit (Fitzgibbon's method; the pure numpy
         ``fit_ellipse_conic`` gives the same to 1e-5 px but costs 3x more).
         """
-        if self._has_dist:
-            # 5 fixed-point iterations (OpenCV's default): < 3e-4 px at the
-            # corners of the preset lenses.
-            pts = cv2.undistortPoints(
-                pts_px.reshape(-1, 1, 2), self._K, self._dist, P=self._K
-            ).reshape(-1, 2)
-        else:
-            pts = pts_px
         (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts.astype(np.float32))
         if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h)):
             raise ValueError("no ellipse fits")
