@@ -173,6 +173,7 @@ class ArucoBoardDetector:
 
         self.track_max_age_s = float(track_max_age_s)
         self._last_bbox: tuple[float, float, float, float] | None = None
+        self._float_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._lut = np.round(255.0 * (np.arange(256) / 255.0) ** self.gamma).astype(np.uint8)
         self._last_T: np.ndarray | None = None
         self._last_t: float | None = None
@@ -206,6 +207,7 @@ class ArucoBoardDetector:
         return det
 
     def _linear(self, image: np.ndarray) -> np.ndarray:
+        self._float_cache = None  # valid within one call only (callers may reuse buffers)
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
             raise ValueError(
                 f"image: expected a uint8 array, got {getattr(image, 'dtype', type(image))}"
@@ -347,8 +349,18 @@ class ArucoBoardDetector:
             out.append(MarkerObservation(marker_id, np.roll(q[i], k, axis=0), "small"))
         return out
 
-    @staticmethod
-    def _sample_cells(lin: np.ndarray, q: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    def _as_float(self, lin: np.ndarray) -> np.ndarray:
+        """float32 copy of the frame's linear image, made once per frame (remap input)."""
+        cached = self._float_cache
+        if cached is not None and cached[0] is lin:
+            return cached[1]
+        f = lin.astype(np.float32)
+        self._float_cache = (lin, f)
+        return f
+
+    def _sample_cells(
+        self, lin: np.ndarray, q: np.ndarray, cells: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
         g = np.arange(cells) + 0.5
         cu, cv_ = np.meshgrid(g, g)
@@ -366,7 +378,7 @@ class ArucoBoardDetector:
         )
         xy = _square_to_quads(q, pts)  # (n, k, 2)
         vals = cv2.remap(
-            lin if lin.dtype == np.float32 else lin.astype(np.float32),
+            self._as_float(lin),
             np.ascontiguousarray(xy[..., 0], dtype=np.float32),
             np.ascontiguousarray(xy[..., 1], dtype=np.float32),
             cv2.INTER_LINEAR,
@@ -392,7 +404,7 @@ class ArucoBoardDetector:
         n_along, n_across = 9, 15
         f = np.linspace(0.15, 0.85, n_along)
         t = np.linspace(-1.0, 1.0, n_across)
-        img = lin.astype(np.float32)
+        img = self._as_float(lin)
         M = len(markers)
         c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
         d = np.roll(c, -1, axis=1) - c
