@@ -537,8 +537,10 @@ class WhyConDetector:
             return self._reject("inner")
         inner, (ix, iy, iw, ih, inner_area), (icx, icy) = seg
         diam = math.sqrt(bw * bh)
-        # Concentricity of the ring's and the disk's centroids.
-        if math.hypot(icx - cx, icy - cy) > 0.5 + 0.06 * diam:
+        # Concentricity of the ring's and the disk's centroids. Perspective
+        # moves them apart by up to ~ f * alpha^2 (alpha: the ring's angular
+        # radius), which matters for big, close, tilted rings.
+        if math.hypot(icx - cx, icy - cy) > 0.5 + 0.06 * diam + 0.5 * (diam / 2) ** 2 / self._f_px:
             return self._reject("concentric")
         # Area ratio, coarse: must be near some model's ratio.
         rho_bin = math.sqrt(inner_area / (inner_area + ring_area))

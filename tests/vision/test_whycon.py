@@ -120,6 +120,15 @@ def test_tilt_40_normal_and_perspective_corrected_centre(sc, fb_a, axis, off):
         assert np.linalg.norm(d.extra["center_cam_m"] - truth) < 0.005 * T[2, 3]
 
 
+def test_big_close_tilted_ring(sc, fb_a):
+    # Strong perspective: the disk's centroid is far from the ring's (~15 px).
+    T = pose(dist_for_diameter(250), tilt_deg=40)
+    d = WhyConDetector(CAM).detect(sc.capture(fb_a, T, rng=0), MODELS, 0.0)
+    assert d is not None and d.config_id == 1
+    assert np.linalg.norm(d.extra["center_cam_m"] - circle_centre_cam(T)) < 0.002 * T[2, 3]
+    assert angle_deg(d.extra["normal_cam"], T[:3, 2]) < 1.0
+
+
 def test_blur_and_noise(fb_a):
     noisy = SyntheticCamera(CAM, SCREEN, blur_sigma_px=1.5, read_noise=0.02, seed=3)
     T = pose(dist_for_diameter(25), tilt_deg=25, off=(-0.1, 0.1))
