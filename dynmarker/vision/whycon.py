@@ -154,6 +154,7 @@ class _Found:
     outer_px: float  # geometric mean of the bounding box sides, pixels
     outer_semi_axes_px: tuple[float, float]  # major, minor; undistorted pixels
     outer_center_px: tuple[float, float]  # the outer ellipse's centre, undistorted pixels
+    saturated: bool  # the white around or inside the ring is clipped at 255
 
 
 class WhyConDetector:
@@ -210,7 +211,8 @@ class WhyConDetector:
     ``outer_diameter_px`` (major axis of the outer ellipse, undistorted px),
     ``reprojection_error_px`` (RMS distance of the outer boundary points from
     their ellipse), ``quality`` (1 for a clean fit of >= 20 px, falling with
-    the residual and below 20 px), ``image_points_px`` (24 points of the
+    the residual and below 20 px, halved when the white is clipped),
+    ``image_points_px`` (24 points of the
     circle's outline, for drawing). ``extra``: ``center_px`` (the
     perspective-corrected image of the circle centre, distorted pixels),
     ``center_px_alt`` (the same for the other normal), ``ellipse_center_px``
@@ -219,7 +221,8 @@ class WhyConDetector:
     ("concentric", "continuity", "facing" or "none"),
     ``concentric_discrepancy_px`` (primary, alternative), ``threshold``,
     ``bbox_px`` (x0, y0, x1, y1), ``model_id`` (the model used for the
-    scale), ``minor_diameter_px``, ``n_edge_points``.
+    scale), ``minor_diameter_px``, ``n_edge_points``, ``saturated`` (the
+    white is clipped at 255: the edges, hence the range, are biased).
     """
 
     def __init__(
@@ -624,7 +627,13 @@ class WhyConDetector:
         t_next = g_ring + self.threshold_position * (0.5 * (g_inner + g_out) - g_ring)
         t_next = min(max(int(round(t_next)), 1), 254)
         semi = (max(ao, bo), min(ao, bo))
-        return _Found(bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o)
+        # Clipped white: the true mid-level is unknown (higher), so the ring
+        # looks thinner and the range too long (~9 % at 20 px at 2.5x
+        # overexposure on the synthetic camera). Flagged, and quality halved.
+        saturated = max(g_out, g_inner) >= 254
+        return _Found(
+            bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o, saturated
+        )
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
@@ -760,6 +769,8 @@ class WhyConDetector:
         px = self._to_px(pts)
         quality = max(0.0, 1.0 - f.fit_rms_px / (self.max_fit_rms_px + 1e-9))
         quality *= min(1.0, semi_major / 10.0)
+        if f.saturated:
+            quality *= 0.5
 
         self._prev_normal = n_p.copy()
         self._prev_t_s = float(t_capture_s)
@@ -790,6 +801,7 @@ class WhyConDetector:
                 "model_id": ids[best],
                 "minor_diameter_px": 2.0 * semi_minor,
                 "n_edge_points": f.n_outer_points,
+                "saturated": f.saturated,
             },
         )
 

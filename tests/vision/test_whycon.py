@@ -129,6 +129,15 @@ def test_big_close_tilted_ring(sc, fb_a):
     assert angle_deg(d.extra["normal_cam"], T[:3, 2]) < 1.0
 
 
+def test_clipped_white_is_flagged(sc, fb_a):
+    T = pose(dist_for_diameter(40), tilt_deg=20)
+    normal = WhyConDetector(CAM).detect(sc.capture(fb_a, T, rng=0), MODELS, 0.0)
+    over = WhyConDetector(CAM).detect(sc.capture(fb_a, T, rng=0, exposure=2.5), MODELS, 0.0)
+    assert normal is not None and over is not None
+    assert normal.extra["saturated"] is False and over.extra["saturated"] is True
+    assert over.quality <= 0.5 * normal.quality + 1e-9
+
+
 def test_blur_and_noise(fb_a):
     noisy = SyntheticCamera(CAM, SCREEN, blur_sigma_px=1.5, read_noise=0.02, seed=3)
     T = pose(dist_for_diameter(25), tilt_deg=25, off=(-0.1, 0.1))
