@@ -289,3 +289,47 @@ def test_blur_sigma_estimate_inverts_the_edge_model():
         assert _blur_sigma_px(step) == pytest.approx(sigma, rel=0.02)
     # A sharp step rises by nearly all of the contrast within one pixel.
     assert float(_mean_step_of_blurred_edge(np.array([0.05]))[0]) > 0.95
+
+
+def _drawn(shape: str) -> np.ndarray:
+    """A 640x480 frame, white screen-like background, one dark shape drawn with cv2 (AA)."""
+    import cv2
+
+    img = np.full((480, 640), 230, np.uint8)
+    c = (320, 240)
+    if shape == "square_ring":
+        cv2.rectangle(img, (280, 200), (360, 280), 30, -1)
+        cv2.rectangle(img, (300, 220), (340, 260), 230, -1)
+    elif shape == "eccentric_hole":
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, (336, 240), 20, 230, -1, cv2.LINE_AA)
+    elif shape == "wrong_ratio":  # inner/outer 0.25: no model near it
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, c, 10, 230, -1, cv2.LINE_AA)
+    elif shape == "solid_disk":
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+    elif shape == "open_ring":  # a C: the hole leaks out
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, c, 20, 230, -1, cv2.LINE_AA)
+        cv2.rectangle(img, (315, 195), (325, 222), 230, -1)
+    elif shape == "cut_by_border":
+        cv2.circle(img, (20, 240), 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, (20, 240), 20, 230, -1, cv2.LINE_AA)
+    elif shape == "good":
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, c, 20, 230, -1, cv2.LINE_AA)
+    return cv2.GaussianBlur(img, (0, 0), 0.7)
+
+
+@pytest.mark.parametrize(
+    "shape",
+    ["square_ring", "eccentric_hole", "wrong_ratio", "solid_disk", "open_ring", "cut_by_border"],
+)
+def test_each_shape_test_rejects_a_non_whycon(shape):
+    pinhole = CameraModel(CAM.width_px, CAM.height_px, CAM.K, np.zeros(5))
+    det = WhyConDetector(pinhole, gamma=1.0)
+    assert det.detect(_drawn(shape), MODELS, 0.0) is None
+    # The same drawing with a proper hole is found: the shapes above fail on their defect.
+    d = WhyConDetector(pinhole, gamma=1.0).detect(_drawn("good"), MODELS, 0.0)
+    assert d is not None and d.config_id == 1
+    assert d.outer_diameter_px == pytest.approx(81, abs=1.5)
