@@ -277,6 +277,8 @@ class WhyConDetector:
         if not 0.0 <= blur_correction <= 1.5:
             raise ValueError(f"blur_correction must be in [0, 1.5], got {blur_correction}")
         self.blur_correction = float(blur_correction)
+        if not 0.0 <= surround_min <= 1.0:
+            raise ValueError(f"surround_min must be in [0, 1], got {surround_min}")
         self.surround_min = float(surround_min)
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
