@@ -10,7 +10,8 @@ the real ones (:mod:`dynmarker.vision.whycon`, :mod:`dynmarker.vision.aruco`).
   reset, whole frame), ArUco board (``aruco_board``: as the station runs it,
   tracking window first) and ArUco board cold (state reset, whole frame), on
   the 640×480 and 1280×720 presets; a 3×2 board of 5 cm markers from
-  1.6 m down to 0.8 m;
+  1.6 m down to 0.8 m; and the synthetic camera's own time per frame
+  (``synthetic_camera_ms_*``, framebuffer pyramid already built);
 * detection rate against apparent size: WhyCon outer diameter and 4×4 ArUco
   side in pixels, nominal = fx · size / distance (at a tilt the foreshortened
   axis is shorter by cos(tilt)); each frame is detected cold with a random
@@ -140,7 +141,11 @@ def timing(camera: CameraModel, frames: int, seed: int = 0) -> dict:
         out["whycon_cold_ms"] = (*_pcts(t), hits, _pcts(cpu)[0])
     fb = render(BOARD_TIMING, SCREEN)
     models_b = {1: BOARD_TIMING.model_3d()}
-    imgs = [sc.capture(fb, T, rng=rng) for T in _trajectory(frames, 1.6, 0.8, seed + 1)]
+    poses = _trajectory(frames, 1.6, 0.8, seed + 1)
+    sc.capture(fb, poses[0], rng=rng)  # builds the framebuffer's pyramid once
+    imgs: list[np.ndarray] = []
+    t, _, cpu = _time_calls(lambda k: imgs.append(sc.capture(fb, poses[k], rng=rng)), frames)
+    out["synthetic_camera_ms"] = (*_pcts(t), None, _pcts(cpu)[0])
     det_a = ArucoBoardDetector(camera)
     det_a.detect(imgs[0], models_b, 0.0)  # warm-up
     det_a.reset()
@@ -376,6 +381,7 @@ def run_all(
                 "whycon_cold_ms",
                 "aruco_board_ms",
                 "aruco_board_cold_ms",
+                "synthetic_camera_ms",
             ):
                 base = key[: -len("_ms")]
                 p50, p95, hits, cpu50 = t.get(key, (None, None, None, None))

@@ -14,8 +14,8 @@ per-pixel Python):
 
 1. area sampling: the screen texture is a half-octave pyramid of exact area
    (box) resamplings, the ground texture a ``cv2.pyrDown`` pyramid; the
-   level follows the local compression at the screen centre (two levels
-   warped and blended), so a far marker blurs into a few pixels instead of
+   level (the nearest half octave) follows the local compression at the
+   screen centre, so a far marker blurs into a few pixels instead of
    aliasing, much as a camera pixel integrates the light over its area;
 2. ``cv2.warpPerspective`` into an undistorted canvas, then a fixed
    ``cv2.remap`` applies the lens distortion (the canvas is large enough for
@@ -181,7 +181,10 @@ class SyntheticCamera:
     * ``blur_sigma_px``: optical blur (lens and focus), Gaussian sigma;
     * ``read_noise``, ``shot_noise``: noise sigma = sqrt(shot_noise² · L + read_noise²)
       for linear radiance L after exposure;
-    * ``seed``: the default per-frame generator when ``capture`` gets none.
+    * ``seed``: the default per-frame generator when ``capture`` gets none;
+    * ``ground_resolution``: the ground is rendered at this fraction of the
+      image resolution and scaled up (0.5: a quarter of the ground's cost,
+      for large simulated cameras; the ground is then a little softer).
     """
 
     def __init__(
@@ -202,7 +205,10 @@ class SyntheticCamera:
         read_noise: float = 0.006,
         shot_noise: float = 0.03,
         seed: int = 0,
+        ground_resolution: float = 1.0,
     ) -> None:
+        if not 0.25 <= ground_resolution <= 1.0:
+            raise ValueError(f"ground_resolution must be in [0.25, 1], got {ground_resolution}")
         if bezel_mm < 0 or ground_texel_m <= 0 or blur_sigma_px < 0:
             raise ValueError("bezel_mm and blur_sigma_px must be >= 0, ground_texel_m > 0")
         if not 0.0 <= screen_black < screen_white:
@@ -220,6 +226,7 @@ class SyntheticCamera:
         self.blur_sigma_px = float(blur_sigma_px)
         self.read_noise = float(read_noise)
         self.shot_noise = float(shot_noise)
+        self.ground_resolution = float(ground_resolution)
         self._maps = _canvas_maps(camera)
         self._ground = _ground_pyramid(ground_texture_seed, ground_tile_px, ground_mean)
         self._bezel_px = int(round(bezel_mm * screen.px_per_mm))
@@ -384,16 +391,31 @@ class SyntheticCamera:
             )
             if c is not None:
                 lod_g = min(max(math.log2(c), 0.0), n_g - 1.0)
+        r = self.ground_resolution
+        if r < 1.0:
+            lod_g = min(lod_g + math.log2(1.0 / r), n_g - 1.0)
         lg = int(math.ceil(lod_g - 0.25))  # lean to the blurrier level: ground must not alias
         lg = min(max(lg, 0), n_g - 1)
         A_g = _level_matrix(self.ground_texel_m * 2.0**lg, 0.0, 0.0)
-        canvas = cv2.warpPerspective(
-            self._ground[lg],
-            G @ A_g,
-            (cw, ch),
-            flags=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_WRAP,
-        )
+        if r < 1.0:
+            # Canvas pixel i <-> small pixel r (i + 0.5) - 0.5 (pixel centres kept).
+            S = np.array([[r, 0.0, 0.5 * r - 0.5], [0.0, r, 0.5 * r - 0.5], [0.0, 0.0, 1.0]])
+            small = cv2.warpPerspective(
+                self._ground[lg],
+                S @ G @ A_g,
+                (math.ceil(cw * r), math.ceil(ch * r)),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_WRAP,
+            )
+            canvas = cv2.resize(small, (cw, ch), interpolation=cv2.INTER_LINEAR)
+        else:
+            canvas = cv2.warpPerspective(
+                self._ground[lg],
+                G @ A_g,
+                (cw, ch),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_WRAP,
+            )
 
         self._draw_screen(canvas, levels, G)
         self._apply_horizon(canvas, Ginv)
@@ -448,7 +470,7 @@ class SyntheticCamera:
             l0, frac = n - 1, 0.0
         else:
             # The most detailed level that is still compressed (residual >= 1),
-            # blended towards the next one by the log of the residual.
+            # and how far (in log scale) the residual is towards the next one.
             l0 = 0
             while l0 + 1 < n and w0 / levels[l0 + 1].shape[1] <= c:
                 l0 += 1
@@ -472,14 +494,12 @@ class SyntheticCamera:
                 borderMode=cv2.BORDER_TRANSPARENT,
             )
 
-        if frac < 0.02 or l0 + 1 >= n:
-            base = roi.copy()
-            warp(l0, base)
-            roi[...] = base
-        else:
-            a = warp(l0, roi.copy())
-            bimg = warp(l0 + 1, roi.copy())
-            cv2.addWeighted(a, 1.0 - frac, bimg, frac, 0.0, dst=roi)
+        # The nearest half-octave level: one warp (blending two levels cost a
+        # second warp for a difference below the optical blur).
+        level = l0 + 1 if frac >= 0.5 and l0 + 1 < n else l0
+        base = roi.copy()
+        warp(level, base)
+        roi[...] = base
 
     def _apply_horizon(self, canvas: np.ndarray, Ginv: np.ndarray) -> None:
         """Sky where the ray misses the plane or meets it beyond _FAR_M."""

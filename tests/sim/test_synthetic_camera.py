@@ -208,3 +208,19 @@ def test_steep_view_shows_sky_above_horizon(cam640, white_fb):
     img = sc.capture(white_fb, T, noise=False, gamma=1.0)
     sky = img[:, 320]
     assert np.count_nonzero(np.abs(sky.astype(int) - round(0.7 * 255)) <= 2) > 20
+
+
+def test_half_resolution_ground_keeps_the_screen_and_the_texture(cam640, white_fb):
+    T = viewing_T_cam_marker(0.8, tilt_rad=0.3)
+    full = SyntheticCamera(cam640, SCREEN).capture(white_fb, T, noise=False).astype(float)
+    half = SyntheticCamera(cam640, SCREEN, ground_resolution=0.5).capture(
+        white_fb, T, noise=False
+    ).astype(float)
+    # The screen (drawn at full resolution) is the same; the ground is the same
+    # texture, only softer.
+    assert np.abs(full[200:280, 280:360] - half[200:280, 280:360]).max() < 2
+    corner_full, corner_half = full[:60, :60], half[:60, :60]
+    assert np.corrcoef(corner_full.ravel(), corner_half.ravel())[0, 1] > 0.8
+    assert corner_half.std() > 3
+    with pytest.raises(ValueError, match="ground_resolution"):
+        SyntheticCamera(cam640, SCREEN, ground_resolution=0.1)
