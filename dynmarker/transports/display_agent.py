@@ -292,12 +292,17 @@ class DisplayAgent:
         assert self.dump_dir is not None
         self.dump_dir.mkdir(parents=True, exist_ok=True)
         path = self.dump_dir / f"{event.seq:06d}_config{event.config_id}.png"
-        # Write then rename, so a reader never sees a half-written PNG.
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        if not cv2.imwrite(str(tmp), image):
-            log.error("could not write %s", path)
+        ok, png = cv2.imencode(".png", image)
+        if not ok:
+            log.error("could not encode frame %d as PNG", event.seq)
             return
-        tmp.replace(path)
+        # Write then rename, so a reader never sees a half-written PNG (nor a *.png temp).
+        tmp = path.with_name(f".{path.name}.part")
+        try:
+            tmp.write_bytes(png.tobytes())
+            tmp.replace(path)
+        except OSError as exc:
+            log.error("could not write %s: %s", path, exc)
 
     async def _timer(self, ws: ClientConnection) -> None:
         assert self.session is not None
