@@ -13,6 +13,11 @@ Pipeline for one frame:
    between the black border and the white quiet zone around it, and an
    *exact* dictionary match in one of the four rotations (no error
    correction: a false marker on textured ground is worse than a miss);
+   when neither found a marker of the wanted models, steps 2-3 run again on
+   the image (or tracking window) resized ×2: OpenCV's contour stage misses
+   many quads under ~16 px side at the native size and finds them at twice
+   the size; corners map back as x = (x_up + 0.5) / 2 - 0.5 and the decoder
+   samples the original image;
 4. the detected ids name the config (id banks: consecutive configs use
    disjoint ids); with a first pose, the board's missing markers are decoded
    where the pose projects them (guided decoding, exact code required).
@@ -51,7 +56,8 @@ class MarkerObservation:
 
     marker_id: int
     corners_px: np.ndarray
-    decoder: str  # "opencv" or "small"
+    decoder: str  # "opencv", "small" or "guided"
+    upscaled: bool = False  # found by the x2 pass
 
     @property
     def side_px(self) -> float:
@@ -121,6 +127,9 @@ class ArucoBoardDetector:
     image, loses nothing measurable down to the smallest markers found.
     ``small_marker_max_side_px``: rejected quads up to this size go through
     the small-marker decoder (0 switches it off).
+    ``upscale_fallback``: the ×2 pass (module docstring, step 3) when the
+    native pass finds no marker of the models; a frame without markers then
+    costs about 2.5 times as much (640×480: ~8 ms instead of ~3 ms).
     ``max_reprojection_error_px``: RMS above which a pose is refused (markers
     that do not fit are dropped first). ``prior_max_age_s``: how long the
     detector's own last pose serves as the prior for the flip decision.
@@ -146,6 +155,7 @@ class ArucoBoardDetector:
         prior_max_age_s: float = 1.0,
         track_max_age_s: float = 0.5,
         guided_decoding: bool = True,
+        upscale_fallback: bool = True,
     ) -> None:
         _dictionary(dictionary)
         if not 0.2 <= gamma <= 5.0:
@@ -169,6 +179,11 @@ class ArucoBoardDetector:
             tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
         )
         self._min_side_px = float(min_side_px)
+        self.upscale_fallback = bool(upscale_fallback)
+        self._up_detectors: dict[str, cv2.aruco.ArucoDetector] = {}
+        self._up_params = _detector_parameters(
+            tuple(adaptive_window_px), min_side_px, max(camera.width_px, camera.height_px)
+        )
         self.guided_decoding = bool(guided_decoding)
 
         self.track_max_age_s = float(track_max_age_s)
@@ -203,6 +218,24 @@ class ArucoBoardDetector:
             self._roi_detectors[dictionary] = det
         p = self._roi_params
         p.minMarkerPerimeterRate = min(0.9, 4.0 * self._min_side_px / max(1, roi_max_px))
+        det.setDetectorParameters(p)
+        return det
+
+    def _up_detector(self, dictionary: str, image_max_px: int) -> cv2.aruco.ArucoDetector:
+        """A detector for the ×2 pass: only markers up to the small decoder's size."""
+        det = self._up_detectors.get(dictionary)
+        if det is None:
+            det = cv2.aruco.ArucoDetector(_dictionary(dictionary), self._params)
+            self._up_detectors[dictionary] = det
+        p = self._up_params
+        p.minMarkerPerimeterRate = min(0.9, 4.0 * 2.0 * self._min_side_px / max(1, image_max_px))
+        p.maxMarkerPerimeterRate = min(
+            4.0,
+            4.0
+            * 2.0
+            * max(self.small_marker_max_side_px, 2 * self._min_side_px)
+            / max(1, image_max_px),
+        )
         det.setDetectorParameters(p)
         return det
 
@@ -243,19 +276,61 @@ class ArucoBoardDetector:
         runs when OpenCV decoded none of them: otherwise guided decoding, from
         the board pose, finds the rest for less.
         """
-        if roi is None:
-            corners, ids, rejected = self._cv_detector(dictionary).detectMarkers(lin)
-        else:
+        out = self._candidates(lin, dictionary, roi, wanted, upscaled=False)
+        if self.upscale_fallback and not any(wanted is None or m.marker_id in wanted for m in out):
+            # Nothing of ours: OpenCV's contour stage loses many markers under
+            # ~16 px (2.7 px per cell), at twice the size it finds their quads.
+            out = self._candidates(lin, dictionary, roi, wanted, upscaled=True)
+        # One observation per id: keep the largest (a duplicate is a reflection or noise).
+        best: dict[int, MarkerObservation] = {}
+        for m in out:
+            if m.marker_id not in best or m.side_px > best[m.marker_id].side_px:
+                best[m.marker_id] = m
+        cells = _dictionary(dictionary).markerSize + 2
+        return self._refine_edges(lin, list(best.values()), cells)
+
+    def _candidates(
+        self,
+        lin: np.ndarray,
+        dictionary: str,
+        roi: tuple[int, int, int, int] | None,
+        wanted: set[int] | None,
+        *,
+        upscaled: bool,
+    ) -> list[MarkerObservation]:
+        """OpenCV's markers plus the small-marker decoder's, corners in ``lin`` pixels.
+
+        ``upscaled``: OpenCV searches the image (or window) resized ×2
+        (bilinear); its corners and rejected quads are mapped back with the
+        pixel-centre convention x = (x_up + 0.5) / 2 - 0.5, and the small
+        markers are decoded in the original image.
+        """
+        x0, y0 = 0, 0
+        src = lin
+        if roi is not None:
             x0, y0, x1, y1 = roi
-            det = self._roi_detector(dictionary, max(x1 - x0, y1 - y0))
-            corners, ids, rejected = det.detectMarkers(np.ascontiguousarray(lin[y0:y1, x0:x1]))
-            shift = np.array([x0, y0], dtype=np.float32)
-            corners = [c + shift for c in corners]
-            rejected = [r + shift for r in rejected] if rejected is not None else None
+            src = lin[y0:y1, x0:x1]
+        if upscaled:
+            src = cv2.resize(src, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_LINEAR)
+            det = self._up_detector(dictionary, max(src.shape))
+        elif roi is None:
+            det = self._cv_detector(dictionary)
+        else:
+            det = self._roi_detector(dictionary, max(src.shape))
+        corners, ids, rejected = det.detectMarkers(np.ascontiguousarray(src))
+        if upscaled:
+            scale = 0.5
+            shift = np.array([x0 + 0.25 - 0.5, y0 + 0.25 - 0.5], dtype=np.float64)
+        else:
+            scale = 1.0
+            shift = np.array([x0, y0], dtype=np.float64)
         out: list[MarkerObservation] = []
         if ids is not None and len(ids):
             for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
-                out.append(MarkerObservation(int(i), c.reshape(4, 2).astype(np.float64), "opencv"))
+                xy = c.reshape(4, 2).astype(np.float64) * scale + shift
+                out.append(MarkerObservation(int(i), xy, "opencv", upscaled))
+        if rejected is not None and len(rejected):
+            rejected = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2) * scale + shift
         run_small = wanted is None or not any(m.marker_id in wanted for m in out)
         if (
             run_small
@@ -263,7 +338,7 @@ class ArucoBoardDetector:
             and rejected is not None
             and len(rejected)
         ):
-            rej = np.asarray(rejected, dtype=np.float64).reshape(-1, 4, 2)
+            rej = rejected
             if out:
                 # Quads inside a decoded marker are its own cells: not candidates.
                 centres = rej.mean(axis=1)
@@ -273,14 +348,13 @@ class ArucoBoardDetector:
                     inside |= np.all((centres >= lo) & (centres <= hi), axis=1)
                 rej = rej[~inside]
             if len(rej):
-                out.extend(self._decode_small(lin, rej, dictionary))
-        # One observation per id: keep the largest (a duplicate is a reflection or noise).
-        best: dict[int, MarkerObservation] = {}
-        for m in out:
-            if m.marker_id not in best or m.side_px > best[m.marker_id].side_px:
-                best[m.marker_id] = m
-        cells = _dictionary(dictionary).markerSize + 2
-        return self._refine_edges(lin, list(best.values()), cells)
+                small = self._decode_small(lin, rej, dictionary)
+                if upscaled:
+                    small = [
+                        MarkerObservation(m.marker_id, m.corners_px, m.decoder, True) for m in small
+                    ]
+                out.extend(small)
+        return out
 
     def _decode_small(self, lin: np.ndarray, rejected, dictionary: str) -> list[MarkerObservation]:
         """Decode rejected quads with a few pixels per cell (see module docstring).
@@ -480,7 +554,7 @@ class ArucoBoardDetector:
         if n_bad:
             self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + n_bad
         return [
-            MarkerObservation(m.marker_id, refined[i], m.decoder) if ok[i] else m
+            MarkerObservation(m.marker_id, refined[i], m.decoder, m.upscaled) if ok[i] else m
             for i, m in enumerate(markers)
         ]
 
@@ -659,6 +733,7 @@ class ArucoBoardDetector:
         extra["ambiguous"] = ambiguous
         extra["mean_side_px"] = side_px
         extra["decoders"] = {o.marker_id: o.decoder for o in obs}
+        extra["upscaled"] = any(o.upscaled for o in obs)
         if alt is not None:
             extra["alt_reprojection_error_px"] = float(alt[2])
         if resolved_by:

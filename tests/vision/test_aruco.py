@@ -316,3 +316,62 @@ def test_guided_decoding_recovers_the_markers_the_detector_missed(fbs):
     assert n_by_guided >= 5
     assert n_guided == n_plain + n_by_guided
     assert n_guided >= 0.95 * 60
+
+
+def test_upscaled_pass_finds_markers_under_16_px(fbs):
+    # 14-15 px side (2.3-2.5 px per cell): OpenCV's contour stage misses some of
+    # these quads at the native size; the x2 pass finds them, the decoder reads them.
+    sc = SyntheticCamera(CAM, SCREEN)
+    rng = np.random.default_rng(14)
+    native = ArucoBoardDetector(CAM, upscale_fallback=False)
+    both = ArucoBoardDetector(CAM)
+    n, n_native, n_both, n_up, errs = 30, 0, 0, 0, []
+    for k in range(n):
+        distance_m = CAM.fx * 0.150 / (14.0 + k % 2)
+        T = viewing_T_cam_marker(
+            distance_m,
+            tilt_azimuth_rad=rng.uniform(0, 2 * math.pi),
+            yaw_rad=rng.uniform(-math.pi, math.pi),
+            target_marker_m=np.array([*rng.uniform(-0.08, 0.08, 2) * distance_m, 0.0]),
+        )
+        img = sc.capture(fbs["single"], T, rng=rng)
+        native.reset()
+        both.reset()
+        a = native.detect(img, MODELS, 0.0)
+        b = both.detect(img, MODELS, 0.0)
+        n_native += a is not None
+        assert a is None or not a.extra["upscaled"]
+        if b is not None:
+            assert b.config_id == 3 and b.markers_used == (20,)
+            n_both += 1
+            n_up += b.extra["upscaled"]
+            errs.append(np.linalg.norm(b.T_cam_marker[:3, 3] - T[:3, 3]) / distance_m)
+    # The x2 pass runs only when the native one found nothing, and adds those frames.
+    assert n_up >= 2
+    assert n_both == n_native + n_up
+    assert n_both >= 0.95 * n
+    assert np.median(errs) < 0.03
+
+
+def test_upscaled_corners_map_back_to_the_pixel_centres(sc, fbs):
+    # Raw OpenCV corners of the x2 pass, mapped back, centre on the true marker
+    # centre: mapping x_up / 2 (ignoring the pixel-centre shift) would be off by
+    # -0.25 px in x and y.
+    det = ArucoBoardDetector(CAM)
+    rng = np.random.default_rng(30)
+    bias = []
+    for _ in range(8):
+        T = viewing_T_cam_marker(
+            CAM.fx * 0.150 / 32.0,
+            tilt_rad=math.radians(10),
+            tilt_azimuth_rad=rng.uniform(0, 2 * math.pi),
+            yaw_rad=rng.uniform(-math.pi, math.pi),
+        )
+        truth = sc.project_marker_points(T, SINGLE.model_3d().corners_marker_m[20])
+        lin = det._linear(sc.capture(fbs["single"], T, rng=rng))
+        found = det._candidates(lin, "DICT_4X4_50", None, None, upscaled=True)
+        assert [m.marker_id for m in found] == [20]
+        bias.append(found[0].corners_px.mean(axis=0) - truth.mean(axis=0))
+    mean_bias = np.mean(bias, axis=0)
+    assert np.all(np.abs(mean_bias) < 0.12), mean_bias
+    assert np.all(np.abs(mean_bias - 0.25) > 0.15)
