@@ -60,6 +60,7 @@ class DisplayInfo:
     refresh_hz: float
     clock_offset_s: float | None
     clock_rtt_s: float | None
+    clock_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -181,23 +182,33 @@ class DisplayHub:
                         s.hello.refresh_hz,
                         s.clock.offset_s,
                         s.clock.rtt_s,
+                        s.clock.n_samples,
                     )
                 )
         return out
 
     async def wait_for_display(
-        self, timeout_s: float = 10.0, display_id: str | None = None, *, synced: bool = True
+        self,
+        timeout_s: float = 10.0,
+        display_id: str | None = None,
+        *,
+        synced: bool = True,
+        min_clock_samples: int = 3,
     ) -> DisplayInfo:
         """Wait until a display (``display_id`` or any) is admitted and, by default, clock-synced.
 
+        Synced means ``min_clock_samples`` pongs are in (the first ping burst
+        takes ~60 ms): the very first sample of a display that is still
+        starting up can be slow, and its rtt / 2 bounds the error of every tb.
         Raises TimeoutError saying what was missing.
         """
+        need = max(1, min_clock_samples)
 
         def ready() -> DisplayInfo | None:
             for info in self.displays():
                 if display_id is not None and info.display_id != display_id:
                     continue
-                if not synced or info.clock_offset_s is not None:
+                if not synced or info.clock_samples >= need:
                     return info
             return None
 

@@ -43,7 +43,9 @@ def test_serve_with_demo_agent_prints_each_change_with_delays():
     for ln in lines:
         assert "d_ms" in ln and "d_mu" in ln
         offset_ms = float(ln.split("clock offset")[1].split("ms")[0])
-        assert offset_ms == pytest.approx(87.4, abs=1.0)
+        rtt_ms = float(ln.split("(rtt")[1].split("ms")[0])
+        # The estimate's guaranteed error bound is half the round trip it came from.
+        assert abs(offset_ms - 87.4) <= rtt_ms / 2 + 0.01
 
 
 def agent_cli(argv):
