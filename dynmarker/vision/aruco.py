@@ -48,6 +48,12 @@ from dynmarker.markers.specs import ARUCO_DICTIONARIES, ArucoBoardModel
 from dynmarker.vision.results import Detection
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
+#: Edge refinement: profile positions along each side (fractions of it) and
+#: across it (fractions of the reach); corner index of the next / previous corner.
+_EDGE_ALONG = np.linspace(0.15, 0.85, 9)
+_EDGE_ACROSS = np.linspace(-1.0, 1.0, 15)
+_NEXT = [1, 2, 3, 0]
+_PREV = [3, 0, 1, 2]
 
 
 @dataclass(frozen=True)
@@ -188,8 +194,8 @@ class ArucoBoardDetector:
 
         self.track_max_age_s = float(track_max_age_s)
         self._last_bbox: tuple[float, float, float, float] | None = None
-        self._float_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._lut = np.round(255.0 * (np.arange(256) / 255.0) ** self.gamma).astype(np.uint8)
+        self._lut_f32 = self._lut.astype(np.float32)
         self._last_T: np.ndarray | None = None
         self._last_t: float | None = None
         #: Counters for diagnostics (refinements that fell back to the detector's corners).
@@ -239,8 +245,8 @@ class ArucoBoardDetector:
         det.setDetectorParameters(p)
         return det
 
-    def _linear(self, image: np.ndarray) -> np.ndarray:
-        self._float_cache = None  # valid within one call only (callers may reuse buffers)
+    def _gray(self, image: np.ndarray) -> np.ndarray:
+        """The validated 8-bit gray frame (gamma-encoded, as the camera gives it)."""
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
             raise ValueError(
                 f"image: expected a uint8 array, got {getattr(image, 'dtype', type(image))}"
@@ -254,18 +260,43 @@ class ArucoBoardDetector:
                 f"image shape {image.shape} does not match the camera "
                 f"({self.camera.height_px}, {self.camera.width_px})"
             )
-        return cv2.LUT(image, self._lut) if self.gamma != 1.0 else image
+        return image
+
+    def _linearise(self, gray: np.ndarray) -> np.ndarray:
+        """8-bit linear light (module docstring, step 1) of a frame or a window of it."""
+        return cv2.LUT(gray, self._lut) if self.gamma != 1.0 else gray
+
+    def _sample_linear(self, gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear samples of the linear image at pixel coordinates x, y (any equal shapes).
+
+        Only the pixels under the samples are linearised (to float32): the
+        sampled area is a small part of the frame.
+        """
+        h, w = gray.shape
+        x0 = min(max(int(np.floor(x.min())), 0), w - 1)
+        y0 = min(max(int(np.floor(y.min())), 0), h - 1)
+        x1 = min(max(int(np.floor(x.max())) + 2, x0 + 1), w)
+        y1 = min(max(int(np.floor(y.max())) + 2, y0 + 1), h)
+        crop = self._lut_f32[gray[y0:y1, x0:x1]]
+        shape = x.shape
+        return cv2.remap(
+            crop,
+            np.ascontiguousarray((x - x0).reshape(-1, shape[-1]), dtype=np.float32),
+            np.ascontiguousarray((y - y0).reshape(-1, shape[-1]), dtype=np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).reshape(shape)
 
     def detect_markers(
         self, image: np.ndarray, dictionary: str | None = None
     ) -> list[MarkerObservation]:
         """All markers of one dictionary in a uint8 image (gray or BGR)."""
-        lin = self._linear(image)
-        return self._detect_markers_linear(lin, dictionary or self.dictionary)
+        gray = self._gray(image)
+        return self._detect_markers_gray(gray, dictionary or self.dictionary)
 
-    def _detect_markers_linear(
+    def _detect_markers_gray(
         self,
-        lin: np.ndarray,
+        gray: np.ndarray,
         dictionary: str,
         roi: tuple[int, int, int, int] | None = None,
         wanted: set[int] | None = None,
@@ -276,48 +307,55 @@ class ArucoBoardDetector:
         runs when OpenCV decoded none of them: otherwise guided decoding, from
         the board pose, finds the rest for less.
         """
-        out = self._candidates(lin, dictionary, roi, wanted, upscaled=False)
+        x0, y0 = 0, 0
+        if roi is None:
+            window = self._linearise(gray)
+        else:
+            x0, y0, x1, y1 = roi
+            window = self._linearise(np.ascontiguousarray(gray[y0:y1, x0:x1]))
+        out = self._candidates(gray, window, (x0, y0), dictionary, wanted, upscaled=False)
         if self.upscale_fallback and not any(wanted is None or m.marker_id in wanted for m in out):
             # Nothing of ours: OpenCV's contour stage loses many markers under
             # ~16 px (2.7 px per cell), at twice the size it finds their quads.
-            out = self._candidates(lin, dictionary, roi, wanted, upscaled=True)
+            out = self._candidates(gray, window, (x0, y0), dictionary, wanted, upscaled=True)
         # One observation per id: keep the largest (a duplicate is a reflection or noise).
         best: dict[int, MarkerObservation] = {}
         for m in out:
             if m.marker_id not in best or m.side_px > best[m.marker_id].side_px:
                 best[m.marker_id] = m
         cells = _dictionary(dictionary).markerSize + 2
-        return self._refine_edges(lin, list(best.values()), cells)
+        return self._refine_edges(gray, list(best.values()), cells)
 
     def _candidates(
         self,
-        lin: np.ndarray,
+        gray: np.ndarray,
+        window: np.ndarray,
+        origin: tuple[int, int],
         dictionary: str,
-        roi: tuple[int, int, int, int] | None,
         wanted: set[int] | None,
         *,
         upscaled: bool,
     ) -> list[MarkerObservation]:
-        """OpenCV's markers plus the small-marker decoder's, corners in ``lin`` pixels.
+        """OpenCV's markers plus the small-marker decoder's, corners in ``gray`` pixels.
 
-        ``upscaled``: OpenCV searches the image (or window) resized ×2
-        (bilinear); its corners and rejected quads are mapped back with the
-        pixel-centre convention x = (x_up + 0.5) / 2 - 0.5, and the small
-        markers are decoded in the original image.
+        ``window``: the linearised frame, or the part of it with its top-left
+        pixel at ``origin`` (x0, y0) of the frame. ``upscaled``: OpenCV
+        searches the window resized ×2 (bilinear); its corners and rejected
+        quads are mapped back with the pixel-centre convention
+        x = (x_up + 0.5) / 2 - 0.5, and the small markers are decoded in the
+        original image.
         """
-        x0, y0 = 0, 0
-        src = lin
-        if roi is not None:
-            x0, y0, x1, y1 = roi
-            src = lin[y0:y1, x0:x1]
+        x0, y0 = origin
+        whole = window.shape == gray.shape
+        src = window
         if upscaled:
             src = cv2.resize(src, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_LINEAR)
             det = self._up_detector(dictionary, max(src.shape))
-        elif roi is None:
+        elif whole:
             det = self._cv_detector(dictionary)
         else:
             det = self._roi_detector(dictionary, max(src.shape))
-        corners, ids, rejected = det.detectMarkers(np.ascontiguousarray(src))
+        corners, ids, rejected = det.detectMarkers(src)
         if upscaled:
             scale = 0.5
             shift = np.array([x0 + 0.25 - 0.5, y0 + 0.25 - 0.5], dtype=np.float64)
@@ -348,7 +386,7 @@ class ArucoBoardDetector:
                     inside |= np.all((centres >= lo) & (centres <= hi), axis=1)
                 rej = rej[~inside]
             if len(rej):
-                small = self._decode_small(lin, rej, dictionary)
+                small = self._decode_small(gray, rej, dictionary)
                 if upscaled:
                     small = [
                         MarkerObservation(m.marker_id, m.corners_px, m.decoder, True) for m in small
@@ -356,7 +394,7 @@ class ArucoBoardDetector:
                 out.extend(small)
         return out
 
-    def _decode_small(self, lin: np.ndarray, rejected, dictionary: str) -> list[MarkerObservation]:
+    def _decode_small(self, gray: np.ndarray, rejected, dictionary: str) -> list[MarkerObservation]:
         """Decode rejected quads with a few pixels per cell (see module docstring).
 
         Stage 1 keeps quads that look like a dark-bordered square on white at
@@ -381,7 +419,7 @@ class ArucoBoardDetector:
         )
         flip = area2 < 0
         q[flip] = q[flip][:, [0, 3, 2, 1]]
-        grid, quiet = self._sample_cells(lin, q, cells)
+        grid, quiet = self._sample_cells(gray, q, cells)
         border_mask = np.ones((cells, cells), bool)
         border_mask[1:-1, 1:-1] = False
         black = np.median(grid[:, border_mask], axis=1)
@@ -396,8 +434,8 @@ class ArucoBoardDetector:
         if not len(q):
             return []
         cand = [MarkerObservation(-1, c, "small") for c in q]
-        q = np.stack([m.corners_px for m in self._refine_edges(lin, cand, cells)])
-        grid, quiet = self._sample_cells(lin, q, cells)
+        q = np.stack([m.corners_px for m in self._refine_edges(gray, cand, cells)])
+        grid, quiet = self._sample_cells(gray, q, cells)
         border = grid[:, border_mask]
         black = np.median(border, axis=1)
         white = np.median(quiet, axis=1)
@@ -423,17 +461,8 @@ class ArucoBoardDetector:
             out.append(MarkerObservation(marker_id, np.roll(q[i], k, axis=0), "small"))
         return out
 
-    def _as_float(self, lin: np.ndarray) -> np.ndarray:
-        """float32 copy of the frame's linear image, made once per frame (remap input)."""
-        cached = self._float_cache
-        if cached is not None and cached[0] is lin:
-            return cached[1]
-        f = lin.astype(np.float32)
-        self._float_cache = (lin, f)
-        return f
-
     def _sample_cells(
-        self, lin: np.ndarray, q: np.ndarray, cells: int
+        self, gray: np.ndarray, q: np.ndarray, cells: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
         g = np.arange(cells) + 0.5
@@ -451,18 +480,12 @@ class ArucoBoardDetector:
             / cells
         )
         xy = _square_to_quads(q, pts)  # (n, k, 2)
-        vals = cv2.remap(
-            self._as_float(lin),
-            np.ascontiguousarray(xy[..., 0], dtype=np.float32),
-            np.ascontiguousarray(xy[..., 1], dtype=np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        vals = self._sample_linear(gray, xy[..., 0], xy[..., 1])
         n_c = cells * cells
         return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
     def _refine_edges(
-        self, lin: np.ndarray, markers: list[MarkerObservation], cells: int
+        self, gray: np.ndarray, markers: list[MarkerObservation], cells: int
     ) -> list[MarkerObservation]:
         """Corners from sub-pixel edge lines: unbiased where corner detectors are not.
 
@@ -471,71 +494,72 @@ class ArucoBoardDetector:
         leaves it in place); the points are undistorted, a line is fitted per
         side, and adjacent lines intersect at the corners, which are
         distorted back. A marker whose edges do not all fit keeps its corners.
+        (Written for few array operations: the arrays are small and numpy's
+        per-call cost dominates.)
         """
         if not markers:
             return markers
         cam = self.camera
-        n_along, n_across = 9, 15
-        f = np.linspace(0.15, 0.85, n_along)
-        t = np.linspace(-1.0, 1.0, n_across)
-        img = self._as_float(lin)
+        f, t = _EDGE_ALONG, _EDGE_ACROSS
+        n_along, n_across = f.size, t.size
         M = len(markers)
         c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
-        d = np.roll(c, -1, axis=1) - c
-        length = np.linalg.norm(d, axis=2)  # (M, 4)
-        u = d / length[..., None]
-        normal = np.stack([u[..., 1], -u[..., 0]], axis=-1)  # outward for clockwise corners
+        d = c[:, _NEXT] - c
+        length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # (M, 4)
+        # Outward normal for clockwise corners, as x and y parts (M, 4, 1).
+        nx_ = (d[..., 1] / length)[..., None]
+        ny_ = (-d[..., 0] / length)[..., None]
         # px each side of the edge: inside the border cell and the quiet zone
         reach = np.clip(0.5 * length / cells, 1.2, 3.0)  # (M, 4)
-        base = c[:, :, None, :] + f[None, None, :, None] * d[:, :, None, :]  # (M, 4, A, 2)
+        bx = c[:, :, 0, None] + f * d[:, :, 0, None]  # (M, 4, A)
+        by = c[:, :, 1, None] + f * d[:, :, 1, None]
+        s_steps = t * reach[..., None]  # (M, 4, X)
+        sx = (s_steps * nx_)[:, :, None, :]  # (M, 4, 1, X)
+        sy = (s_steps * ny_)[:, :, None, :]
+        step = (t[1] - t[0]) * reach[..., None]  # (M, 4, 1)
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
-        s_steps = t[None, None, None, :] * reach[:, :, None, None]  # (M, 4, 1, X)
+        rows = np.arange(M * 4 * n_along) * n_across
         for _ in range(3):
-            centre = base + offset[..., None] * normal[:, :, None, :]
-            p = centre[..., None, :] + s_steps[..., None] * normal[:, :, None, None, :]
-            prof = cv2.remap(
-                img,
-                np.ascontiguousarray(p[..., 0].reshape(-1, n_across), np.float32),
-                np.ascontiguousarray(p[..., 1].reshape(-1, n_across), np.float32),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            ).reshape(M, 4, n_along, n_across)
-            lo = prof[..., :2].mean(axis=-1)
-            hi = prof[..., -2:].mean(axis=-1)
-            mid = 0.5 * (lo + hi)
+            cx_ = bx + offset * nx_
+            cy_ = by + offset * ny_
+            prof = self._sample_linear(gray, cx_[..., None] + sx, cy_[..., None] + sy)
+            lo = prof[..., 0] + prof[..., 1]
+            hi = prof[..., -2] + prof[..., -1]
+            mid = 0.25 * (lo + hi)
             above = prof > mid[..., None]
             # The first sample above the midpoint, from inside (dark) outwards.
             k = np.argmax(above, axis=-1)
-            valid = (hi - lo > 8.0) & (k > 0) & above[..., -1] & ~above[..., 0]
-            k = np.clip(k, 1, n_across - 1)
-            p0 = np.take_along_axis(prof, (k - 1)[..., None], -1)[..., 0]
-            p1 = np.take_along_axis(prof, k[..., None], -1)[..., 0]
+            valid = (hi - lo > 16.0) & (k > 0) & above[..., -1] & ~above[..., 0]
+            k = np.maximum(k, 1)
+            flat = prof.ravel()
+            i1 = rows + k.ravel()
+            p0 = flat[i1 - 1].reshape(k.shape)
+            p1 = flat[i1].reshape(k.shape)
             frac = np.where(p1 > p0, (mid - p0) / np.maximum(p1 - p0, 1e-6), 0.5)
-            s_cross = (t[k - 1] + frac * (t[1] - t[0])) * reach[..., None]
-            offset = offset + np.where(valid, s_cross, 0.0)
+            s_cross = t[k - 1] * reach[..., None] + frac * step
+            offset += np.where(valid, s_cross, 0.0)
             good &= valid
-        edge_pts = base + offset[..., None] * normal[:, :, None, :]
-        und = (
-            cv2.undistortPoints(
-                edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
-            )
-            .reshape(M, 4, n_along, 2)
-            .astype(np.float64)
-        )
+        edge_pts = np.stack([bx + offset * nx_, by + offset * ny_], axis=-1)
+        und = cv2.undistortPoints(
+            edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
+        ).reshape(M, 4, n_along, 2)
+        ux, uy = und[..., 0].astype(np.float64), und[..., 1].astype(np.float64)
         # Total-least-squares line per side, in closed form, for all sides at once.
         w = good.astype(np.float64)
         nw = np.maximum(w.sum(axis=-1), 1.0)
-        mean = (und * w[..., None]).sum(axis=2) / nw[..., None]  # (M, 4, 2)
-        dev = und - mean[:, :, None, :]
-        sxx = (w * dev[..., 0] ** 2).sum(axis=-1)
-        syy = (w * dev[..., 1] ** 2).sum(axis=-1)
-        sxy = (w * dev[..., 0] * dev[..., 1]).sum(axis=-1)
+        mx = (ux * w).sum(axis=-1) / nw  # (M, 4)
+        my = (uy * w).sum(axis=-1) / nw
+        dx = ux - mx[..., None]
+        dy = uy - my[..., None]
+        sxx = (w * dx * dx).sum(axis=-1)
+        syy = (w * dy * dy).sum(axis=-1)
+        sxy = (w * dx * dy).sum(axis=-1)
         theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of the line
         nx, ny = -np.sin(theta), np.cos(theta)
-        rho = nx * mean[..., 0] + ny * mean[..., 1]
+        rho = nx * mx + ny * my
         # Corner j joins side j-1 and side j: solve the two line equations.
-        nx0, ny0, r0 = np.roll(nx, 1, axis=1), np.roll(ny, 1, axis=1), np.roll(rho, 1, axis=1)
+        nx0, ny0, r0 = nx[:, _PREV], ny[:, _PREV], rho[:, _PREV]
         det = nx0 * ny - ny0 * nx
         safe = np.abs(det) > 1e-9
         det = np.where(safe, det, 1.0)
@@ -547,7 +571,8 @@ class ArucoBoardDetector:
         refined = cam.project_points(
             np.column_stack([cx.ravel(), cy.ravel(), np.ones(cx.size)])
         ).reshape(M, 4, 2)
-        moved = np.linalg.norm(refined - c, axis=2).max(axis=1)
+        e = refined - c
+        moved = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2).max(axis=1)
         # Lines that disagree with the detector by much: keep its corners.
         ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * length.mean(axis=1)))
         n_bad = int(M - ok.sum())
@@ -589,7 +614,7 @@ class ArucoBoardDetector:
         """
         if not models:
             return None
-        lin = self._linear(image)
+        gray = self._gray(image)
         by_dict: dict[str, list[int]] = {}
         for cid, m in models.items():
             if not isinstance(m, ArucoBoardModel):
@@ -606,11 +631,11 @@ class ArucoBoardDetector:
             if t_capture_s - self._last_t <= self.track_max_age_s:
                 roi = self._tracking_window(self._last_bbox)
         if roi is not None:
-            det = self._detect_in(lin, models, by_dict, roi, prior, t_capture_s)
+            det = self._detect_in(gray, models, by_dict, roi, prior, t_capture_s)
             if det is not None:
                 det.extra["tracked"] = True
         if det is None:
-            det = self._detect_in(lin, models, by_dict, None, prior, t_capture_s)
+            det = self._detect_in(gray, models, by_dict, None, prior, t_capture_s)
         if det is not None:
             self._last_T = det.T_cam_marker
             self._last_t = t_capture_s
@@ -641,7 +666,7 @@ class ArucoBoardDetector:
 
     def _detect_in(
         self,
-        lin: np.ndarray,
+        gray: np.ndarray,
         models: Mapping[int, ArucoBoardModel],
         by_dict: dict[str, list[int]],
         roi: tuple[int, int, int, int] | None,
@@ -652,7 +677,7 @@ class ArucoBoardDetector:
         unknown: list[int] = []
         for dictionary, cids in by_dict.items():
             wanted = {i for c in cids for i in models[c].corners_marker_m}
-            markers = self._detect_markers_linear(lin, dictionary, roi, wanted)
+            markers = self._detect_markers_gray(gray, dictionary, roi, wanted)
             for obs in markers:
                 owners = [c for c in cids if obs.marker_id in models[c].corners_marker_m]
                 if not owners:
@@ -674,12 +699,12 @@ class ArucoBoardDetector:
         if unknown:
             extra["unknown_ids"] = sorted(set(unknown))
         return self._board_pose(
-            lin, models[best], counts[best], prior, t_capture_s, config_id, extra
+            gray, models[best], counts[best], prior, t_capture_s, config_id, extra
         )
 
     def _board_pose(
         self,
-        lin: np.ndarray,
+        gray: np.ndarray,
         model: ArucoBoardModel,
         observations: list[MarkerObservation],
         prior: np.ndarray | None,
@@ -705,11 +730,11 @@ class ArucoBoardDetector:
                 if guided_done:
                     break
                 guided_done = True
-                found = self._decode_guided(lin, model, obs, rvec, tvec)
-                if not found and alt is not None:
+                found = self._decode_guided(gray, model, obs, rvec, tvec)
+                if not found and alt is not None and ambiguous:
                     # Few markers and the other planar solution: if the board's
                     # other markers are where *it* puts them, it was the right one.
-                    found = self._decode_guided(lin, model, obs, alt[0], alt[1])
+                    found = self._decode_guided(gray, model, obs, alt[0], alt[1])
                 if not found:
                     break
                 obs.extend(found)  # solve again with the recovered markers
@@ -754,7 +779,7 @@ class ArucoBoardDetector:
 
     def _decode_guided(
         self,
-        lin: np.ndarray,
+        gray: np.ndarray,
         model: ArucoBoardModel,
         obs: list[MarkerObservation],
         rvec: np.ndarray,
@@ -777,7 +802,7 @@ class ArucoBoardDetector:
         obj = np.vstack([model.corners_marker_m[m] for m in missing])
         proj, _ = cv2.projectPoints(obj, rvec, tvec, self.camera.K, self.camera.dist)
         q = proj.reshape(-1, 4, 2).astype(np.float64)
-        h, w = lin.shape
+        h, w = gray.shape
         side = np.linalg.norm(q - np.roll(q, -1, axis=1), axis=2)
         inside = (
             (q[..., 0].min(axis=1) >= 3)
@@ -790,9 +815,9 @@ class ArucoBoardDetector:
             return []
         ids = [m for m, ok in zip(missing, inside, strict=True) if ok]
         cand = [MarkerObservation(m, c, "guided") for m, c in zip(ids, q[inside], strict=True)]
-        refined = self._refine_edges(lin, cand, cells)
+        refined = self._refine_edges(gray, cand, cells)
         qr = np.stack([m.corners_px for m in refined])
-        grid, quiet = self._sample_cells(lin, qr, cells)
+        grid, quiet = self._sample_cells(gray, qr, cells)
         border_mask = np.ones((cells, cells), bool)
         border_mask[1:-1, 1:-1] = False
         border = grid[:, border_mask]

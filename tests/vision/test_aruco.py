@@ -368,8 +368,10 @@ def test_upscaled_corners_map_back_to_the_pixel_centres(sc, fbs):
             yaw_rad=rng.uniform(-math.pi, math.pi),
         )
         truth = sc.project_marker_points(T, SINGLE.model_3d().corners_marker_m[20])
-        lin = det._linear(sc.capture(fbs["single"], T, rng=rng))
-        found = det._candidates(lin, "DICT_4X4_50", None, None, upscaled=True)
+        gray = det._gray(sc.capture(fbs["single"], T, rng=rng))
+        found = det._candidates(
+            gray, det._linearise(gray), (0, 0), "DICT_4X4_50", None, upscaled=True
+        )
         assert [m.marker_id for m in found] == [20]
         bias.append(found[0].corners_px.mean(axis=0) - truth.mean(axis=0))
     mean_bias = np.mean(bias, axis=0)
