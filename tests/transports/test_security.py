@@ -53,7 +53,7 @@ async def test_missing_token_refused_after_hello_unless_the_hello_carries_it(mak
         assert "token missing" in reason
     async with connect(station.url(token=None)) as ws:
         await ws.send(hello(token="s3cret-token"))
-        assert json.loads(await ws.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(ws.recv(), 5.0))["type"] == "welcome"
 
 
 async def test_foreign_origin_refused_with_4403_own_origin_admitted(make_station):
@@ -64,14 +64,14 @@ async def test_foreign_origin_refused_with_4403_own_origin_admitted(make_station
     own = f"http://127.0.0.1:{station.port}"
     async with connect(station.url(), origin=own) as ws:
         await ws.send(hello())
-        assert json.loads(await ws.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(ws.recv(), 5.0))["type"] == "welcome"
 
 
 async def test_listed_origin_admitted(make_station):
     station = await make_station(allowed_origins={"https://ops.lan"})
     async with connect(station.url(), origin="https://ops.lan") as ws:
         await ws.send(hello())
-        assert json.loads(await ws.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(ws.recv(), 5.0))["type"] == "welcome"
 
 
 async def test_second_display_with_same_id_refused_first_keeps_control(make_station):
@@ -79,7 +79,7 @@ async def test_second_display_with_same_id_refused_first_keeps_control(make_stat
     station = await make_station(timings=StationTimings(ping_interval_s=30.0))
     async with connect(station.url()) as first:
         await first.send(hello("tablet"))
-        assert json.loads(await first.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(first.recv(), 5.0))["type"] == "welcome"
         async with connect(station.url()) as second:
             await second.send(hello("tablet"))
             msgs, code, reason = await frames_until_close(second)
@@ -95,7 +95,7 @@ async def test_second_display_with_same_id_refused_first_keeps_control(make_stat
     await asyncio.sleep(0.05)
     async with connect(station.url()) as third:
         await third.send(hello("tablet"))
-        assert json.loads(await third.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(third.recv(), 5.0))["type"] == "welcome"
 
 
 async def test_message_flood_is_rate_limited_and_the_session_survives():
@@ -104,7 +104,7 @@ async def test_message_flood_is_rate_limited_and_the_session_survives():
     try:
         async with connect(f"ws://127.0.0.1:{port}/ws/display") as ws:
             await ws.send(hello())
-            assert json.loads(await ws.recv())["type"] == "welcome"
+            assert json.loads(await asyncio.wait_for(ws.recv(), 5.0))["type"] == "welcome"
             for _ in range(40):
                 await ws.send(
                     '{"version":1,"type":"pong","ping_id":99999,"t1_station_s":0,'
@@ -167,12 +167,12 @@ async def test_a_silent_controller_is_replaced_by_a_new_connection_with_its_id(m
     station = await make_station()  # pings every 0.2 s: silent for 0.5 s means dead
     async with connect(station.url()) as first:
         await first.send(hello("tablet"))
-        assert json.loads(await first.recv())["type"] == "welcome"
+        assert json.loads(await asyncio.wait_for(first.recv(), 5.0))["type"] == "welcome"
         # The first never answers a ping again (a half-open socket after a Wi-Fi drop).
         await asyncio.sleep(0.8)
         async with connect(station.url()) as second:
             await second.send(hello("tablet"))
-            while json.loads(await second.recv())["type"] != "welcome":
+            while json.loads(await asyncio.wait_for(second.recv(), 5.0))["type"] != "welcome":
                 pass
             _, code, reason = await frames_until_close(first)
             assert code == 4409 and "replaced by a new connection" in reason
