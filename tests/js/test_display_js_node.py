@@ -27,7 +27,10 @@ import make_session_fixtures  # noqa: E402
 def _node() -> str:
     node = shutil.which("node")
     if node is None:
-        pytest.skip("node is not installed (apt-get install nodejs); the JS tests need node >= 18")
+        msg = "node is not installed (apt-get install nodejs); the JS tests need node >= 18"
+        if os.environ.get("DYNMARKER_REQUIRE_BROWSER") == "1":
+            pytest.fail(msg)  # CI installs node: a missing one is a broken set-up, not a skip
+        pytest.skip(msg)
     version = subprocess.run([node, "--version"], capture_output=True, text=True).stdout
     if int(version.lstrip("v").split(".")[0]) < 18:
         pytest.skip(f"node {version.strip()} is too old for node --test (needs >= 18)")
