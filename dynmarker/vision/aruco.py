@@ -273,21 +273,44 @@ class ArucoBoardDetector:
         """8-bit linear light (module docstring, step 1) of a frame or a window of it."""
         return cv2.LUT(gray, self._lut) if self.gamma != 1.0 else gray
 
-    def _sample_linear(self, gray: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def _linear_crop(
+        self, gray: np.ndarray, x_min: float, y_min: float, x_max: float, y_max: float
+    ) -> tuple[np.ndarray, int, int]:
+        """float32 linear light of the pixels a bilinear sample in the box can touch.
+
+        Returns (crop, x0, y0), the crop's top-left pixel in the frame. A box
+        that is not finite (a degenerate quad) gets the whole frame.
+        """
+        h, w = gray.shape
+        if not all(map(math.isfinite, (x_min, y_min, x_max, y_max))):
+            return self._lut_f32[gray], 0, 0
+        x0 = min(max(math.floor(x_min), 0), w - 1)
+        y0 = min(max(math.floor(y_min), 0), h - 1)
+        x1 = min(max(math.floor(x_max) + 2, x0 + 1), w)
+        y1 = min(max(math.floor(y_max) + 2, y0 + 1), h)
+        return self._lut_f32[gray[y0:y1, x0:x1]], x0, y0
+
+    def _sample_linear(
+        self,
+        gray: np.ndarray,
+        x: np.ndarray,
+        y: np.ndarray,
+        crop: tuple[np.ndarray, int, int] | None = None,
+    ) -> np.ndarray:
         """Bilinear samples of the linear image at pixel coordinates x, y (any equal shapes).
 
         Only the pixels under the samples are linearised (to float32): the
-        sampled area is a small part of the frame.
+        sampled area is a small part of the frame. ``crop``: a
+        :meth:`_linear_crop` known to contain every sample.
         """
-        h, w = gray.shape
-        x0 = min(max(int(np.floor(x.min())), 0), w - 1)
-        y0 = min(max(int(np.floor(y.min())), 0), h - 1)
-        x1 = min(max(int(np.floor(x.max())) + 2, x0 + 1), w)
-        y1 = min(max(int(np.floor(y.max())) + 2, y0 + 1), h)
-        crop = self._lut_f32[gray[y0:y1, x0:x1]]
+        if crop is None:
+            crop = self._linear_crop(
+                gray, float(x.min()), float(y.min()), float(x.max()), float(y.max())
+            )
+        img, x0, y0 = crop
         shape = x.shape
         return cv2.remap(
-            crop,
+            img,
             np.ascontiguousarray((x - x0).reshape(-1, shape[-1]), dtype=np.float32),
             np.ascontiguousarray((y - y0).reshape(-1, shape[-1]), dtype=np.float32),
             cv2.INTER_LINEAR,
@@ -527,10 +550,21 @@ class ArucoBoardDetector:
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
         rows = np.arange(M * 4 * n_along) * n_across
+        # Each step moves a profile by at most one reach and a profile spans one
+        # reach each side: one crop holds every sample of the three steps.
+        grow = 4.0 * float(reach.max()) + 1.0
+        cx_all, cy_all = c[..., 0], c[..., 1]
+        crop = self._linear_crop(
+            gray,
+            float(cx_all.min()) - grow,
+            float(cy_all.min()) - grow,
+            float(cx_all.max()) + grow,
+            float(cy_all.max()) + grow,
+        )
         for _ in range(3):
             cx_ = bx + offset * nx_
             cy_ = by + offset * ny_
-            prof = self._sample_linear(gray, cx_[..., None] + sx, cy_[..., None] + sy)
+            prof = self._sample_linear(gray, cx_[..., None] + sx, cy_[..., None] + sy, crop)
             lo = prof[..., 0] + prof[..., 1]
             hi = prof[..., -2] + prof[..., -1]
             mid = 0.25 * (lo + hi)
