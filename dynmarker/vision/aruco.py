@@ -140,6 +140,8 @@ class ArucoBoardDetector:
     image, loses nothing measurable down to the smallest markers found.
     ``small_marker_max_side_px``: rejected quads up to this size go through
     the small-marker decoder (0 switches it off).
+    ``predicted_tracking``: while tracking, decode the last board where
+    the last pose projects it before any contour search (see :meth:`detect`).
     ``upscale_fallback``: the ×2 pass (module docstring, step 3) when the
     native pass finds no marker of the models; a frame without markers then
     costs about 2.5 times as much (640×480: ~8 ms instead of ~3 ms).
@@ -169,6 +171,7 @@ class ArucoBoardDetector:
         track_max_age_s: float = 0.5,
         guided_decoding: bool = True,
         upscale_fallback: bool = True,
+        predicted_tracking: bool = True,
     ) -> None:
         _dictionary(dictionary)
         if not 0.2 <= gamma <= 5.0:
@@ -205,6 +208,8 @@ class ArucoBoardDetector:
         self._lut_f32 = self._lut.astype(np.float32)
         self._last_T: np.ndarray | None = None
         self._last_t: float | None = None
+        self._last_config: int | None = None
+        self.predicted_tracking = bool(predicted_tracking)
         #: Counters for diagnostics (refinements that fell back to the detector's corners).
         self.stats: dict[str, int] = {}
 
@@ -213,6 +218,7 @@ class ArucoBoardDetector:
         self._last_T = None
         self._last_t = None
         self._last_bbox = None
+        self._last_config = None
 
     # ------------------------------------------------------------ markers
 
@@ -515,7 +521,12 @@ class ArucoBoardDetector:
         return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
     def _refine_edges(
-        self, gray: np.ndarray, markers: list[MarkerObservation], cells: int
+        self,
+        gray: np.ndarray,
+        markers: list[MarkerObservation],
+        cells: int,
+        *,
+        keep_unrefined: bool = True,
     ) -> list[MarkerObservation]:
         """Corners from sub-pixel edge lines: unbiased where corner detectors are not.
 
@@ -523,7 +534,8 @@ class ArucoBoardDetector:
         edge give the half-way crossing in linear light (symmetric blur
         leaves it in place); the points are undistorted, a line is fitted per
         side, and adjacent lines intersect at the corners, which are
-        distorted back. A marker whose edges do not all fit keeps its corners.
+        distorted back. A marker whose edges do not all fit keeps its corners
+        (or, without ``keep_unrefined``, is dropped).
         (Written for few array operations: the arrays are small and numpy's
         per-call cost dominates.)
         """
@@ -622,6 +634,7 @@ class ArucoBoardDetector:
         return [
             MarkerObservation(m.marker_id, refined[i], m.decoder, m.upscaled) if ok[i] else m
             for i, m in enumerate(markers)
+            if ok[i] or keep_unrefined
         ]
 
     # ------------------------------------------------------------ board pose
@@ -637,11 +650,15 @@ class ArucoBoardDetector:
     ) -> Detection | None:
         """The board pose, or None when no marker of any given model is seen.
 
-        With ``track`` (and a detection at most ``track_max_age_s`` old) a
-        window around the last detection is searched first; configs whose
-        markers lie outside the window are then not seen (``other_configs``
-        only covers the window). A window that yields no pose falls back to
-        the whole frame.
+        With ``track`` (and a detection at most ``track_max_age_s`` old),
+        first the last detection's board is decoded where the last pose puts
+        its markers (``predicted_tracking``; no contour search, each marker
+        refined from its edges and decoded exactly; ``extra["tracked"]`` is
+        "predicted"; other configs are then not looked for), then a window
+        around the last detection is searched (``extra["tracked"]`` True;
+        configs whose markers lie outside the window are then not seen,
+        ``other_configs`` only covers the window). A window that yields no
+        pose falls back to the whole frame.
 
         ``models``: config id -> board model. The config is the one whose ids
         were seen most (id banks make this unambiguous); ``extra`` names other
@@ -671,7 +688,13 @@ class ArucoBoardDetector:
         if track and self._last_bbox is not None and fresh:
             if t_capture_s - self._last_t <= self.track_max_age_s:
                 roi = self._tracking_window(self._last_bbox)
-        if roi is not None:
+        if roi is not None and self.predicted_tracking and self._last_config in models:
+            det = self._detect_predicted(
+                gray, models[self._last_config], self._last_config, prior, t_capture_s
+            )
+            if det is not None:
+                det.extra["tracked"] = "predicted"
+        if det is None and roi is not None:
             det = self._detect_in(gray, models, by_dict, roi, prior, t_capture_s)
             if det is not None:
                 det.extra["tracked"] = True
@@ -680,6 +703,7 @@ class ArucoBoardDetector:
         if det is not None:
             self._last_T = det.T_cam_marker
             self._last_t = t_capture_s
+            self._last_config = det.config_id
             pts = det.image_points_px
             self._last_bbox = (
                 float(pts[:, 0].min()),
@@ -689,7 +713,31 @@ class ArucoBoardDetector:
             )
         else:
             self._last_bbox = None
+            self._last_config = None
         return det
+
+    def _detect_predicted(
+        self,
+        gray: np.ndarray,
+        model: ArucoBoardModel,
+        config_id: int,
+        prior: np.ndarray | None,
+        t_capture_s: float,
+    ) -> Detection | None:
+        """The last frame's board decoded where its pose puts the markers now.
+
+        No contour search: each marker is refined from its edges near the
+        projected quad and must decode exactly (see :meth:`_decode_guided`).
+        Needs two markers (one for a single-marker board); otherwise None and
+        the caller searches the tracking window.
+        """
+        T = self._last_T
+        rvec, _ = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))
+        tvec = np.ascontiguousarray(T[:3, 3]).reshape(3, 1)
+        found = self._decode_guided(gray, model, [], rvec, tvec, decoder="predicted")
+        if len(found) < min(2, len(model.ids)):
+            return None
+        return self._board_pose(gray, model, found, prior, t_capture_s, config_id, {})
 
     def _tracking_window(
         self, bbox: tuple[float, float, float, float]
@@ -825,6 +873,8 @@ class ArucoBoardDetector:
         obs: list[MarkerObservation],
         rvec: np.ndarray,
         tvec: np.ndarray,
+        *,
+        decoder: str = "guided",
     ) -> list[MarkerObservation]:
         """The board's other markers, looked for where the pose puts them.
 
@@ -832,7 +882,10 @@ class ArucoBoardDetector:
         edges, and its cells sampled; it counts only if every cell is clearly
         black or white and the bits are exactly that id's, in that
         orientation. No contour is needed, so markers the detector missed
-        (blur, noise, a few pixels per cell) come back.
+        (blur, noise, a few pixels per cell) come back. ``decoder``
+        "predicted" (the pose is the last frame's, not this one's): a marker
+        whose edges do not refine — it moved more than the refinement's
+        tolerance — is dropped instead of kept at its projected corners.
         """
         seen = {o.marker_id for o in obs}
         missing = [m for m in model.ids if m not in seen]
@@ -855,8 +908,10 @@ class ArucoBoardDetector:
         if not inside.any():
             return []
         ids = [m for m, ok in zip(missing, inside, strict=True) if ok]
-        cand = [MarkerObservation(m, c, "guided") for m, c in zip(ids, q[inside], strict=True)]
-        refined = self._refine_edges(gray, cand, cells)
+        cand = [MarkerObservation(m, c, decoder) for m, c in zip(ids, q[inside], strict=True)]
+        refined = self._refine_edges(gray, cand, cells, keep_unrefined=decoder != "predicted")
+        if not refined:
+            return []
         qr = np.stack([m.corners_px for m in refined])
         grid, quiet = self._sample_cells(gray, qr, cells)
         border_mask = np.ones((cells, cells), bool)
@@ -876,7 +931,7 @@ class ArucoBoardDetector:
         out = []
         for i in np.flatnonzero(ok):
             bits = (inner[i] > thr[i]).astype(np.uint8)
-            if np.array_equal(bits, codes[ids[i]]):
+            if np.array_equal(bits, codes[refined[i].marker_id]):
                 out.append(refined[i])
         return out
 

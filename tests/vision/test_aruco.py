@@ -377,3 +377,36 @@ def test_upscaled_corners_map_back_to_the_pixel_centres(sc, fbs):
     mean_bias = np.mean(bias, axis=0)
     assert np.all(np.abs(mean_bias) < 0.12), mean_bias
     assert np.all(np.abs(mean_bias - 0.25) > 0.15)
+
+
+def test_predicted_tracking_follows_and_falls_back_on_a_jump(sc, fbs):
+    # While tracking, the board is decoded where the last pose puts it (no
+    # contour search); a jump beyond the edge refinement's reach falls back
+    # to the window / whole-frame search, with the right pose either way.
+    det = ArucoBoardDetector(CAM)
+    tracked = []
+    for k in range(12):
+        x_m = 0.002 * k if k < 8 else 0.06  # 1 px per frame, then ~34 px at once
+        T = viewing_T_cam_marker(
+            0.8, tilt_rad=math.radians(15), yaw_rad=0.3, target_marker_m=np.array([x_m, 0, 0])
+        )
+        d = det.detect(sc.capture(fbs["a"], T, rng=200 + k), MODELS, 0.033 * k)
+        assert d is not None and d.config_id == 1
+        assert len(d.markers_used) >= 5
+        assert np.linalg.norm(d.T_cam_marker[:3, 3] - T[:3, 3]) < 0.004
+        tracked.append(d.extra.get("tracked"))
+    assert tracked[0] is None  # first frame: whole-frame search
+    assert tracked[1:8] == ["predicted"] * 7
+    assert tracked[8] != "predicted"  # the jump
+    assert tracked[9:] == ["predicted"] * 3
+
+
+def test_predicted_tracking_gives_way_to_the_next_config(sc, fbs):
+    det = ArucoBoardDetector(CAM)
+    T = viewing_T_cam_marker(0.9, tilt_rad=0.2)
+    for k in range(3):
+        d = det.detect(sc.capture(fbs["a"], T, rng=300 + k), MODELS, 0.033 * k)
+        assert d.config_id == 1
+    assert d.extra["tracked"] == "predicted"
+    d = det.detect(sc.capture(fbs["b"], T, rng=303), MODELS, 0.1)
+    assert d is not None and d.config_id == 2 and set(d.markers_used) == set(BOARD_B.ids)
