@@ -8,7 +8,8 @@ the real ones (:mod:`dynmarker.vision.whycon`, :mod:`dynmarker.vision.aruco`).
 * time per frame (detection + pose only; the frames are rendered first):
   WhyCon tracking (``track=True`` on a smooth sequence), WhyCon cold (state
   reset, whole frame), ArUco board (``aruco_board``: as the station runs it,
-  tracking window first) and ArUco board cold (state reset, whole frame), on
+  tracking: the last board decoded where the last pose puts it, then the
+  tracking window) and ArUco board cold (state reset, whole frame), on
   the 640×480 and 1280×720 presets; a 3×2 board of 5 cm markers from
   1.6 m down to 0.8 m; and the synthetic camera's own time per frame
   (``synthetic_camera_ms_*``, framebuffer pyramid already built);
