@@ -116,7 +116,15 @@ def _render_whycon(spec: WhyCon, screen: ScreenGeometry, rows: slice, cols: slic
     return np.where(black, 0, 255).astype(np.uint8)
 
 
-def _render_board(spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: slice) -> np.ndarray:
+def _board_table(spec: ArucoBoard) -> np.ndarray:
+    """Every marker's cells stacked: shape (n_markers, cells, cells), 1 = white."""
+    return np.stack([aruco_bits(spec.dictionary, i) for i in spec.ids])
+
+
+def _render_board_general(
+    spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: slice
+) -> np.ndarray:
+    """The rasterisation rule applied pixel by pixel: any rotation."""
     ppmm = screen.px_per_mm
     dx, dy = _pixel_offsets(spec, screen, rows, cols)
     c, s = rotation_cos_sin(spec.rotation_deg)
@@ -137,12 +145,65 @@ def _render_board(spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: s
     idx = np.clip(row, 0, spec.rows - 1).astype(np.int64) * spec.cols + np.clip(
         col, 0, spec.cols - 1
     ).astype(np.int64)
-    # Stack every marker's cells so a single fancy index colours all pixels.
-    table = np.stack([aruco_bits(spec.dictionary, i) for i in spec.ids])
-    white = table[idx, cv_, cu].astype(bool)
+    white = _board_table(spec)[idx, cv_, cu].astype(bool)
     out = np.full(inside.shape, 255, dtype=np.uint8)
     out[inside & ~white] = 0
     return out
+
+
+def _axis_cells(w: np.ndarray, n: int, pitch: float, L: float, cells: int) -> np.ndarray:
+    """Board-wide cell index along one axis for 1-D board coordinates w; -1 off the markers.
+
+    The same operations as the general rule, on one axis: for rotations by
+    multiples of 90 degrees each board coordinate depends on x or on y only.
+    """
+    m = np.floor(w / pitch)
+    lw = w - m * pitch
+    inside = (m >= 0) & (m < n) & (lw >= 0) & (lw < L)
+    cell = np.clip(np.floor(lw * cells / L), 0, cells - 1)
+    return np.where(inside, m * cells + cell, -1).astype(np.int64)
+
+
+def _render_board_axis_aligned(
+    spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: slice
+) -> np.ndarray:
+    """The same pixels as the general rule for multiples of 90 degrees, by two 1-D gathers.
+
+    A speed-up only (the headless agent renders every show): a 1080p board
+    takes a few ms instead of tens. tests/markers checks both paths agree.
+    """
+    ppmm = screen.px_per_mm
+    dx, dy = _pixel_offsets(spec, screen, rows, cols)
+    dx, dy = dx[0], dy[:, 0]
+    c, s = rotation_cos_sin(spec.rotation_deg)
+    bw_mm, bh_mm = spec.board_size_mm()
+    hw = bw_mm * ppmm / 2
+    hh = bh_mm * ppmm / 2
+    L = spec.marker_length_mm * ppmm
+    pitch = (spec.marker_length_mm + spec.separation_mm) * ppmm
+    cells = spec.cells
+    # Board-wide bit grid with one white row and column at the end, picked by index -1.
+    table = _board_table(spec)
+    grid = np.ones((spec.rows * cells + 1, spec.cols * cells + 1), dtype=np.uint8)
+    for k in range(len(spec.ids)):
+        r, q = divmod(k, spec.cols)
+        grid[r * cells : (r + 1) * cells, q * cells : (q + 1) * cells] = table[k]
+    if s == 0.0:  # 0 or 180 degrees: u from x, v from y
+        gu = _axis_cells(c * dx + hw, spec.cols, pitch, L, cells)
+        gv = _axis_cells(c * dy + hh, spec.rows, pitch, L, cells)
+        white = grid[gv][:, gu]
+    else:  # 90 or 270 degrees: u from y, v from x
+        gu = _axis_cells(s * dy + hw, spec.cols, pitch, L, cells)
+        gv = _axis_cells(-s * dx + hh, spec.rows, pitch, L, cells)
+        white = grid[:, gu][gv].T
+    return np.where(white.astype(bool), 255, 0).astype(np.uint8)
+
+
+def _render_board(spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: slice) -> np.ndarray:
+    c, s = rotation_cos_sin(spec.rotation_deg)
+    if c == 0.0 or s == 0.0:
+        return _render_board_axis_aligned(spec, screen, rows, cols)
+    return _render_board_general(spec, screen, rows, cols)
 
 
 def render(spec: MarkerSpec, screen: ScreenGeometry) -> np.ndarray:

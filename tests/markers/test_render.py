@@ -76,3 +76,34 @@ def test_specs_validate():
         ArucoBoard(ids=(1,), marker_length_mm=10, dictionary="DICT_9X9_1")
     with pytest.raises(ValidationError, match="outside"):
         ArucoBoard(ids=(50,), marker_length_mm=10)
+
+
+def test_axis_aligned_fast_path_equals_the_general_rule():
+    # The fast path must give the very pixels of the per-pixel rule (the one
+    # render.js implements) for every multiple of 90 degrees, offsets included.
+    from dynmarker.markers import render as R
+
+    rng = np.random.default_rng(7)
+    screen = ScreenGeometry(width_px=640, height_px=400, px_per_mm=3.7)
+    checked = 0
+    for _ in range(40):
+        cols, rows = int(rng.integers(1, 4)), int(rng.integers(1, 4))
+        spec = ArucoBoard(
+            ids=tuple(int(i) for i in rng.choice(50, cols * rows, replace=False)),
+            cols=cols,
+            rows=rows,
+            marker_length_mm=float(rng.uniform(5, 30)),
+            separation_mm=float(rng.uniform(0, 8)),
+            rotation_deg=float(rng.choice([0, 90, 180, 270, -90, 360])),
+            center_offset_mm=(float(rng.uniform(-10, 10)), float(rng.uniform(-10, 10))),
+        )
+        try:
+            R.check_fits(spec, screen)
+        except SpecDoesNotFitError:
+            continue
+        rows_sl, cols_sl = R._window(spec, screen)
+        fast = R._render_board_axis_aligned(spec, screen, rows_sl, cols_sl)
+        general = R._render_board_general(spec, screen, rows_sl, cols_sl)
+        assert np.array_equal(fast, general), spec
+        checked += 1
+    assert checked >= 20
