@@ -19,6 +19,16 @@ the pipeline — frames, display events, sent shows — goes through that one
 worker in order, so the pipeline needs no locks. If the pipeline is still
 busy when a frame arrives, the older waiting frame is dropped (drop-oldest,
 as a real camera reader does).
+
+Faults (``SimOptions.faults``, issue 8) are injected on the real parts: the
+agent process is killed at ``disconnect_at_s`` and a new one started
+``disconnect_for_s`` later (it connects afresh, the hub re-sends the current
+config); message faults and a display that never acks go through a
+``FaultyRelay`` WebSocket proxy between the agent and the station; video
+freezes and dropped frames are frames the camera loop does not deliver; a
+clock jump restarts the agent with its clock ``clock_jump_s`` ahead (its
+clock can only be set at start). Every display connection, disconnection,
+error and injected fault is a record in the run log.
 """
 
 from __future__ import annotations
@@ -36,7 +46,14 @@ from pathlib import Path
 import numpy as np
 
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
+from dynmarker.protocol.events import (
+    DisplayConnected,
+    ErrorReceived,
+    ProtocolViolation,
+    ShowDisplayed,
+    ShowRejected,
+)
+from dynmarker.sim.faults import Faults
 from dynmarker.sim.loop import (
     LandingRecorder,
     SimOptions,
@@ -96,6 +113,99 @@ def display_agent_command(
     return [sys.executable, "-c", code, url, screen.model_dump_json(), repr(refresh_hz)]
 
 
+class FaultyRelay:
+    """A WebSocket proxy between the display agent and the station that injects faults.
+
+    Each message, in either direction, may be lost, duplicated, held back by
+    ``reorder_extra_s`` (so a later one overtakes it) or delayed; messages
+    from the display containing one of ``drop_from_display`` (an ``ack
+    displayed``) are dropped. Real sockets on both sides: the agent connects
+    to ``url``; the relay opens its own connection to the station per client.
+    """
+
+    def __init__(
+        self,
+        upstream_url: str,
+        faults: Faults,
+        seed: int = 0,
+        reorder_extra_s: float = 0.05,
+        drop_from_display: tuple[str, ...] = (),
+    ) -> None:
+        self.upstream_url = upstream_url
+        self.faults = faults
+        self.reorder_extra_s = reorder_extra_s
+        self.drop_from_display = drop_from_display
+        self._rng = np.random.default_rng([seed, 0x3E1A])
+        self.counts = {"forwarded": 0, "lost": 0, "duplicated": 0, "reordered": 0, "dropped": 0}
+        self._server = None
+        self._tasks: set[asyncio.Task] = set()
+        self.url = ""
+
+    async def start(self) -> None:
+        from urllib.parse import urlsplit, urlunsplit
+
+        from websockets.asyncio.server import serve
+
+        self._server = await serve(self._handler, "127.0.0.1", 0, max_size=None)
+        port = self._server.sockets[0].getsockname()[1]
+        u = urlsplit(self.upstream_url)
+        self.url = urlunsplit((u.scheme, f"127.0.0.1:{port}", u.path, u.query, ""))
+
+    async def stop(self) -> None:
+        for t in list(self._tasks):
+            t.cancel()
+        if self._server is not None:
+            self._server.close()
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._server.wait_closed(), 2.0)
+
+    async def _handler(self, client) -> None:
+        from websockets.asyncio.client import connect
+
+        async with connect(self.upstream_url, max_size=None) as upstream:
+            up = asyncio.create_task(self._pump(client, upstream, from_display=True))
+            down = asyncio.create_task(self._pump(upstream, client, from_display=False))
+            await asyncio.wait([up, down], return_when=asyncio.FIRST_COMPLETED)
+            for t in (up, down):
+                t.cancel()
+
+    async def _pump(self, src, dst, *, from_display: bool) -> None:
+        f, rng = self.faults, self._rng
+        with contextlib.suppress(Exception):
+            async for msg in src:
+                text = msg if isinstance(msg, str) else ""
+                if from_display and any(d in text for d in self.drop_from_display):
+                    self.counts["dropped"] += 1
+                    continue
+                if f.loss and rng.random() < f.loss:
+                    self.counts["lost"] += 1
+                    continue
+                copies = 2 if (f.duplicate and rng.random() < f.duplicate) else 1
+                self.counts["duplicated"] += copies - 1
+                for _ in range(copies):
+                    delay = f.extra_delay_s
+                    if f.reorder and rng.random() < f.reorder:
+                        delay += self.reorder_extra_s
+                        self.counts["reordered"] += 1
+                    self.counts["forwarded"] += 1
+                    if delay <= 0:
+                        await dst.send(msg)
+                    else:
+                        task = asyncio.create_task(self._later(dst, msg, delay))
+                        self._tasks.add(task)
+                        task.add_done_callback(self._tasks.discard)
+
+    @staticmethod
+    async def _later(dst, msg, delay_s: float) -> None:
+        await asyncio.sleep(delay_s)
+        with contextlib.suppress(Exception):
+            await dst.send(msg)
+
+
+def needs_relay(f: Faults) -> bool:
+    return bool(f.loss or f.duplicate or f.reorder or f.extra_delay_s or f.never_ack)
+
+
 class RealtimeSim:
     """One landing in real time against a real display over WebSockets."""
 
@@ -142,6 +252,14 @@ class RealtimeSim:
         self.n_late_acks = 0
         self._unsent: list = []
         self.url = ""
+        self.faults = options.faults
+        self._fault_rng = np.random.default_rng([scenario.seed, 0xFA])
+        self._relay: FaultyRelay | None = None
+        self._agent_clock_offset_s = 0.0
+        self.n_agents_started = 0
+        self.n_display_connections = 0
+        self.n_display_disconnects = 0
+        self.n_frames_lost = 0  # frames the injected video faults never delivered
 
     # --- time ---------------------------------------------------------------
 
@@ -160,6 +278,12 @@ class RealtimeSim:
         await link.start()
         self.link = link
         self.url = link.display_url
+        if needs_relay(self.faults):
+            drop = ('"stage":"displayed"',) if self.faults.never_ack else ()
+            self._relay = FaultyRelay(
+                link.agent_url, self.faults, self.scenario.seed, drop_from_display=drop
+            )
+            await self._relay.start()
         try:
             await self._connect_display(link)
             # The flight starts now: station times in the log count from here, like
@@ -170,6 +294,7 @@ class RealtimeSim:
             tasks = [
                 asyncio.create_task(self._physics(), name="sim-physics"),
                 asyncio.create_task(self._camera(), name="sim-camera"),
+                asyncio.create_task(self._inject_faults(), name="sim-faults"),
             ]
             try:
                 await asyncio.wait_for(self._done.wait(), self.scenario.max_time_s)
@@ -184,6 +309,8 @@ class RealtimeSim:
                 # Let the pipeline worker finish what it has.
                 await asyncio.get_running_loop().run_in_executor(self._pipe_pool, lambda: None)
         finally:
+            if self._relay is not None:
+                await self._relay.stop()
             await link.stop()
             self._stop_agent()
             self._render_pool.shutdown(wait=True)
@@ -203,6 +330,11 @@ class RealtimeSim:
             "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
             "frames_dropped": self.n_frames_dropped,
             "late_acks": self.n_late_acks,
+            "frames_lost_to_faults": self.n_frames_lost,
+            "display_connections": self.n_display_connections,
+            "display_disconnects": self.n_display_disconnects,
+            "agents_started": self.n_agents_started,
+            "relay": None if self._relay is None else dict(self._relay.counts),
             "display_url": self.url,
             "wall_s": round(wall, 3),
         }
@@ -214,13 +346,7 @@ class RealtimeSim:
 
     async def _connect_display(self, link) -> None:
         if self.display_kind == "headless":
-            cmd = display_agent_command(
-                link.agent_url, self.screen, self.scenario.display_refresh_hz
-            )
-            env = dict(os.environ)
-            self._agent = subprocess.Popen(
-                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
-            )
+            self._start_agent()
         else:
             print(
                 f"open the display page: {link.display_url}\n"
@@ -269,9 +395,59 @@ class RealtimeSim:
         self._started = False
         await self._send_shows_async(await self._pipe(self.pipeline.start, self.now()))
 
-    def _stop_agent(self) -> None:
+    def _agent_url(self) -> str:
+        return self._relay.url if self._relay is not None else self.link.agent_url
+
+    def _start_agent(self) -> None:
+        cmd = display_agent_command(
+            self._agent_url(),
+            self.screen,
+            self.scenario.display_refresh_hz,
+            clock_offset_s=self._agent_clock_offset_s,
+        )
+        self._agent = subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=dict(os.environ)
+        )
+        self.n_agents_started += 1
+
+    def _log_fault(self, kind: str, **fields) -> None:
+        self.log.write("fault", self.now() - self._t0, fault=kind, **fields)
+
+    async def _inject_faults(self) -> None:
+        """The timed faults, in flight time: kill and restart the agent, jump its clock."""
+        f = self.faults
+        steps: list[tuple[float, str]] = []
+        if f.disconnect_at_s is not None:
+            steps += [
+                (f.disconnect_at_s, "kill"),
+                (f.disconnect_at_s + f.disconnect_for_s, "start"),
+            ]
+        if f.clock_jump_at_s is not None:
+            steps.append((f.clock_jump_at_s, "clock_jump"))
+        for t_s, what in sorted(steps):
+            await asyncio.sleep(max(0.0, self._t0 + t_s - self.now()))
+            if self.display_kind != "headless":
+                self._log_fault(what, skipped="only the headless agent can be faulted")
+                continue
+            if what == "kill":
+                self._log_fault("display_disconnect", how="agent process killed")
+                self._stop_agent(kill=True)
+            elif what == "start":
+                self._log_fault("display_reconnect", how="new agent process")
+                self._start_agent()
+            else:
+                # The agent's clock is set at start: the jump is a restart with the new offset.
+                self._agent_clock_offset_s += f.clock_jump_s
+                self._log_fault("display_clock_jump", jump_s=f.clock_jump_s)
+                self._stop_agent(kill=True)
+                self._start_agent()
+
+    def _stop_agent(self, kill: bool = False) -> None:
         if self._agent is None:
             return
+        if self._agent.poll() is None and kill:
+            self._agent.kill()
+            self._agent.wait(timeout=5)
         if self._agent.poll() is None:
             self._agent.terminate()
             try:
@@ -290,7 +466,9 @@ class RealtimeSim:
     def _on_events(self, events: list) -> None:
         """Called on the event loop by the station link with every session event."""
         loop = asyncio.get_running_loop()
+        t_log = self.now() - self._t0
         for ev in events:
+            self._log_event(ev, t_log)
             if isinstance(ev, ShowDisplayed) and self.history is not None:
                 spec = self.link.spec_of_config(ev.config_id)
                 if spec is not None:
@@ -304,6 +482,22 @@ class RealtimeSim:
         if self.link.connected and self._unsent:
             pending, self._unsent = self._unsent, []
             self._send_shows(pending)
+
+    def _log_event(self, ev, t_s: float) -> None:
+        """Connections, disconnections and errors of the display go into the run log."""
+        from dynmarker.transports.display_hub import DisplayDisconnected
+
+        if isinstance(ev, DisplayConnected):
+            self.n_display_connections += 1
+            self.log.write("display_connected", t_s, display_id=ev.display_id)
+        elif isinstance(ev, DisplayDisconnected):
+            self.n_display_disconnects += 1
+            self.log.write(
+                "display_disconnected", t_s, display_id=ev.display_id, session_id=ev.session_id
+            )
+        elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
+            fields = {k: v for k, v in vars(ev).items() if not k.startswith("_")}
+            self.log.write("display_error", t_s, event=type(ev).__name__, **fields)
 
     def _send_shows(self, cmds) -> None:
         loop = asyncio.get_running_loop()
@@ -346,11 +540,20 @@ class RealtimeSim:
         t_next = self.now()
         while True:
             t_capture = self.now()
-            if not self.vehicle.landed:
+            if not self.vehicle.landed and self._frame_lost(t_capture - self._t0):
+                self.n_frames_lost += 1
+            elif not self.vehicle.landed:
                 snap = self._snapshot(t_capture)
                 loop.call_later(self.render_after_s, self._render_frame, snap)
             t_next += period
             await asyncio.sleep(max(0.0, t_next - self.now()))
+
+    def _frame_lost(self, t_s: float) -> bool:
+        f = self.faults
+        frozen = f.video_freeze_at_s is not None and (
+            f.video_freeze_at_s <= t_s < f.video_freeze_at_s + f.video_freeze_for_s
+        )
+        return frozen or bool(f.frame_drop and self._fault_rng.random() < f.frame_drop)
 
     def _snapshot(self, t_capture: float) -> dict:
         v = self.vehicle
