@@ -126,6 +126,54 @@ def _ground_pyramid(seed: int, size_px: int, mean: float) -> list[np.ndarray]:
     return levels
 
 
+#: Largest tiled ground source, texels (float32: 4 bytes each).
+_TILED_MAX_TEXELS = 4 * 1024 * 1024
+_TILED_CACHE: dict[tuple, np.ndarray] = {}
+
+
+def _ground_source(
+    key: tuple, level: np.ndarray, M: np.ndarray, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ground level and texel-to-output matrix to warp from, fast.
+
+    OpenCV's ``BORDER_WRAP`` takes a slow per-pixel path for every output
+    pixel that maps outside the source, which for a small periodic tile
+    seen from a few metres is nearly all of them (4 ms of a 640×480 frame).
+    The texture is periodic, so the same image comes from a source tiled
+    enough times to hold the whole footprint, shifted by whole tiles so the
+    footprint starts inside it: same texels, same interpolation, and the
+    wrap border only remains as a fallback. ``M`` maps level texels to
+    output pixels; ``size`` is the output (w, h).
+    """
+    n = level.shape[0]
+    w, h = size
+    corners = np.array([[0.0, 0.0, 1.0], [w, 0.0, 1.0], [0.0, h, 1.0], [w, h, 1.0]])
+    p = corners @ np.linalg.inv(M).T
+    if np.any(p[:, 2] <= 1e-12):
+        return level, M  # rays above the horizon: the footprint is unbounded
+    xy = p[:, :2] / p[:, 2:3]
+    lo = np.floor(xy.min(axis=0)) - 2.0
+    hi = np.ceil(xy.max(axis=0)) + 2.0
+    if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
+        return level, M
+    tx, ty = math.floor(lo[0] / n), math.floor(lo[1] / n)
+    nx = max(1, math.ceil((hi[0] - tx * n) / n))
+    ny = max(1, math.ceil((hi[1] - ty * n) / n))
+    if nx * ny * n * n > _TILED_MAX_TEXELS:
+        return level, M
+    if nx == ny == 1:
+        tiled = level
+    else:
+        tkey = (*key, n, nx, ny)
+        tiled = _TILED_CACHE.get(tkey)
+        if tiled is None:
+            if len(_TILED_CACHE) > 24:
+                _TILED_CACHE.clear()
+            tiled = _TILED_CACHE[tkey] = np.tile(level, (ny, nx))
+    shift = np.array([[1.0, 0.0, tx * n], [0.0, 1.0, ty * n], [0.0, 0.0, 1.0]])
+    return tiled, M @ shift
+
+
 def _level_matrix(scale: float, off_x: float, off_y: float) -> np.ndarray:
     return np.array([[scale, 0.0, off_x], [0.0, scale, off_y], [0.0, 0.0, 1.0]])
 
@@ -229,6 +277,7 @@ class SyntheticCamera:
         self.ground_resolution = float(ground_resolution)
         self._maps = _canvas_maps(camera)
         self._ground = _ground_pyramid(ground_texture_seed, ground_tile_px, ground_mean)
+        self._ground_key = (ground_texture_seed, ground_tile_px, ground_mean)
         self._bezel_px = int(round(bezel_mm * screen.px_per_mm))
         self._rng = np.random.default_rng(seed)
         # Noise bank: twice the image in each direction; a random window per frame.
@@ -400,21 +449,18 @@ class SyntheticCamera:
         if r < 1.0:
             # Canvas pixel i <-> small pixel r (i + 0.5) - 0.5 (pixel centres kept).
             S = np.array([[r, 0.0, 0.5 * r - 0.5], [0.0, r, 0.5 * r - 0.5], [0.0, 0.0, 1.0]])
+            small_size = (math.ceil(cw * r), math.ceil(ch * r))
+            src, M = _ground_source(
+                (self._ground_key, lg), self._ground[lg], S @ G @ A_g, small_size
+            )
             small = cv2.warpPerspective(
-                self._ground[lg],
-                S @ G @ A_g,
-                (math.ceil(cw * r), math.ceil(ch * r)),
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_WRAP,
+                src, M, small_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
             )
             canvas = cv2.resize(small, (cw, ch), interpolation=cv2.INTER_LINEAR)
         else:
+            src, M = _ground_source((self._ground_key, lg), self._ground[lg], G @ A_g, (cw, ch))
             canvas = cv2.warpPerspective(
-                self._ground[lg],
-                G @ A_g,
-                (cw, ch),
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_WRAP,
+                src, M, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
             )
 
         self._draw_screen(canvas, levels, G)
@@ -573,19 +619,24 @@ class SyntheticCamera:
         oy = int(gen.integers(0, h + 1))
         ox = int(gen.integers(0, w + 1))
         z = self._noise[oy : oy + h, ox : ox + w]
-        sign = np.float32(1.0 if gen.random() < 0.5 else -1.0)
-        sigma = cv2.sqrt(
-            np.maximum(img, 0.0) * np.float32(self.shot_noise**2) + np.float32(self.read_noise**2)
-        )
-        return img + sigma * (z * sign)
+        sign = 1.0 if gen.random() < 0.5 else -1.0
+        # sigma = sqrt(shot² · max(L, 0) + read²); OpenCV's element-wise calls
+        # make fewer passes over the image than the numpy expression.
+        var = cv2.addWeighted(cv2.max(img, 0.0), self.shot_noise**2, img, 0.0, self.read_noise**2)
+        return cv2.scaleAdd(cv2.multiply(cv2.sqrt(var), z), sign, img)
 
     def _encode(self, img: np.ndarray, gamma: float) -> np.ndarray:
         lut = self._gamma_luts.get(gamma)
         if lut is None:
             x = np.linspace(0.0, 1.0, 4096)
-            lut = self._gamma_luts[gamma] = np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
-        idx = np.clip(img * np.float32(4095.0) + np.float32(0.5), 0, 4095).astype(np.uint16)
-        return lut[idx]
+            lut = np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
+            # Indices past 4095 (radiance > 1) saturate to white: one 16-bit
+            # table instead of a clip pass.
+            lut = np.concatenate([lut, np.full(65536 - 4096, 255, np.uint8)])
+            self._gamma_luts[gamma] = lut
+        # Scale, round and saturate (negatives to 0) to uint16 in one OpenCV pass.
+        idx = cv2.addWeighted(img, 4095.0, img, 0.0, 0.0, dtype=cv2.CV_16U)
+        return np.take(lut, idx)
 
 
 def _check_T(T: np.ndarray) -> np.ndarray:
