@@ -31,7 +31,13 @@ from dynmarker.pipeline import (
     StepResult,
     levelled_T_cam_marker,
 )
-from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
+from dynmarker.protocol.events import (
+    DisplayConnected,
+    ErrorReceived,
+    ProtocolViolation,
+    ShowDisplayed,
+    ShowRejected,
+)
 from dynmarker.protocol.station_session import StationSession, StationTimings
 from dynmarker.sim.faults import Faults
 from dynmarker.sim.metrics import (
@@ -385,6 +391,7 @@ class FastSim:
         now = self.clock.now_s
         for ev in self.session.events_received():
             if isinstance(ev, DisplayConnected):
+                self.log.write("display_connected", now, display_id=ev.display_id)
                 if not self.session.is_open:
                     self.session.accept(now)
                 # As the hub does: a display that (re)connects gets the current config.
@@ -394,6 +401,8 @@ class FastSim:
             elif isinstance(ev, ShowDisplayed):
                 tb_true = self._true_presented_s(ev.config_id)
                 self.recorder.on_displayed(ev, tb_true)
+            elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
+                self.log.write("display_error", now, event=type(ev).__name__, **vars(ev))
             self.pipeline.on_display_event(ev)
         if self.session.is_open:
             if not self.pipeline._started:
@@ -504,10 +513,13 @@ class FastSim:
         self._disconnected = True
         self.station_timer.cancel()
         self.n_disconnects += 1
+        self.log.write("fault", self.clock.now_s, fault="display_disconnect")
+        self.log.write("display_disconnected", self.clock.now_s, display_id=self.display.display_id)
 
     def _reconnect(self) -> None:
         """The display connects again: a new session on each side, a new hello."""
         self._disconnected = False
+        self.log.write("fault", self.clock.now_s, fault="display_reconnect")
         self.session = StationSession(
             f"sim-station-{self.n_disconnects + 1}",
             self.clock.now_s,
@@ -518,6 +530,8 @@ class FastSim:
 
     def _clock_jump(self) -> None:
         self.display.jump_clock(self.options.faults.clock_jump_s)
+        jump_s = self.options.faults.clock_jump_s
+        self.log.write("fault", self.clock.now_s, fault="display_clock_jump", jump_s=jump_s)
 
     # --- run ----------------------------------------------------------------
 

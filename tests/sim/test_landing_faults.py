@@ -43,6 +43,46 @@ def test_display_disconnect_across_the_switch_resumes_and_lands():
     assert redisplayed and redisplayed[0]["t_s"] >= 9.5
     assert any(r["spec"]["kind"] == "aruco_board" and r["t_s"] >= 9.5 for r in shows)
     assert not any(7.5 <= r["t_s"] < 9.5 for r in shows)
+    # The run log keeps the fault and both connection events, in order.
+    seq = [
+        (r["type"], r.get("fault"))
+        for r in res.log.records
+        if r["type"] in ("fault", "display_connected", "display_disconnected")
+    ]
+    assert seq == [
+        ("display_connected", None),
+        ("fault", "display_disconnect"),
+        ("display_disconnected", None),
+        ("fault", "display_reconnect"),
+        ("display_connected", None),
+    ]
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_all_faults_at_once_never_descend_unsafely(seed):
+    # Every fault class in one run: the landing may or may not finish, but no descent
+    # is ever commanded on a stale, ambiguous or wrong-model pose.
+    faults = Faults(
+        disconnect_at_s=3.0,
+        disconnect_for_s=1.5,
+        loss=0.1,
+        duplicate=0.2,
+        reorder=0.2,
+        extra_delay_s=0.05,
+        video_freeze_at_s=6.0,
+        video_freeze_for_s=0.8,
+        frame_drop=0.15,
+        clock_jump_at_s=8.0,
+        clock_jump_s=-0.4,
+    )
+    res = run_fast(short(seed), SimOptions(faults=faults, acquire_timeout_s=None))
+    s = res.summary
+    assert s["unsafe_descents"] == 0 and s["wrong_model_poses"] == 0
+    assert s["frames_dropped"] > 0 and s["messages_dropped"] > 0
+    assert s["display_connections"] == 2
+    assert s["landed"] and s["final_error_m"] < 0.10
+    faults_logged = [r["fault"] for r in res.log.records if r["type"] == "fault"]
+    assert faults_logged == ["display_disconnect", "display_reconnect", "display_clock_jump"]
 
 
 def test_display_that_never_acks_holds_the_vehicle_without_id_banks():
