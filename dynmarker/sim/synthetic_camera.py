@@ -70,6 +70,12 @@ class _ScreenPyramid:
     levels: list[np.ndarray]  # float32 linear radiance incl. bezel
 
 
+#: Pyramids of read-only framebuffers, most recent first, shared by all
+#: cameras in the process (about 17 MB each for a 1920×1080 screen).
+_SHARED_PYRAMIDS: list[tuple[_ScreenPyramid, tuple]] = []
+_SHARED_PYRAMIDS_MAX = 8
+
+
 class _CanvasMaps:
     """Undistorted canvas size/offset and the remap tables to the distorted image."""
 
@@ -326,11 +332,26 @@ class SyntheticCamera:
                 f"({self.screen.height_px}, {self.screen.width_px})"
             )
         # Identity plus a sparse checksum: cheap, and catches in-place edits
-        # of most kinds (render() always returns a new array anyway).
-        checksum = int(fb[::7, ::5].sum(dtype=np.int64)) ^ int(fb[3::11, 2::13].sum(dtype=np.int64))
-        for p in self._pyramids:
-            if p.framebuffer is fb and p.checksum == checksum:
-                return p.levels
+        # of most kinds (render() always returns a new array anyway). A
+        # read-only array owning its data (the simulator's render cache)
+        # cannot change under us: identity alone is enough, and its pyramid
+        # is shared process-wide, so later landings reuse it.
+        frozen = not fb.flags.writeable and fb.base is None
+        if frozen:
+            checksum = 0
+            key = (self._bezel_px, self.bezel_radiance, self.screen_black, self.screen_white)
+            for i, (p, p_key) in enumerate(_SHARED_PYRAMIDS):
+                if p.framebuffer is fb and p_key == key:
+                    if i:  # most recently used first
+                        _SHARED_PYRAMIDS.insert(0, _SHARED_PYRAMIDS.pop(i))
+                    return p.levels
+        else:
+            checksum = int(fb[::7, ::5].sum(dtype=np.int64)) ^ int(
+                fb[3::11, 2::13].sum(dtype=np.int64)
+            )
+            for p in self._pyramids:
+                if p.framebuffer is fb and p.checksum == checksum:
+                    return p.levels
         b = self._bezel_px
         rad = self._display_lut[fb]
         if b > 0:
@@ -347,8 +368,12 @@ class SyntheticCamera:
             size = (max(1, round(w0 / 2 ** (k / 2))), max(1, round(h0 / 2 ** (k / 2))))
             levels.append(cv2.resize(levels[-1], size, interpolation=cv2.INTER_AREA))
             k += 1
-        self._pyramids.insert(0, _ScreenPyramid(fb, checksum, levels))
-        del self._pyramids[3:]
+        if frozen:
+            _SHARED_PYRAMIDS.insert(0, (_ScreenPyramid(fb, checksum, levels), key))
+            del _SHARED_PYRAMIDS[_SHARED_PYRAMIDS_MAX:]
+        else:
+            self._pyramids.insert(0, _ScreenPyramid(fb, checksum, levels))
+            del self._pyramids[3:]
         return levels
 
     def _screen_level_matrix(self, levels: list[np.ndarray], level: int) -> np.ndarray:

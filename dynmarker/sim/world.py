@@ -48,6 +48,25 @@ class DisplayFrame:
     framebuffer: np.ndarray  # uint8 (H, W)
 
 
+# Renders shared by every landing in this process (a bench worker flies
+# hundreds with the same few configs): read-only arrays, so sharing is safe,
+# and the same array each time lets the synthetic camera keep its pyramids.
+_SHARED_RENDERS: dict[tuple[str, str], np.ndarray] = {}
+_SHARED_RENDERS_MAX = 32
+
+
+def _shared_render(spec: MarkerSpec, spec_key: str, screen: ScreenGeometry) -> np.ndarray:
+    key = (screen.model_dump_json(), spec_key)
+    fb = _SHARED_RENDERS.pop(key, None)
+    if fb is None:
+        fb = render(spec, screen)
+        fb.setflags(write=False)
+    _SHARED_RENDERS[key] = fb  # most recently used last
+    while len(_SHARED_RENDERS) > _SHARED_RENDERS_MAX:
+        del _SHARED_RENDERS[next(iter(_SHARED_RENDERS))]
+    return fb
+
+
 class FramebufferCache:
     """Renders each spec once: a landing shows a few dozen configs, many times each."""
 
@@ -60,8 +79,7 @@ class FramebufferCache:
         key = spec.model_dump_json()
         fb = self._cache.get(key)
         if fb is None:
-            fb = render(spec, self.screen)
-            fb.setflags(write=False)
+            fb = _shared_render(spec, key, self.screen)
             if len(self._cache) >= self._max:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[key] = fb
