@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing
 import os
 import sys
@@ -85,6 +86,15 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.runs < 1:
         print(f"--runs must be >= 1, got {args.runs}", file=sys.stderr)
+        return 2
+    if args.jobs is not None and args.jobs < 1:
+        print(f"--jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.success_radius_m) and args.success_radius_m > 0):
+        print(
+            f"--success-radius-m must be a finite number > 0, got {args.success_radius_m}",
+            file=sys.stderr,
+        )
         return 2
     jobs = args.jobs or os.cpu_count() or 1
     tasks = [

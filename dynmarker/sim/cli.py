@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -44,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
+    parser.add_argument(
+        "--token",
+        default=None,
+        help="access token displays must present (default: $DYNMARKER_TOKEN, else a fresh "
+        "random one, printed in the display URL); lets an external agent connect",
+    )
+    parser.add_argument("--no-qr", action="store_true", help="--display web: no QR code")
     parser.add_argument("--max-time-s", type=float, default=None)
     parser.add_argument("--start-height-m", type=float, default=None)
     parser.add_argument(
@@ -79,6 +87,11 @@ def scenario_from_args(args: argparse.Namespace):
         v = getattr(args, name, None)
         if v is not None:
             over[field] = v
+    for name, v in over.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {v}")
+    if over.get("start_offset_m") is not None and not 0 <= over["start_offset_m"] <= 20:
+        raise ValueError(f"--start-offset-m must be in [0, 20] m, got {over['start_offset_m']}")
     if over.get("start_height_m") is not None and over["start_height_m"] <= 0:
         raise ValueError(f"--start-height-m must be > 0, got {over['start_height_m']}")
     if "start_height_m" in over and "hover_height_m" not in over:
@@ -167,6 +180,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         sc = scenario_from_args(args)
+        token = _token(args)
+        if not 0 <= args.port <= 65535:
+            raise ValueError(f"--port must be in [0, 65535], got {args.port}")
     except ValueError as exc:
         print(f"dynmarker-station sim: {exc}", file=sys.stderr)
         return 2
@@ -189,8 +205,16 @@ def run(args: argparse.Namespace) -> int:
         from dynmarker.sim.realtime import RealtimeError, run_realtime
 
         try:
-            result = run_realtime(sc, options, display=args.display, host=args.host, port=args.port)
-        except RealtimeError as exc:
+            result = run_realtime(
+                sc,
+                options,
+                display=args.display,
+                host=args.host,
+                port=args.port,
+                token=token,
+                print_qr=not args.no_qr,
+            )
+        except (RealtimeError, OSError) as exc:
             if progress is not None:
                 progress.done()
             print(f"dynmarker-station sim: {exc}", file=sys.stderr)
@@ -208,6 +232,19 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_summary(summary))
     return 0 if summary["landed"] else 1
+
+
+def _token(args: argparse.Namespace) -> str | None:
+    """--token, else $DYNMARKER_TOKEN; empty (an unset compose variable) means a random one."""
+    import os
+
+    token = getattr(args, "token", None) or os.environ.get("DYNMARKER_TOKEN") or None
+    # It goes into the display URL's query as is: URL-safe characters only.
+    if token is not None and not re.fullmatch(r"[A-Za-z0-9._~-]{1,256}", token):
+        raise ValueError(
+            "--token (or $DYNMARKER_TOKEN) must be 1-256 characters of A-Z a-z 0-9 . _ ~ -"
+        )
+    return token
 
 
 def _nan_free(v):

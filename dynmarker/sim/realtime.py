@@ -219,8 +219,14 @@ class RealtimeSim:
         port: int = 0,
         connect_timeout_s: float = 20.0,
         render_after_s: float = 0.06,
+        token: str | None = None,
+        print_qr: bool = True,
     ) -> None:
         self.scenario = scenario
+        self.token = token
+        self.print_qr = print_qr
+        self._feed = None  # the operator page's OperatorFeed, when the web routes exist
+        self._t_last_image_s = -1.0
         self.options = options
         self.display_kind = display
         self.host = host
@@ -275,7 +281,20 @@ class RealtimeSim:
         self._t0 = self.now()
         self.recorder.t_offset_s = self._t0
         link = StationLink(self.host, self.port, self._on_events, self.now)
+        if self.token:
+            # A given token (an external agent knows it): the link's app is rebuilt with it
+            # before it starts listening.
+            from dynmarker.transports.server import make_app
+
+            link.token = self.token
+            link.app = make_app(link.hub, token=self.token)
         await link.start()
+        try:
+            from dynmarker.transports.web_routes import operator_feed
+
+            self._feed = operator_feed(link.app)
+        except (ImportError, KeyError):
+            self._feed = None
         self.link = link
         self.url = link.display_url
         if needs_relay(self.faults):
@@ -340,6 +359,8 @@ class RealtimeSim:
         }
         T_final = self.rig.T_cam_marker(self.vehicle.T_world_cam)
         summary = self.recorder.finish(self.vehicle, self.T_world_marker, t_end, extra, T_final)
+        if self._feed is not None:
+            self._feed.publish_run_end(None, summary)
         self.log.write_summary(summary)
         self.log.close()
         return SimResult(summary, self.recorder.metrics, self.log, wall)
@@ -348,10 +369,14 @@ class RealtimeSim:
         if self.display_kind == "headless":
             self._start_agent()
         else:
+            from dynmarker.transports.qr import print_display_url
+
+            print_display_url(link.display_url, file=sys.stderr, qr=self.print_qr)
             print(
-                f"open the display page: {link.display_url}\n"
                 f"  (add &ppmm=<pixels per mm of that screen>; this scenario's screen has "
-                f"{self.screen.px_per_mm:.2f}); waiting for it to connect...",
+                f"{self.screen.px_per_mm:.2f})\n"
+                f"headless agent: dynmarker-display --url '{link.agent_url}'\n"
+                "waiting for a display to connect...",
                 file=sys.stderr,
                 flush=True,
             )
@@ -476,6 +501,19 @@ class RealtimeSim:
                     if self.now() - ev.tb_s > self.render_after_s:
                         self.n_late_acks += 1
                 self.recorder.on_displayed(ev, ev.tb_s)
+                if self._feed is not None and spec is not None:
+                    self._feed.publish_change(
+                        {
+                            "config_id": ev.config_id,
+                            "kind": spec.kind,
+                            "t0_s": ev.t0_s - self._t0,
+                            "tb_s": ev.tb_s - self._t0,
+                            "tc_s": ev.tc_s - self._t0,
+                            "d_ms_s": ev.d_ms_s,
+                            "d_mu_s": ev.d_mu_s,
+                        }
+                    )
+                    self._feed.publish_marker(displayed={"config_id": ev.config_id, "spec": spec})
             if isinstance(ev, DisplayConnected):
                 continue
             loop.run_in_executor(self._pipe_pool, self.pipeline.on_display_event, ev)
@@ -547,6 +585,30 @@ class RealtimeSim:
                 loop.call_later(self.render_after_s, self._render_frame, snap)
             t_next += period
             await asyncio.sleep(max(0.0, t_next - self.now()))
+
+    def _publish_operator(self, res, image: np.ndarray, frame) -> None:
+        """The operator page: every detection and state, camera images at <= 10 Hz."""
+        feed = self._feed
+        t_s = res.t_capture_s - self._t0
+        if t_s - self._t_last_image_s >= 0.1:
+            self._t_last_image_s = t_s
+            feed.publish_image(image, t_s)
+        feed.publish_detection(res.detection, t_s)
+        feed.publish_state(
+            {
+                "phase": res.phase,
+                "family": res.family,
+                "paired_config": res.config_id,
+                "descending": res.descending,
+                "z_m": round(frame.p_world_m[2], 3),
+                "invalidated": res.invalidated,
+            }
+        )
+        if res.shows:
+            cmd = res.shows[-1]
+            self._feed.publish_marker(
+                commanded={"config_id": cmd.config_id, "spec": cmd.displayed_spec}
+            )
 
     def _frame_lost(self, t_s: float) -> bool:
         f = self.faults
@@ -629,13 +691,15 @@ class RealtimeSim:
             raise exc
         res = fut.result()
         self._send_shows(res.shows)
-        self.recorder.on_frame(
+        frame = self.recorder.on_frame(
             res,
             image=image if self.recorder.video is not None else None,
             T_world_marker=self.T_world_marker,
             T_body_cam=self.vehicle.params.T_body_cam,
             **truth,
         )
+        if self._feed is not None:
+            self._publish_operator(res, image, frame)
         cmd = VelocityCommand(tuple(float(v) for v in res.v_body_mps), float(res.yaw_rate_radps))
         loop = asyncio.get_running_loop()
         if res.land:
@@ -654,6 +718,16 @@ def run_realtime(
     display: str = "headless",
     host: str = "127.0.0.1",
     port: int = 0,
+    token: str | None = None,
+    print_qr: bool = True,
 ) -> SimResult:
-    sim = RealtimeSim(scenario, options or SimOptions(), display=display, host=host, port=port)
+    sim = RealtimeSim(
+        scenario,
+        options or SimOptions(),
+        display=display,
+        host=host,
+        port=port,
+        token=token,
+        print_qr=print_qr,
+    )
     return asyncio.run(sim.run())
