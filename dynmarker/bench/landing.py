@@ -102,6 +102,14 @@ def one_landing(
     return out
 
 
+def _init_worker() -> None:
+    """One OpenCV thread per worker: the pool already keeps every core busy, and
+    per-call thread hand-offs between processes sharing the cores only cost."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _mean(xs: list[float]) -> float | None:
     return round(float(np.mean(xs)), 4) if xs else None
 
@@ -160,7 +168,9 @@ def run(args: argparse.Namespace) -> int:
             _progress(done, len(tasks), r, t0)
     else:
         ctx = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=_init_worker
+        ) as pool:
             futures = [pool.submit(one_landing, *t) for t in tasks]
             for fut in as_completed(futures):
                 r = fut.result()

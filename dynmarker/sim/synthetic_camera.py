@@ -645,9 +645,10 @@ class SyntheticCamera:
         ox = int(gen.integers(0, w + 1))
         z = self._noise[oy : oy + h, ox : ox + w]
         sign = 1.0 if gen.random() < 0.5 else -1.0
-        # sigma = sqrt(shot² · max(L, 0) + read²); OpenCV's element-wise calls
-        # make fewer passes over the image than the numpy expression.
-        var = cv2.addWeighted(cv2.max(img, 0.0), self.shot_noise**2, img, 0.0, self.read_noise**2)
+        # sigma = sqrt(shot² · L + read²); OpenCV's element-wise calls make
+        # fewer passes over the image than the numpy expression. L >= 0 here:
+        # warps, blurs (non-negative kernels), glare and exposure keep it so.
+        var = cv2.addWeighted(img, self.shot_noise**2, img, 0.0, self.read_noise**2)
         return cv2.scaleAdd(cv2.multiply(cv2.sqrt(var), z), sign, img)
 
     def _encode(self, img: np.ndarray, gamma: float) -> np.ndarray:
