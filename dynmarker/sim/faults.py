@@ -8,6 +8,7 @@ dropped frames on the camera link, a jump of the display's clock.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -31,13 +32,35 @@ class Faults:
     #: The display's clock jumps by ``clock_jump_s`` at this instant.
     clock_jump_at_s: float | None = None
     clock_jump_s: float = 0.5
+    #: Real-time mode only: the station's display server stops at this instant and
+    #: starts again (same port and token) ``station_restart_for_s`` later; the agent
+    #: reconnects by itself. (In fast mode a restart of the server is a disconnect.)
+    station_restart_at_s: float | None = None
+    station_restart_for_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("loss", "duplicate", "reorder", "frame_drop"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {v}")
-        for name in ("disconnect_for_s", "video_freeze_for_s", "extra_delay_s"):
+        for name in (
+            "disconnect_at_s",
+            "video_freeze_at_s",
+            "clock_jump_at_s",
+            "station_restart_at_s",
+            "clock_jump_s",
+        ):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v}")
+        for name in (
+            "disconnect_for_s",
+            "video_freeze_for_s",
+            "extra_delay_s",
+            "station_restart_for_s",
+        ):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be a finite number, got {getattr(self, name)}")
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 

@@ -261,6 +261,8 @@ class RealtimeSim:
         self.faults = options.faults
         self._fault_rng = np.random.default_rng([scenario.seed, 0xFA])
         self._relay: FaultyRelay | None = None
+        self._last_cmd = None  # the last config sent: what should be on screen
+        self._reshow = None  # to show again on a restarted server (as the hub does itself)
         self._agent_clock_offset_s = 0.0
         self.n_agents_started = 0
         self.n_display_connections = 0
@@ -449,8 +451,19 @@ class RealtimeSim:
             ]
         if f.clock_jump_at_s is not None:
             steps.append((f.clock_jump_at_s, "clock_jump"))
+        if f.station_restart_at_s is not None:
+            t_back = f.station_restart_at_s + f.station_restart_for_s
+            steps += [(f.station_restart_at_s, "station_stop"), (t_back, "station_start")]
         for t_s, what in sorted(steps):
             await asyncio.sleep(max(0.0, self._t0 + t_s - self.now()))
+            if what == "station_stop":
+                self._log_fault("station_restart", phase="server stopped")
+                await self.link.stop()
+                continue
+            if what == "station_start":
+                await self._restart_station_link()
+                self._log_fault("station_restart", phase="server started")
+                continue
             if self.display_kind != "headless":
                 self._log_fault(what, skipped="only the headless agent can be faulted")
                 continue
@@ -466,6 +479,23 @@ class RealtimeSim:
                 self._log_fault("display_clock_jump", jump_s=f.clock_jump_s)
                 self._stop_agent(kill=True)
                 self._start_agent()
+
+    async def _restart_station_link(self) -> None:
+        """A new display server on the same port and token (the agent knows both); the
+        config that should be on screen is shown again once a display connects."""
+        from dynmarker.sim.station_link import StationLink
+        from dynmarker.transports.server import make_app
+
+        old = self.link
+        new = StationLink(self.host, old.port, self._on_events, self.now)
+        new.token = old.token
+        new.app = make_app(new.hub, token=old.token)
+        new._specs = dict(old._specs)
+        await new.start()
+        self.link = new
+        if self._relay is not None:
+            self._relay.upstream_url = new.agent_url
+        self._reshow = self._last_cmd
 
     def _stop_agent(self, kill: bool = False) -> None:
         if self._agent is None:
@@ -517,6 +547,11 @@ class RealtimeSim:
             if isinstance(ev, DisplayConnected):
                 continue
             loop.run_in_executor(self._pipe_pool, self.pipeline.on_display_event, ev)
+        if self.link.connected and self._reshow is not None:
+            # Not a new change: a(t) and the metrics already know this config.
+            cmd, self._reshow = self._reshow, None
+            self.link.show(cmd.config_id, cmd.displayed_spec)
+            self.log.write("reshown", t_log, config_id=cmd.config_id)
         if self.link.connected and self._unsent:
             pending, self._unsent = self._unsent, []
             self._send_shows(pending)
@@ -544,6 +579,7 @@ class RealtimeSim:
                 self._unsent.append(cmd)
                 continue
             t0 = self.now()
+            self._last_cmd = cmd
             seq = self.link.show(cmd.config_id, cmd.displayed_spec)
             self.recorder.on_sent(cmd, seq, t0)
             loop.run_in_executor(self._pipe_pool, self.pipeline.on_show_sent, cmd, seq, t0)

@@ -94,3 +94,22 @@ def test_display_that_never_acks_over_real_sockets_holds_the_vehicle():
     assert s["relay"]["dropped"] >= 1  # the agent did ack, the relay dropped it
     assert s["marker_changes"] == 0 and s["frames_with_pose"] == 0
     assert res.metrics.frames[-1].p_world_m[2] == pytest.approx(sc.start_height_m, abs=0.1)
+
+
+def test_station_server_restart_the_agent_reconnects_and_the_landing_resumes():
+    faults = Faults(station_restart_at_s=2.0, station_restart_for_s=1.0)
+    res = run_realtime(short(4), SimOptions(faults=faults, acquire_timeout_s=None))
+    s = res.summary
+    assert_safe(s)
+    assert s["landed"], s
+    assert s["final_error_m"] < 0.08
+    assert s["agents_started"] == 1  # the same agent process, reconnected by itself
+    recs = res.log.records
+    phases = [r["phase"] for r in recs if r.get("fault") == "station_restart"]
+    assert phases == ["server stopped", "server started"]
+    t_up = next(r["t_s"] for r in recs if r.get("phase") == "server started")
+    assert [r for r in recs if r["type"] == "display_connected" and r["t_s"] >= t_up]
+    reshown = [r for r in recs if r["type"] == "reshown"]
+    assert reshown and reshown[0]["t_s"] >= t_up
+    # The restarted server's display confirmed the re-sent config.
+    assert [r for r in recs if r["type"] == "redisplayed" and r["t_s"] >= t_up]
