@@ -374,6 +374,8 @@ class FastSim:
         self._t_touchdown_end: float | None = None
         self.n_frames_captured = 0
         self.n_frames_dropped = 0
+        #: Descent steps while the display was disconnected (on its last confirmed config).
+        self.n_descents_display_down = 0
         self._cam_phase_s = float(root.uniform(0, 1.0 / sc.camera_fps))
 
     # --- network plumbing -------------------------------------------------
@@ -496,6 +498,8 @@ class FastSim:
             T_body_cam=self.vehicle.params.T_body_cam,
             **truth,
         )
+        if self._disconnected and res.descending:
+            self.n_descents_display_down += 1
         if res.config_id is not None:
             self._acquired = True
         timeout = self.options.acquire_timeout_s
@@ -561,6 +565,7 @@ class FastSim:
             "screen": sc.screen,
             "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
             "frames_dropped": self.n_frames_dropped,
+            "descents_while_display_down": self.n_descents_display_down,
             "never_acquired": self.never_acquired,
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
