@@ -322,6 +322,8 @@ class RealtimeSim:
             except TimeoutError:
                 pass
             finally:
+                # Also when the time ran out: frames still in flight must not start work.
+                self._done.set()
                 for t in tasks:
                     t.cancel()
                 for t in tasks:

@@ -80,8 +80,8 @@ def test_lost_duplicated_reordered_delayed_messages_and_a_clock_jump_over_real_s
     assert [r for r in res.log.records if r.get("fault") == "display_clock_jump"]
 
 
-def test_display_that_never_acks_over_real_sockets_holds_the_vehicle():
-    sc = short(3, max_time_s=6.0)
+def test_display_that_never_acks_over_real_sockets_holds_the_vehicle(caplog):
+    sc = short(3, max_time_s=5.0)
     opt = SimOptions(
         pipeline=PipelineConfig(id_banks=False),
         faults=Faults(never_ack=True),
@@ -94,6 +94,8 @@ def test_display_that_never_acks_over_real_sockets_holds_the_vehicle():
     assert s["relay"]["dropped"] >= 1  # the agent did ack, the relay dropped it
     assert s["marker_changes"] == 0 and s["frames_with_pose"] == 0
     assert res.metrics.frames[-1].p_world_m[2] == pytest.approx(sc.start_height_m, abs=0.1)
+    # The run ended on its time limit: frames still in flight were dropped quietly.
+    assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text[-2000:]
 
 
 def test_station_server_restart_the_agent_reconnects_and_the_landing_resumes():
