@@ -174,6 +174,21 @@ class StationPipeline:
         """Feed every event of the station session (others are ignored)."""
         self._parts.display_event(event)
 
+    def on_display_link_down(self, now_s: float) -> None:
+        """The display's connection is gone: hold the height until it is back.
+
+        The last confirmed marker is still on screen, so poses stay valid and the
+        vehicle keeps centring; but no change can be confirmed, so it must not
+        come closer (the next size or family could never be shown). The hold
+        ends when the display confirms a config again (the one re-sent on
+        reconnect), i.e. at the next ShowDisplayed.
+        """
+        self._parts.display_down_since_s = now_s
+
+    @property
+    def display_link_down(self) -> bool:
+        return self._parts.display_down_since_s is not None
+
     @property
     def current(self) -> MarkerCommand | None:
         """The last config asked for (what should be on screen)."""
@@ -268,6 +283,8 @@ class _Parts:
         self._margin_s = margin
         self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
         self._tb: dict[int, float] = {}  # config id -> presented time (station time)
+        #: Set while the display link is down (station time it went): descent is held.
+        self.display_down_since_s: float | None = None
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
         # camera on the body's vertical axis so the body (not the lens) is centred.
@@ -319,7 +336,13 @@ class _Parts:
                 del self._tb[k]
 
     def display_event(self, event) -> None:
+        if type(event).__name__ == "DisplayDisconnected":
+            # The hub's event (dynmarker.transports); matched by name so the pipeline
+            # need not import the asyncio transport layer.
+            self.display_down_since_s = getattr(event, "t_s", 0.0)
+            return
         if isinstance(event, ShowDisplayed):
+            self.display_down_since_s = None  # a display is back and confirms what it shows
             self._tb[event.config_id] = event.tb_s
             try:
                 self.timeline.displayed(event.config_id, event.tb_s, event.tc_s)
@@ -424,7 +447,7 @@ class _Parts:
                 if not det.yaw_observable:
                     T_use = make_T(np.eye(3), T_use[:3, 3])
             pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
-        out = self.landing.step(now_s, pose)
+        out = self.landing.step(now_s, pose, descent_allowed=self.display_down_since_s is None)
         # The operator's landing signal, once tracking is stable.
         if (
             lo.land_after_centred_s is not None

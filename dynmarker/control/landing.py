@@ -152,7 +152,12 @@ class LandingController:
     def _zero(self) -> CameraTwist:
         return CameraTwist(np.zeros(3), np.zeros(3))
 
-    def step(self, now_s: float, pose: PoseInput | None) -> LandingOutput:
+    def step(
+        self, now_s: float, pose: PoseInput | None, *, descent_allowed: bool = True
+    ) -> LandingOutput:
+        """One control step. ``descent_allowed=False`` (e.g. the display link is down,
+        so no marker change can be confirmed) keeps tracking the marker laterally but
+        holds the height: the landing resumes where it stopped once allowed again."""
         cfg = self.config
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s}")
@@ -166,7 +171,7 @@ class LandingController:
         if fresh:
             self._last_good_capture_s = pose.t_capture_s
             self._lost_since_s = None
-            return self._with_pose(pose)
+            return self._with_pose(pose, descent_allowed)
         why = "no pose" if pose is None else ("ambiguous frame" if pose.ambiguous else "stale pose")
         if self.state == LandingState.ACQUIRE:
             return self._output(self._zero(), f"acquiring: {why}")
@@ -190,7 +195,7 @@ class LandingController:
         # TRACK or DESCEND without a usable pose: hover, never descend.
         return self._output(self._zero(), f"holding: {why}")
 
-    def _with_pose(self, pose: PoseInput) -> LandingOutput:
+    def _with_pose(self, pose: PoseInput, descent_allowed: bool = True) -> LandingOutput:
         cfg = self.config
         T = np.asarray(pose.T_cam_marker, dtype=np.float64)
         p_marker_cam = camera_position_marker_m(T)
@@ -201,7 +206,11 @@ class LandingController:
             self.state = LandingState.TRACK
         if self.state == LandingState.TRACK and self.land_requested and centred:
             self.state = LandingState.DESCEND
-        if self.state == LandingState.DESCEND and height <= cfg.touchdown_height_m:
+        if (
+            self.state == LandingState.DESCEND
+            and descent_allowed
+            and height <= cfg.touchdown_height_m
+        ):
             self.state = LandingState.TOUCHDOWN
             return self._output(self._zero(), "touchdown", height, lateral)
         twist = pbvs_twist(T, self._T_cstar_marker, cfg.gains, yaw_observable=pose.yaw_observable)
@@ -210,7 +219,9 @@ class LandingController:
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
         n_cam = T[:3, 2]  # marker z (into the screen) in the camera frame: towards the marker
         v = twist.v_cam_mps - float(twist.v_cam_mps @ n_cam) * n_cam
-        if centred:
+        if not descent_allowed:
+            reason = "descent held: display link down"
+        elif centred:
             v = v + cfg.descent_speed_mps * n_cam
             reason = "descending"
         else:

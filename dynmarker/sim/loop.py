@@ -517,6 +517,7 @@ class FastSim:
         self._disconnected = True
         self.station_timer.cancel()
         self.n_disconnects += 1
+        self.pipeline.on_display_link_down(self.clock.now_s)
         self.log.write("fault", self.clock.now_s, fault="display_disconnect")
         self.log.write("display_disconnected", self.clock.now_s, display_id=self.display.display_id)
 

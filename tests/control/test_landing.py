@@ -111,3 +111,26 @@ def test_config_is_validated():
         LandingConfig(hover_height_m=0.1, touchdown_height_m=0.2)
     with pytest.raises(ValueError, match="descent_speed_mps"):
         LandingConfig(descent_speed_mps=0.0)
+
+
+def test_descent_held_while_not_allowed_then_resumes():
+    # The display link is down: keep centring but do not come closer; resume after.
+    _Pose = PoseInput
+    ctl = LandingController(LandingConfig())
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 1.0]  # camera 1 m above the marker centre, looking down
+    ctl.step(0.0, _Pose(T, 0.0))
+    ctl.request_landing()
+    out = ctl.step(0.1, _Pose(T, 0.1))
+    assert ctl.state == LandingState.DESCEND and out.reason == "descending"
+    n_cam = T[:3, 2]
+    assert float(out.twist.v_cam_mps @ n_cam) > 0.05  # moving towards the marker
+    held = ctl.step(0.2, _Pose(T, 0.2), descent_allowed=False)
+    assert held.reason == "descent held: display link down"
+    assert abs(float(held.twist.v_cam_mps @ n_cam)) < 1e-9
+    low = np.eye(4)
+    low[:3, 3] = [0.0, 0.0, 0.05]  # even below the touchdown height, no touchdown while held
+    ctl.step(0.3, _Pose(low, 0.3), descent_allowed=False)
+    assert ctl.state == LandingState.DESCEND
+    again = ctl.step(0.4, _Pose(T, 0.4))
+    assert again.reason == "descending"

@@ -36,6 +36,8 @@ def test_display_disconnect_across_the_switch_resumes_and_lands():
     assert s["display_connections"] == 2
     assert s["landed"] and s["final_error_m"] < 0.08
     assert s["unsafe_descents"] == 0 and s["wrong_model_poses"] == 0
+    # The vehicle holds its height while the display is gone, then resumes.
+    assert s["descents_while_display_down"] == 0
     shows = [r for r in res.log.records if r["type"] == "show"]
     redisplayed = [r for r in res.log.records if r["type"] == "redisplayed"]
     # The station re-sent what was on screen to the new session, and sent the board
