@@ -54,3 +54,10 @@ def test_non_finite_distortion_is_refused(tmp_path, value):
     with pytest.raises(ValueError, match="distortion") as info:
         load_camera(path)
     assert str(path) in str(info.value)
+
+
+def test_absurd_image_size_is_refused_by_name(tmp_path):
+    path = tmp_path / "huge.yaml"
+    write(path, K_good(), size=(1_000_000_000, 480))
+    with pytest.raises(ValueError, match=r"huge\.yaml.*1000000000x480 exceeds 32768 px"):
+        load_camera(path)

@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Largest image side a camera model may claim (16K video is 15360 px wide).
+MAX_IMAGE_SIDE_PX = 32768
+
 
 @dataclass(frozen=True)
 class CameraModel:
@@ -31,6 +34,13 @@ class CameraModel:
             raise ValueError(f"dist: expected 4, 5, 8, 12 or 14 coefficients, got {dist.size}")
         if self.width_px <= 0 or self.height_px <= 0:
             raise ValueError(f"image size must be positive, got {self.width_px}x{self.height_px}")
+        if self.width_px > MAX_IMAGE_SIDE_PX or self.height_px > MAX_IMAGE_SIDE_PX:
+            # No camera is this big; a typo in a calibration file would otherwise
+            # surface much later as an out-of-memory in the synthetic camera or the detector.
+            raise ValueError(
+                f"image size {self.width_px}x{self.height_px} exceeds {MAX_IMAGE_SIDE_PX} px "
+                "per side"
+            )
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise ValueError(f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
         object.__setattr__(self, "K", K)
