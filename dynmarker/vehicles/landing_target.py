@@ -223,6 +223,36 @@ def _size_rad(distance_m: float, size_m: float | None) -> float:
     return 2.0 * math.atan2(size_m / 2.0, distance_m)
 
 
+def _landing_target(
+    t_capture_us: int,
+    frame: int,
+    p_sight_body_m: np.ndarray,
+    p_target_m: np.ndarray,
+    R_frame_marker: np.ndarray | None,
+    target_size_m: float | None,
+) -> LandingTargetFields:
+    """The fields both autopilots share: angles and distance from the line of sight
+    (body axes), position and orientation in the message's ``frame``; a None
+    rotation (yaw not observable) is sent as the 'unknown' quaternion."""
+    distance_m = float(np.linalg.norm(p_sight_body_m))
+    angle_x, angle_y = body_angles_rad(p_sight_body_m)
+    q = Q_UNKNOWN if R_frame_marker is None else tuple(quaternion_wxyz_from_R(R_frame_marker))
+    size = _size_rad(distance_m, target_size_m)
+    return LandingTargetFields(
+        time_usec=int(t_capture_us),
+        frame=frame,
+        angle_x_rad=angle_x,
+        angle_y_rad=angle_y,
+        distance_m=distance_m,
+        x_m=float(p_target_m[0]),
+        y_m=float(p_target_m[1]),
+        z_m=float(p_target_m[2]),
+        q_wxyz=q,  # type: ignore[arg-type]
+        size_x_rad=size,
+        size_y_rad=size,
+    )
+
+
 def ardupilot_landing_target(
     T_cam_marker: np.ndarray,
     t_capture_us: int,
@@ -233,28 +263,10 @@ def ardupilot_landing_target(
 ) -> LandingTargetFields:
     """LANDING_TARGET in MAV_FRAME_BODY_FRD with position_valid = 1 (and the angles too)."""
     p_body = target_in_body_frd_m(T_cam_marker, mount)
-    distance_m = float(np.linalg.norm(p_body))
-    if distance_m <= 0:
+    if float(np.linalg.norm(p_body)) <= 0:
         raise ValueError("target at zero distance")
-    angle_x, angle_y = body_angles_rad(p_body)
-    if yaw_observable:
-        q = tuple(quaternion_wxyz_from_R(mount.R_body_cam @ _T("T", T_cam_marker)[:3, :3]))
-    else:
-        q = Q_UNKNOWN
-    size = _size_rad(distance_m, target_size_m)
-    return LandingTargetFields(
-        time_usec=int(t_capture_us),
-        frame=MAV_FRAME_BODY_FRD,
-        angle_x_rad=angle_x,
-        angle_y_rad=angle_y,
-        distance_m=distance_m,
-        x_m=float(p_body[0]),
-        y_m=float(p_body[1]),
-        z_m=float(p_body[2]),
-        q_wxyz=q,  # type: ignore[arg-type]
-        size_x_rad=size,
-        size_y_rad=size,
-    )
+    R = mount.R_body_cam @ _T("T", T_cam_marker)[:3, :3] if yaw_observable else None
+    return _landing_target(t_capture_us, MAV_FRAME_BODY_FRD, p_body, p_body, R, target_size_m)
 
 
 def px4_landing_target(
@@ -276,25 +288,9 @@ def px4_landing_target(
     R_ned_body = attitude.R_ned_body
     p_cam_body = mount.R_body_cam @ T[:3, 3]  # line of sight from the camera, body axes
     p_target_ned = attitude.position_ned_m + R_ned_body @ (mount.t_body_cam_m + p_cam_body)
-    distance_m = float(np.linalg.norm(p_cam_body))
-    angle_x, angle_y = body_angles_rad(p_cam_body)
-    if yaw_observable:
-        q = tuple(quaternion_wxyz_from_R(R_ned_body @ mount.R_body_cam @ T[:3, :3]))
-    else:
-        q = Q_UNKNOWN
-    size = _size_rad(distance_m, target_size_m)
-    return LandingTargetFields(
-        time_usec=int(t_capture_us),
-        frame=MAV_FRAME_LOCAL_NED,
-        angle_x_rad=angle_x,
-        angle_y_rad=angle_y,
-        distance_m=distance_m,
-        x_m=float(p_target_ned[0]),
-        y_m=float(p_target_ned[1]),
-        z_m=float(p_target_ned[2]),
-        q_wxyz=q,  # type: ignore[arg-type]
-        size_x_rad=size,
-        size_y_rad=size,
+    R = R_ned_body @ mount.R_body_cam @ T[:3, :3] if yaw_observable else None
+    return _landing_target(
+        t_capture_us, MAV_FRAME_LOCAL_NED, p_cam_body, p_target_ned, R, target_size_m
     )
 
 
