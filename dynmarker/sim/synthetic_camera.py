@@ -94,11 +94,11 @@ class _CanvasMaps:
         oy = math.floor(vu.min()) - 2
         self.offset = (ox, oy)
         self.size = (math.ceil(uu.max()) - ox + 3, math.ceil(vu.max()) - oy + 3)
-        map_x = (uu - ox).reshape(h, w).astype(np.float32)
-        map_y = (vu - oy).reshape(h, w).astype(np.float32)
-        # Fixed-point maps remap about twice as fast; 1/32 px steps are far
-        # below the optical blur.
-        self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        # Two float32 maps, not the fixed-point CV_16SC2 pair: with OpenCV 5.1
+        # a float image remaps faster from them (measured 0.6 ms against
+        # 1.05 ms at 640×480), and without the pair's 1/32 px quantisation.
+        self.map1 = np.ascontiguousarray((uu - ox).reshape(h, w), dtype=np.float32)
+        self.map2 = np.ascontiguousarray((vu - oy).reshape(h, w), dtype=np.float32)
 
 
 _CANVAS_CACHE: dict[tuple, _CanvasMaps] = {}
@@ -139,8 +139,8 @@ _TILED_CACHE: dict[tuple, np.ndarray] = {}
 
 def _ground_source(
     key: tuple, level: np.ndarray, M: np.ndarray, size: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ground level and texel-to-output matrix to warp from, fast.
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The ground level, texel-to-output matrix and border mode to warp with, fast.
 
     OpenCV's ``BORDER_WRAP`` takes a slow per-pixel path for every output
     pixel that maps outside the source, which for a small periodic tile
@@ -150,23 +150,29 @@ def _ground_source(
     footprint starts inside it: same texels, same interpolation, and the
     wrap border only remains as a fallback. ``M`` maps level texels to
     output pixels; ``size`` is the output (w, h).
+
+    When the source covers the footprint no sample falls outside it, so the
+    border mode returned is ``BORDER_REPLICATE``: any mode gives the same
+    image there, and OpenCV 5.1's warp is about a third faster with it than
+    with ``BORDER_WRAP``.
     """
+    fallback = (level, M, cv2.BORDER_WRAP)
     n = level.shape[0]
     w, h = size
     corners = np.array([[0.0, 0.0, 1.0], [w, 0.0, 1.0], [0.0, h, 1.0], [w, h, 1.0]])
     p = corners @ np.linalg.inv(M).T
     if np.any(p[:, 2] <= 1e-12):
-        return level, M  # rays above the horizon: the footprint is unbounded
+        return fallback  # rays above the horizon: the footprint is unbounded
     xy = p[:, :2] / p[:, 2:3]
     lo = np.floor(xy.min(axis=0)) - 2.0
     hi = np.ceil(xy.max(axis=0)) + 2.0
     if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)):
-        return level, M
+        return fallback
     tx, ty = math.floor(lo[0] / n), math.floor(lo[1] / n)
     nx = max(1, math.ceil((hi[0] - tx * n) / n))
     ny = max(1, math.ceil((hi[1] - ty * n) / n))
     if nx * ny * n * n > _TILED_MAX_TEXELS:
-        return level, M
+        return fallback
     if nx == ny == 1:
         tiled = level
     else:
@@ -177,7 +183,7 @@ def _ground_source(
                 _TILED_CACHE.clear()
             tiled = _TILED_CACHE[tkey] = np.tile(level, (ny, nx))
     shift = np.array([[1.0, 0.0, tx * n], [0.0, 1.0, ty * n], [0.0, 0.0, 1.0]])
-    return tiled, M @ shift
+    return tiled, M @ shift, cv2.BORDER_REPLICATE
 
 
 def _level_matrix(scale: float, off_x: float, off_y: float) -> np.ndarray:
@@ -290,6 +296,8 @@ class SyntheticCamera:
         bank_rng = np.random.default_rng([seed, 0x5EED])
         h, w = camera.height_px, camera.width_px
         self._noise = bank_rng.standard_normal((2 * h, 2 * w), dtype=np.float32)
+        # Its negation too, so a frame's random sign costs no extra pass.
+        self._noise_neg = -self._noise
         self._pyramids: list[_ScreenPyramid] = []
         # Display gamma: framebuffer value -> emitted linear radiance.
         v = np.arange(256) / 255.0
@@ -475,17 +483,19 @@ class SyntheticCamera:
             # Canvas pixel i <-> small pixel r (i + 0.5) - 0.5 (pixel centres kept).
             S = np.array([[r, 0.0, 0.5 * r - 0.5], [0.0, r, 0.5 * r - 0.5], [0.0, 0.0, 1.0]])
             small_size = (math.ceil(cw * r), math.ceil(ch * r))
-            src, M = _ground_source(
+            src, M, border = _ground_source(
                 (self._ground_key, lg), self._ground[lg], S @ G @ A_g, small_size
             )
             small = cv2.warpPerspective(
-                src, M, small_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+                src, M, small_size, flags=cv2.INTER_LINEAR, borderMode=border
             )
             canvas = cv2.resize(small, (cw, ch), interpolation=cv2.INTER_LINEAR)
         else:
-            src, M = _ground_source((self._ground_key, lg), self._ground[lg], G @ A_g, (cw, ch))
+            src, M, border = _ground_source(
+                (self._ground_key, lg), self._ground[lg], G @ A_g, (cw, ch)
+            )
             canvas = cv2.warpPerspective(
-                src, M, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+                src, M, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=border
             )
 
         self._draw_screen(canvas, levels, G)
@@ -643,13 +653,17 @@ class SyntheticCamera:
         h, w = img.shape
         oy = int(gen.integers(0, h + 1))
         ox = int(gen.integers(0, w + 1))
-        z = self._noise[oy : oy + h, ox : ox + w]
-        sign = 1.0 if gen.random() < 0.5 else -1.0
+        bank = self._noise if gen.random() < 0.5 else self._noise_neg
+        z = bank[oy : oy + h, ox : ox + w]
         # sigma = sqrt(shot² · L + read²); OpenCV's element-wise calls make
         # fewer passes over the image than the numpy expression. L >= 0 here:
         # warps, blurs (non-negative kernels), glare and exposure keep it so.
         var = cv2.addWeighted(img, self.shot_noise**2, img, 0.0, self.read_noise**2)
-        return cv2.scaleAdd(cv2.multiply(cv2.sqrt(var), z), sign, img)
+        # img += sigma · z in one pass; img is always a fresh array here
+        # (remap, blur or filter output), never the caller's.
+        out = img if img.flags.writeable and img.base is None else img.copy()
+        cv2.accumulateProduct(cv2.sqrt(var), z, out)
+        return out
 
     def _encode(self, img: np.ndarray, gamma: float) -> np.ndarray:
         lut = self._gamma_luts.get(gamma)
@@ -660,9 +674,10 @@ class SyntheticCamera:
             # table instead of a clip pass.
             lut = np.concatenate([lut, np.full(65536 - 4096, 255, np.uint8)])
             self._gamma_luts[gamma] = lut
-        # Scale, round and saturate (negatives to 0) to uint16 in one OpenCV pass.
+        # Scale, round and saturate (negatives to 0) to uint16 in one OpenCV pass;
+        # OpenCV 5's LUT takes 16-bit indices and is faster than np.take.
         idx = cv2.addWeighted(img, 4095.0, img, 0.0, 0.0, dtype=cv2.CV_16U)
-        return np.take(lut, idx)
+        return cv2.LUT(idx, lut)
 
 
 def _check_T(T: np.ndarray) -> np.ndarray:

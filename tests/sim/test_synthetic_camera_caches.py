@@ -36,9 +36,11 @@ def tile() -> np.ndarray:
 def test_tiled_ground_source_gives_the_wrapped_warp(tile, M):
     size = (320, 240)
     ref = cv2.warpPerspective(tile, M, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    src, M2 = sc_mod._ground_source(("test", 0), tile, M, size)
+    src, M2, border = sc_mod._ground_source(("test", 0), tile, M, size)
     assert src.shape[0] % tile.shape[0] == 0 and src.shape[1] % tile.shape[1] == 0
-    out = cv2.warpPerspective(src, M2, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    # The tiled source covers the footprint, so the fast border mode is safe.
+    assert border == cv2.BORDER_REPLICATE
+    out = cv2.warpPerspective(src, M2, size, flags=cv2.INTER_LINEAR, borderMode=border)
     # Same texels; only OpenCV's fixed-point sub-pixel weights may round differently.
     assert np.abs(out - ref).max() < 0.02
     assert np.abs(out - ref).mean() < 1e-3
@@ -47,8 +49,8 @@ def test_tiled_ground_source_gives_the_wrapped_warp(tile, M):
 def test_ground_source_falls_back_when_rays_miss_the_plane(tile):
     # The bottom rows of this output map to points at infinity (w <= 0).
     M = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -0.01, 1.0]])
-    src, M2 = sc_mod._ground_source(("test", 0), tile, np.linalg.inv(M), (320, 240))
-    assert src is tile
+    src, M2, border = sc_mod._ground_source(("test", 0), tile, np.linalg.inv(M), (320, 240))
+    assert src is tile and border == cv2.BORDER_WRAP
     np.testing.assert_array_equal(M2, np.linalg.inv(M))
 
 
