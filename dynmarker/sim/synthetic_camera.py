@@ -193,16 +193,45 @@ def _level_matrix(scale: float, off_x: float, off_y: float) -> np.ndarray:
 def _compression(G: np.ndarray, X: float, Y: float, units_per_m: float) -> float | None:
     """Texture units per image pixel along the most compressed direction at plane (X, Y).
 
-    None when the point is behind the camera.
+    None when the point is behind the camera. Plain floats: this runs twice
+    a frame, and numpy's per-call overhead on 2×2 matrices (an SVD) cost
+    more than the arithmetic.
     """
-    h = G @ np.array([X, Y, 1.0])
-    if h[2] <= 1e-9:
+    g = G.tolist()
+    hx = g[0][0] * X + g[0][1] * Y + g[0][2]
+    hy = g[1][0] * X + g[1][1] * Y + g[1][2]
+    hw = g[2][0] * X + g[2][1] * Y + g[2][2]
+    if hw <= 1e-9:
         return None
-    J = (G[:2, :2] * h[2] - np.outer(h[:2], G[2, :2])) / (h[2] * h[2])  # px per metre
-    s_min = np.linalg.svd(J, compute_uv=False)[-1]
+    # J = d(pixel)/d(plane metres) = (G[:2, :2] hw - h[:2] G[2, :2]) / hw².
+    inv_w2 = 1.0 / (hw * hw)
+    a = (g[0][0] * hw - hx * g[2][0]) * inv_w2
+    b = (g[0][1] * hw - hx * g[2][1]) * inv_w2
+    c = (g[1][0] * hw - hy * g[2][0]) * inv_w2
+    d = (g[1][1] * hw - hy * g[2][1]) * inv_w2
+    # Smallest singular value of [[a, b], [c, d]]: sqrt of the smaller
+    # eigenvalue of JᵀJ, from its trace and determinant.
+    tr = a * a + b * b + c * c + d * d
+    det = abs(a * d - b * c)
+    disc = max(tr * tr - 4.0 * det * det, 0.0)
+    s_min = math.sqrt(max((tr - math.sqrt(disc)) / 2.0, 0.0))
     if s_min <= 0:
         return None
     return units_per_m / s_min
+
+
+def _blur_ksize(sigma_px: float) -> int:
+    """Gaussian kernel size: every tap above 1e-5 of the centre weight.
+
+    OpenCV's automatic size for float images (about 8 sigma) keeps, at
+    sigma 0.6 px, two taps of 4e-6 that change no grey level yet cost a
+    third of the blur; from 0.7 to 1.4 px the two rules agree, and above
+    that OpenCV's smaller size is kept.
+    """
+    # exp(-(r + 1)² / (2 sigma²)) < 1e-5  <=>  r + 1 > sigma sqrt(2 ln 1e5) ≈ 4.8 sigma
+    radius = max(1, math.ceil(4.8 * sigma_px) - 1)
+    opencv_auto = round(8.0 * sigma_px + 1.0) | 1
+    return min(2 * radius + 1, opencv_auto)
 
 
 def _motion_kernel(d_px: np.ndarray) -> np.ndarray | None:
@@ -508,7 +537,7 @@ class SyntheticCamera:
             img = cv2.remap(canvas, self._maps.map1, self._maps.map2, cv2.INTER_LINEAR)
         sigma = self.blur_sigma_px if blur_sigma_px is None else blur_sigma_px
         if sigma > 0:
-            img = cv2.GaussianBlur(img, (0, 0), sigma)
+            img = cv2.GaussianBlur(img, (_blur_ksize(sigma),) * 2, sigma)
         d_px = self._motion_px(
             T, velocity_cam_mps, angular_velocity_cam_radps, exposure_time_s, motion_blur_px
         )
@@ -639,15 +668,19 @@ class SyntheticCamera:
             return None
         v = np.zeros(3) if v_cam is None else np.asarray(v_cam, dtype=np.float64).reshape(3)
         w = np.zeros(3) if w_cam is None else np.asarray(w_cam, dtype=np.float64).reshape(3)
-        p = T[:3, 3]  # the screen centre in the camera frame
-        if p[2] <= 1e-6:
+        X, Y, Z = T[:3, 3].tolist()  # the screen centre in the camera frame
+        if Z <= 1e-6:
             return None
-        # A point fixed on the ground moves, seen from the moving camera, at -v - w x p.
-        dp = -v - np.cross(w, p)
-        X, Y, Z = p
-        du = self.camera.fx * (dp[0] / Z - X * dp[2] / (Z * Z))
-        dv = self.camera.fy * (dp[1] / Z - Y * dp[2] / (Z * Z))
-        return np.array([du, dv]) * t_exp
+        # A point fixed on the ground moves, seen from the moving camera, at
+        # -v - w x p (plain floats: np.cross on 3-vectors costs more than this).
+        vx, vy, vz = v.tolist()
+        wx, wy, wz = w.tolist()
+        dpx = -vx - (wy * Z - wz * Y)
+        dpy = -vy - (wz * X - wx * Z)
+        dpz = -vz - (wx * Y - wy * X)
+        du = self.camera.fx * (dpx / Z - X * dpz / (Z * Z))
+        dv = self.camera.fy * (dpy / Z - Y * dpz / (Z * Z))
+        return np.array([du * t_exp, dv * t_exp])
 
     def _add_noise(self, img: np.ndarray, gen: np.random.Generator) -> np.ndarray:
         h, w = img.shape

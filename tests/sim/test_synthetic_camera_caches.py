@@ -109,3 +109,42 @@ def test_capture_is_deterministic_per_seed_with_shared_caches():
     c = SyntheticCamera(cam, SCREEN, seed=4).capture(fb, T, rng=12)
     np.testing.assert_array_equal(a, b)
     assert np.abs(a.astype(int) - c).max() > 0
+
+
+@pytest.mark.parametrize("sigma_px", [0.3, 0.6, 0.7, 1.0, 2.0])
+def test_trimmed_blur_kernel_matches_opencvs_automatic_size(sigma_px):
+    img = ground_texture(seed=1, size_px=128)
+    ksize = sc_mod._blur_ksize(sigma_px)
+    assert ksize % 2 == 1 and ksize <= (round(8.0 * sigma_px + 1.0) | 1)
+    trimmed = cv2.GaussianBlur(img, (ksize, ksize), sigma_px)
+    auto = cv2.GaussianBlur(img, (0, 0), sigma_px)
+    # Far below one grey level of the 12-bit encoding table (1/4095).
+    assert np.abs(trimmed - auto).max() < 2e-5
+
+
+def test_float_lens_maps_sample_the_distortion_model():
+    cam = preset("640x480")
+    maps = sc_mod._canvas_maps(cam)
+    ox, oy = maps.offset
+    uv = np.array([[0.0, 0.0], [639.0, 0.0], [320.0, 240.0], [17.0, 463.0]])
+    xy = cam.undistort_pixels(uv)
+    expect_u = cam.fx * xy[:, 0] + cam.cx - ox
+    expect_v = cam.fy * xy[:, 1] + cam.cy - oy
+    u, v = uv[:, 0].astype(int), uv[:, 1].astype(int)
+    # float32 maps: exact to float precision, no fixed-point 1/32 px steps.
+    np.testing.assert_allclose(maps.map1[v, u], expect_u, atol=1e-3)
+    np.testing.assert_allclose(maps.map2[v, u], expect_v, atol=1e-3)
+
+
+def test_closed_form_compression_matches_the_svd():
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        G = np.eye(3) + 0.3 * rng.standard_normal((3, 3))
+        G[2] = [0.05 * rng.standard_normal(), 0.05 * rng.standard_normal(), 1.0]
+        X, Y = rng.uniform(-0.5, 0.5, 2)
+        h = G @ np.array([X, Y, 1.0])
+        J = (G[:2, :2] * h[2] - np.outer(h[:2], G[2, :2])) / (h[2] * h[2])
+        expect = 1000.0 / np.linalg.svd(J, compute_uv=False)[-1]
+        assert sc_mod._compression(G, X, Y, 1000.0) == pytest.approx(expect, rel=1e-9)
+    # Behind the camera: no compression.
+    assert sc_mod._compression(np.diag([1.0, 1.0, -1.0]), 0.0, 0.0, 1000.0) is None
