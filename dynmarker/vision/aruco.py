@@ -105,6 +105,36 @@ def _code_table(name: str) -> tuple[np.ndarray, dict[bytes, tuple[int, int]]]:
     return codes, table
 
 
+@lru_cache(maxsize=8)
+def _cell_points(cells: int) -> np.ndarray:
+    """Unit-square points (k, 2): the cell centres row by row, then the quiet-zone ring."""
+    g = np.arange(cells) + 0.5
+    cu, cv_ = np.meshgrid(g, g)
+    g2 = np.arange(cells + 2) - 0.5
+    ru, rv = np.meshgrid(g2, g2)
+    on_ring = (ru < 0) | (rv < 0) | (ru > cells) | (rv > cells)
+    pts = (
+        np.vstack(
+            [
+                np.column_stack([cu.ravel(), cv_.ravel()]),
+                np.column_stack([ru[on_ring], rv[on_ring]]),
+            ]
+        )
+        / cells
+    )
+    pts.flags.writeable = False  # shared by every call
+    return pts
+
+
+@lru_cache(maxsize=8)
+def _border_mask(cells: int) -> np.ndarray:
+    """(cells, cells) True on the black border cells of a marker."""
+    mask = np.ones((cells, cells), bool)
+    mask[1:-1, 1:-1] = False
+    mask.flags.writeable = False
+    return mask
+
+
 def _detector_parameters(adaptive_window_px: tuple[int, ...], min_side_px: float, image_max: int):
     p = cv2.aruco.DetectorParameters()
     p.adaptiveThreshWinSizeMin = int(min(adaptive_window_px))
@@ -288,13 +318,15 @@ class ArucoBoardDetector:
         that is not finite (a degenerate quad) gets the whole frame.
         """
         h, w = gray.shape
+        # cv2.LUT with the float32 table: the same values as indexing the
+        # table with the pixels, several times faster.
         if not all(map(math.isfinite, (x_min, y_min, x_max, y_max))):
-            return self._lut_f32[gray], 0, 0
+            return cv2.LUT(gray, self._lut_f32), 0, 0
         x0 = min(max(math.floor(x_min), 0), w - 1)
         y0 = min(max(math.floor(y_min), 0), h - 1)
         x1 = min(max(math.floor(x_max) + 2, x0 + 1), w)
         y1 = min(max(math.floor(y_max) + 2, y0 + 1), h)
-        return self._lut_f32[gray[y0:y1, x0:x1]], x0, y0
+        return cv2.LUT(gray[y0:y1, x0:x1], self._lut_f32), x0, y0
 
     def _sample_linear(
         self,
@@ -456,8 +488,7 @@ class ArucoBoardDetector:
         flip = area2 < 0
         q[flip] = q[flip][:, [0, 3, 2, 1]]
         grid, quiet = self._sample_cells(gray, q, cells)
-        border_mask = np.ones((cells, cells), bool)
-        border_mask[1:-1, 1:-1] = False
+        border_mask = _border_mask(cells)
         black = np.median(grid[:, border_mask], axis=1)
         white = np.median(quiet, axis=1)
         thr = 0.5 * (black + white)
@@ -501,22 +532,18 @@ class ArucoBoardDetector:
         self, gray: np.ndarray, q: np.ndarray, cells: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
-        g = np.arange(cells) + 0.5
-        cu, cv_ = np.meshgrid(g, g)
-        g2 = np.arange(cells + 2) - 0.5
-        ru, rv = np.meshgrid(g2, g2)
-        on_ring = (ru < 0) | (rv < 0) | (ru > cells) | (rv > cells)
-        pts = (
-            np.vstack(
-                [
-                    np.column_stack([cu.ravel(), cv_.ravel()]),
-                    np.column_stack([ru[on_ring], rv[on_ring]]),
-                ]
-            )
-            / cells
+        xy = _square_to_quads(q, _cell_points(cells))  # (n, k, 2)
+        (lo_x, lo_y), (hi_x, hi_y) = xy.min(axis=(0, 1)).tolist(), xy.max(axis=(0, 1)).tolist()
+        img, x0, y0 = self._linear_crop(gray, lo_x, lo_y, hi_x, hi_y)
+        # The (x, y) pairs are the two-channel map cv2.remap takes (what
+        # _sample_linear does with separate x and y maps).
+        vals = cv2.remap(
+            img,
+            (xy - np.array([x0, y0], dtype=np.float64)).astype(np.float32),
+            None,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
         )
-        xy = _square_to_quads(q, pts)  # (n, k, 2)
-        vals = self._sample_linear(gray, xy[..., 0], xy[..., 1])
         n_c = cells * cells
         return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
@@ -536,8 +563,10 @@ class ArucoBoardDetector:
         side, and adjacent lines intersect at the corners, which are
         distorted back. A marker whose edges do not all fit keeps its corners
         (or, without ``keep_unrefined``, is dropped).
-        (Written for few array operations: the arrays are small and numpy's
-        per-call cost dominates.)
+        (Written for few array operations: the arrays are small — usually one
+        marker, 4 x 9 profiles of 15 samples — and numpy's per-call cost
+        dominates. Points are kept as interleaved (x, y) pairs, which is also
+        the two-channel map ``cv2.remap`` takes.)
         """
         if not markers:
             return markers
@@ -548,52 +577,58 @@ class ArucoBoardDetector:
         c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
         d = c[:, _NEXT] - c
         length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # (M, 4)
-        # Outward normal for clockwise corners, as x and y parts (M, 4, 1).
-        nx_ = (d[..., 1] / length)[..., None]
-        ny_ = (-d[..., 0] / length)[..., None]
+        # Outward normal for clockwise corners, (x, y) = (dy, -dx) / length: (M, 4, 1, 2).
+        nrm = d[..., ::-1] / length[..., None]
+        nrm[..., 1] *= -1.0
+        nrm = nrm[:, :, None, :]
         # px each side of the edge: inside the border cell and the quiet zone
         reach = np.clip(0.5 * length / cells, 1.2, 3.0)  # (M, 4)
-        bx = c[:, :, 0, None] + f * d[:, :, 0, None]  # (M, 4, A)
-        by = c[:, :, 1, None] + f * d[:, :, 1, None]
+        base = c[:, :, None, :] + f[:, None] * d[:, :, None, :]  # (M, 4, A, 2)
         s_steps = t * reach[..., None]  # (M, 4, X)
-        sx = (s_steps * nx_)[:, :, None, :]  # (M, 4, 1, X)
-        sy = (s_steps * ny_)[:, :, None, :]
+        s_xy = (s_steps[..., None] * nrm)[:, :, None, :, :]  # (M, 4, 1, X, 2)
         step = (t[1] - t[0]) * reach[..., None]  # (M, 4, 1)
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
         rows = np.arange(M * 4 * n_along) * n_across
+        # Flat index of s_steps[m, side, k - 1] is srows + k (t[k - 1] * reach).
+        srows = np.repeat(np.arange(M * 4) * n_across - 1, n_along)
+        s_flat = s_steps.ravel()
         # Each step moves a profile by at most one reach and a profile spans one
         # reach each side: one crop holds every sample of the three steps.
         grow = 4.0 * float(reach.max()) + 1.0
-        cx_all, cy_all = c[..., 0], c[..., 1]
-        crop = self._linear_crop(
-            gray,
-            float(cx_all.min()) - grow,
-            float(cy_all.min()) - grow,
-            float(cx_all.max()) + grow,
-            float(cy_all.max()) + grow,
-        )
-        for _ in range(3):
-            cx_ = bx + offset * nx_
-            cy_ = by + offset * ny_
-            prof = self._sample_linear(gray, cx_[..., None] + sx, cy_[..., None] + sy, crop)
+        (lo_x, lo_y), (hi_x, hi_y) = c.min(axis=(0, 1)).tolist(), c.max(axis=(0, 1)).tolist()
+        img, x0, y0 = self._linear_crop(gray, lo_x - grow, lo_y - grow, hi_x + grow, hi_y + grow)
+        origin = np.array([x0, y0], dtype=np.float64)
+        for it in range(3):
+            # The profile centres: on the side's line, moved by the offsets so far
+            # (none in the first step).
+            centres = base if it == 0 else base + offset[..., None] * nrm
+            xy = (centres[:, :, :, None, :] + s_xy - origin).astype(np.float32)
+            prof = cv2.remap(
+                img,
+                xy.reshape(-1, n_across, 2),
+                None,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            ).reshape(M, 4, n_along, n_across)
             lo = prof[..., 0] + prof[..., 1]
             hi = prof[..., -2] + prof[..., -1]
             mid = 0.25 * (lo + hi)
             above = prof > mid[..., None]
-            # The first sample above the midpoint, from inside (dark) outwards.
+            # The first sample above the midpoint, from inside (dark) outwards
+            # (k > 0 whenever the first sample is below and the last above).
             k = np.argmax(above, axis=-1)
-            valid = (hi - lo > 16.0) & (k > 0) & above[..., -1] & ~above[..., 0]
-            k = np.maximum(k, 1)
+            valid = (hi - lo > 16.0) & above[..., -1] & ~above[..., 0]
+            kf = np.maximum(k, 1).ravel()
             flat = prof.ravel()
-            i1 = rows + k.ravel()
+            i1 = rows + kf
             p0 = flat[i1 - 1].reshape(k.shape)
             p1 = flat[i1].reshape(k.shape)
             frac = np.where(p1 > p0, (mid - p0) / np.maximum(p1 - p0, 1e-6), 0.5)
-            s_cross = t[k - 1] * reach[..., None] + frac * step
+            s_cross = s_flat[srows + kf].reshape(k.shape) + frac * step
             offset += np.where(valid, s_cross, 0.0)
             good &= valid
-        edge_pts = np.stack([bx + offset * nx_, by + offset * ny_], axis=-1)
+        edge_pts = base + offset[..., None] * nrm
         und = cv2.undistortPoints(
             edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
         ).reshape(M, 4, n_along, 2)
@@ -619,10 +654,21 @@ class ArucoBoardDetector:
         cx = (r0 * ny - ny0 * rho) / det
         cy = (nx0 * rho - r0 * nx) / det
         ok_lines = safe.all(axis=1) & (good.sum(axis=-1) >= 4).all(axis=1)
-        cx = np.where(ok_lines[:, None], cx, 0.0)
-        cy = np.where(ok_lines[:, None], cy, 0.0)
-        refined = cam.project_points(
-            np.column_stack([cx.ravel(), cy.ravel(), np.ones(cx.size)])
+        # Back to distorted pixels (the corners are rays with z = 1: what
+        # CameraModel.project_points computes, without its checks).
+        xy_d = cam.distort_normalized(
+            np.column_stack(
+                [
+                    np.where(ok_lines[:, None], cx, 0.0).ravel(),
+                    np.where(ok_lines[:, None], cy, 0.0).ravel(),
+                ]
+            )
+        )
+        refined = np.column_stack(
+            [
+                cam.fx * xy_d[:, 0] + cam.K[0, 1] * xy_d[:, 1] + cam.cx,
+                cam.fy * xy_d[:, 1] + cam.cy,
+            ]
         ).reshape(M, 4, 2)
         e = refined - c
         moved = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2).max(axis=1)
@@ -897,12 +943,12 @@ class ArucoBoardDetector:
         proj, _ = cv2.projectPoints(obj, rvec, tvec, self.camera.K, self.camera.dist)
         q = proj.reshape(-1, 4, 2).astype(np.float64)
         h, w = gray.shape
-        side = np.linalg.norm(q - q[:, _NEXT], axis=2)
+        e = q - q[:, _NEXT]
+        side = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])  # (n, 4)
+        q_lo, q_hi = q.min(axis=1), q.max(axis=1)  # (n, 2)
         inside = (
-            (q[..., 0].min(axis=1) >= 3)
-            & (q[..., 1].min(axis=1) >= 3)
-            & (q[..., 0].max(axis=1) <= w - 4)
-            & (q[..., 1].max(axis=1) <= h - 4)
+            (q_lo >= 3).all(axis=1)
+            & (q_hi <= (w - 4, h - 4)).all(axis=1)
             & (side.min(axis=1) >= 0.5 * cells)
         )
         if not inside.any():
@@ -914,18 +960,17 @@ class ArucoBoardDetector:
             return []
         qr = np.stack([m.corners_px for m in refined])
         grid, quiet = self._sample_cells(gray, qr, cells)
-        border_mask = np.ones((cells, cells), bool)
-        border_mask[1:-1, 1:-1] = False
+        border_mask = _border_mask(cells)
         border = grid[:, border_mask]
-        black = np.median(border, axis=1)
-        white = np.median(quiet, axis=1)
+        black = _median_rows(border)
+        white = _median_rows(quiet)
         thr = 0.5 * (black + white)
         inner = grid[:, 1:-1, 1:-1]
-        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
+        margin = np.abs(inner - thr[:, None, None]).min(axis=(1, 2))
         ok = (
             (white - black >= 12.0)
             & (border.max(axis=1) < thr)
-            & (np.mean(quiet <= thr[:, None], axis=1) <= 0.15)
+            & ((quiet <= thr[:, None]).sum(axis=1) / quiet.shape[1] <= 0.15)
             & (margin >= 0.1 * (white - black))
         )
         out = []
@@ -975,6 +1020,19 @@ class ArucoBoardDetector:
 
         chosen, other = (alt, best) if angle(alt) < angle(best) else (best, alt)
         return chosen, other, True, "prior"
+
+
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=1) of a finite 2-D array, without its per-call overhead.
+
+    Same values: the middle element, or the mean of the two middle ones
+    computed as np.median does ((a + b) / 2 in a's dtype).
+    """
+    n = a.shape[1]
+    s = np.sort(a, axis=1)
+    if n % 2:
+        return s[:, n // 2]
+    return (s[:, n // 2 - 1] + s[:, n // 2]) / 2
 
 
 def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
