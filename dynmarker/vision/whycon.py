@@ -575,14 +575,15 @@ class WhyConDetector:
         # each boundary pair of the segmentation (whose threshold may differ).
         level = 0.5 * (black + white)
         w_out = float(lin[g_out])
-        L = lin[G]
-        po, pi, step = _edge_points(
+        L = cv2.LUT(G, lin)  # lin[G], faster
+        po_all, pi, step, bright = _edge_points(
             L, ring, inner, level, bright_min=level + self.surround_min * (w_out - level)
         )
+        po = po_all[bright]
         if len(po) < max(10.0, 1.5 * diam):
             # Too much of the outline faces dim surroundings: use it all (the
             # fit is then biased a little outward there, but the ring is found).
-            po, pi, step = _edge_points(L, ring, inner, level)
+            po = po_all
         # Enough of the outer boundary must be there (all of it gives ~4
         # points per pixel of diameter); where the ring touches other dark
         # areas there is none.
@@ -835,11 +836,16 @@ def _edge_points(
     inner: np.ndarray,
     level: float,
     bright_min: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
 
     Also the mean rise of ``L`` over the pixel step that holds an outer
-    crossing (a measure of the blur; the outer edge faces a wide white).
+    crossing (a measure of the blur; the outer edge faces a wide white),
+    and which outer points (N,) have a bright surround: the profile two
+    pixels outside reaches ``bright_min`` (all True without it). Outer
+    points whose surround stays dim (the ring nearly touches other dark
+    areas there) are biased outward; the caller leaves them out if enough
+    remain.
 
     ``L`` (h, w) linear light; ``ring``/``inner`` masks with >= 3 pixels of
     margin around the ring. Every 4-neighbour pair with exactly one ring
@@ -871,20 +877,21 @@ def _edge_points(
             np.where(middle, (level - a0) / (a1 - a0), 1.0 + (level - a1) / (a2 - a1)),
         )
     ok = np.where(inward, am <= level, middle | (a2 > level))
-    if bright_min is not None:
-        # Outer points whose surround stays dim (the ring nearly touches
-        # other dark areas there) are biased outward: leave them out.
-        ok &= is_in | (a2 >= bright_min)
     mid_out = middle & ~is_in
     n_mid = int(np.count_nonzero(mid_out))
     step = float((a1[mid_out] - a0[mid_out]).sum()) / n_mid if n_mid else 1.0
-    pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
+    pos, p, d, is_in, a2 = pos[ok], p[ok], d[ok], is_in[ok], a2[ok]
     horiz = (d == 1) | (d == -1)
     off = np.where(d > 0, pos, -pos)
     pts = np.empty((p.size, 2))
     pts[:, 0] = p % w + np.where(horiz, off, 0.0)
     pts[:, 1] = p // w + np.where(horiz, 0.0, off)
-    return pts[~is_in], pts[is_in], step
+    out = ~is_in
+    if bright_min is None:
+        bright = np.ones(int(np.count_nonzero(out)), bool)
+    else:
+        bright = a2[out] >= bright_min
+    return pts[out], pts[is_in], step, bright
 
 
 def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> tuple[int, int, int]:
