@@ -54,6 +54,7 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9
 _EDGE_ALONG = np.linspace(0.15, 0.85, 9)
 _EDGE_ACROSS = np.linspace(-1.0, 1.0, 15)
 _NEXT = [1, 2, 3, 0]
+_NEXT_IDX = np.array(_NEXT)
 _PREV = [3, 0, 1, 2]
 
 
@@ -124,6 +125,21 @@ def _cell_points(cells: int) -> np.ndarray:
     )
     pts.flags.writeable = False  # shared by every call
     return pts
+
+
+@lru_cache(maxsize=16)
+def _profile_rows(n_markers: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat-index bases for the edge profiles of n markers (see ``_refine_edges``).
+
+    ``rows``: the first sample of each profile in the (M, 4, A, X) samples;
+    ``srows``: s_steps[m, side, k - 1] of the (M, 4, X) steps is at srows + k.
+    """
+    n_along, n_across = _EDGE_ALONG.size, _EDGE_ACROSS.size
+    rows = np.arange(n_markers * 4 * n_along) * n_across
+    srows = np.repeat(np.arange(n_markers * 4) * n_across - 1, n_along)
+    rows.flags.writeable = False
+    srows.flags.writeable = False
+    return rows, srows
 
 
 @lru_cache(maxsize=8)
@@ -574,8 +590,10 @@ class ArucoBoardDetector:
         f, t = _EDGE_ALONG, _EDGE_ACROSS
         n_along, n_across = f.size, t.size
         M = len(markers)
-        c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
-        d = c[:, _NEXT] - c
+        c = (
+            markers[0].corners_px[None] if M == 1 else np.stack([m.corners_px for m in markers])
+        )  # (M, 4, 2)
+        d = c[:, _NEXT_IDX] - c
         length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # (M, 4)
         # Outward normal for clockwise corners, (x, y) = (dy, -dx) / length: (M, 4, 1, 2).
         nrm = d[..., ::-1] / length[..., None]
@@ -589,9 +607,7 @@ class ArucoBoardDetector:
         step = (t[1] - t[0]) * reach[..., None]  # (M, 4, 1)
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
-        rows = np.arange(M * 4 * n_along) * n_across
-        # Flat index of s_steps[m, side, k - 1] is srows + k (t[k - 1] * reach).
-        srows = np.repeat(np.arange(M * 4) * n_across - 1, n_along)
+        rows, srows = _profile_rows(M)
         s_flat = s_steps.ravel()
         # Each step moves a profile by at most one reach and a profile spans one
         # reach each side: one crop holds every sample of the three steps.
@@ -632,17 +648,17 @@ class ArucoBoardDetector:
         und = cv2.undistortPoints(
             edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
         ).reshape(M, 4, n_along, 2)
-        ux, uy = und[..., 0].astype(np.float64), und[..., 1].astype(np.float64)
+        # x and y as the rows of one C-ordered array (2, M, 4, A): every sum
+        # below runs over a contiguous last axis, as with separate arrays.
+        u = np.array(und.reshape(-1, 2).T, dtype=np.float64, order="C").reshape(2, M, 4, n_along)
         # Total-least-squares line per side, in closed form, for all sides at once.
         w = good.astype(np.float64)
         nw = np.maximum(w.sum(axis=-1), 1.0)
-        mx = (ux * w).sum(axis=-1) / nw  # (M, 4)
-        my = (uy * w).sum(axis=-1) / nw
-        dx = ux - mx[..., None]
-        dy = uy - my[..., None]
-        sxx = (w * dx * dx).sum(axis=-1)
-        syy = (w * dy * dy).sum(axis=-1)
-        sxy = (w * dx * dy).sum(axis=-1)
+        mx, my = (u * w).sum(axis=-1) / nw  # (M, 4) each
+        du = u - np.stack([mx, my])[..., None]
+        w_du = w * du
+        sxx, syy = (w_du * du).sum(axis=-1)
+        sxy = (w_du[0] * du[1]).sum(axis=-1)
         theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of the line
         nx, ny = -np.sin(theta), np.cos(theta)
         rho = nx * mx + ny * my
