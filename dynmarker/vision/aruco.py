@@ -56,6 +56,7 @@ _EDGE_ACROSS = np.linspace(-1.0, 1.0, 15)
 _NEXT = [1, 2, 3, 0]
 _NEXT_IDX = np.array(_NEXT)
 _PREV = [3, 0, 1, 2]
+_PREV_IDX = np.array(_PREV)
 
 
 @dataclass(frozen=True)
@@ -600,10 +601,13 @@ class ArucoBoardDetector:
         nrm[..., 1] *= -1.0
         nrm = nrm[:, :, None, :]
         # px each side of the edge: inside the border cell and the quiet zone
-        reach = np.clip(0.5 * length / cells, 1.2, 3.0)  # (M, 4)
+        reach = np.minimum(np.maximum(0.5 * length / cells, 1.2), 3.0)  # (M, 4)
         base = c[:, :, None, :] + f[:, None] * d[:, :, None, :]  # (M, 4, A, 2)
         s_steps = t * reach[..., None]  # (M, 4, X)
-        s_xy = (s_steps[..., None] * nrm)[:, :, None, :, :]  # (M, 4, 1, X, 2)
+        # Steps across the edge as x and y rows (M, 4, 1, 2, X): the sample
+        # arrays below then have the 15 samples as their last axis (numpy's
+        # inner loop), not the (x, y) pair.
+        s_xy = nrm[..., None] * s_steps[:, :, None, None, :]
         step = (t[1] - t[0]) * reach[..., None]  # (M, 4, 1)
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
@@ -614,18 +618,14 @@ class ArucoBoardDetector:
         grow = 4.0 * float(reach.max()) + 1.0
         (lo_x, lo_y), (hi_x, hi_y) = c.min(axis=(0, 1)).tolist(), c.max(axis=(0, 1)).tolist()
         img, x0, y0 = self._linear_crop(gray, lo_x - grow, lo_y - grow, hi_x + grow, hi_y + grow)
-        origin = np.array([x0, y0], dtype=np.float64)
+        origin = np.array([[x0], [y0]], dtype=np.float64)
         for it in range(3):
             # The profile centres: on the side's line, moved by the offsets so far
             # (none in the first step).
             centres = base if it == 0 else base + offset[..., None] * nrm
-            xy = (centres[:, :, :, None, :] + s_xy - origin).astype(np.float32)
+            xy = (centres[..., None] + s_xy - origin).astype(np.float32).reshape(-1, 2, n_across)
             prof = cv2.remap(
-                img,
-                xy.reshape(-1, n_across, 2),
-                None,
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
+                img, xy[:, 0], xy[:, 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
             ).reshape(M, 4, n_along, n_across)
             lo = prof[..., 0] + prof[..., 1]
             hi = prof[..., -2] + prof[..., -1]
@@ -633,8 +633,8 @@ class ArucoBoardDetector:
             above = prof > mid[..., None]
             # The first sample above the midpoint, from inside (dark) outwards
             # (k > 0 whenever the first sample is below and the last above).
-            k = np.argmax(above, axis=-1)
-            valid = (hi - lo > 16.0) & above[..., -1] & ~above[..., 0]
+            k = above.argmax(axis=-1)
+            valid = (hi - lo > 16.0) & (above[..., -1] > above[..., 0])
             kf = np.maximum(k, 1).ravel()
             flat = prof.ravel()
             i1 = rows + kf
@@ -654,8 +654,9 @@ class ArucoBoardDetector:
         # Total-least-squares line per side, in closed form, for all sides at once.
         w = good.astype(np.float64)
         nw = np.maximum(w.sum(axis=-1), 1.0)
-        mx, my = (u * w).sum(axis=-1) / nw  # (M, 4) each
-        du = u - np.stack([mx, my])[..., None]
+        m_xy = (u * w).sum(axis=-1) / nw  # (2, M, 4)
+        mx, my = m_xy
+        du = u - m_xy[..., None]
         w_du = w * du
         sxx, syy = (w_du * du).sum(axis=-1)
         sxy = (w_du[0] * du[1]).sum(axis=-1)
@@ -663,7 +664,7 @@ class ArucoBoardDetector:
         nx, ny = -np.sin(theta), np.cos(theta)
         rho = nx * mx + ny * my
         # Corner j joins side j-1 and side j: solve the two line equations.
-        nx0, ny0, r0 = nx[:, _PREV], ny[:, _PREV], rho[:, _PREV]
+        nx0, ny0, r0 = np.stack([nx, ny, rho])[:, :, _PREV_IDX]
         det = nx0 * ny - ny0 * nx
         safe = np.abs(det) > 1e-9
         det = np.where(safe, det, 1.0)
@@ -689,7 +690,8 @@ class ArucoBoardDetector:
         e = refined - c
         moved = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2).max(axis=1)
         # Lines that disagree with the detector by much: keep its corners.
-        ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * length.mean(axis=1)))
+        # (sum / 4: the mean, as ndarray.mean computes it)
+        ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * (length.sum(axis=1) / 4)))
         n_bad = int(M - ok.sum())
         if n_bad:
             self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + n_bad
