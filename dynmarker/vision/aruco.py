@@ -549,18 +549,8 @@ class ArucoBoardDetector:
         self, gray: np.ndarray, q: np.ndarray, cells: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
-        xy = _square_to_quads(q, _cell_points(cells))  # (n, k, 2)
-        (lo_x, lo_y), (hi_x, hi_y) = xy.min(axis=(0, 1)).tolist(), xy.max(axis=(0, 1)).tolist()
-        img, x0, y0 = self._linear_crop(gray, lo_x, lo_y, hi_x, hi_y)
-        # The (x, y) pairs are the two-channel map cv2.remap takes (what
-        # _sample_linear does with separate x and y maps).
-        vals = cv2.remap(
-            img,
-            (xy - np.array([x0, y0], dtype=np.float64)).astype(np.float32),
-            None,
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        x, y = _square_to_quads(q, _cell_points(cells))  # (n, k) each
+        vals = self._sample_linear(gray, x, y)
         n_c = cells * cells
         return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
@@ -1053,12 +1043,31 @@ def _median_rows(a: np.ndarray) -> np.ndarray:
     return (s[:, n // 2 - 1] + s[:, n // 2]) / 2
 
 
-def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Map unit-square points uv (k, 2) into each quad (n, 4, 2) by its homography: (n, k, 2).
+def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Map unit-square points uv (k, 2) into each quad (n, 4, 2) by its homography: x, y (n, k).
 
     Corners (0,0), (1,0), (1,1), (0,1) go to quad corners 0..3 (Heckbert's
-    closed form, vectorised over quads).
+    closed form). One or two quads (the tracking case) get their
+    coefficients in plain floats, more get them vectorised over the quads:
+    the same operations either way, so the same values.
     """
+    u, v = uv[:, 0], uv[:, 1]
+    if len(quads) <= 2:
+        xs, ys = [], []
+        for (x0, y0), (x1, y1), (x2, y2), (x3, y3) in quads.tolist():
+            dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+            dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+            den = dx1 * dy2 - dx2 * dy1
+            if abs(den) < 1e-12:
+                den = 1e-12
+            g = (dx3 * dy2 - dx2 * dy3) / den
+            h = (dx1 * dy3 - dx3 * dy1) / den
+            w = g * u + h * v + 1.0
+            xs.append((((x1 - x0 + g * x1) * u) + (x3 - x0 + h * x3) * v + x0) / w)
+            ys.append((((y1 - y0 + g * y1) * u) + (y3 - y0 + h * y3) * v + y0) / w)
+        if len(xs) == 1:
+            return xs[0][None], ys[0][None]
+        return np.stack(xs), np.stack(ys)
     x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
     y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
     dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
@@ -1069,12 +1078,12 @@ def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
     h = (dx1 * dy3 - dx3 * dy1) / den
     a, b, c = x1 - x0 + g * x1, x3 - x0 + h * x3, x0
     d, e, f = y1 - y0 + g * y1, y3 - y0 + h * y3, y0
-    u = uv[None, :, 0]
-    v = uv[None, :, 1]
+    u = u[None, :]
+    v = v[None, :]
     w = g[:, None] * u + h[:, None] * v + 1.0
     x = (a[:, None] * u + b[:, None] * v + c[:, None]) / w
     y = (d[:, None] * u + e[:, None] * v + f[:, None]) / w
-    return np.stack([x, y], axis=-1)
+    return x, y
 
 
 def marker_side_px(detection: Detection) -> float | None:
