@@ -867,8 +867,9 @@ class ArucoBoardDetector:
             chosen, alt, ambiguous, resolved_by = self._choose(sols, prior)
             rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, chosen[0].copy(), chosen[1].copy())
             proj, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
-            res = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
-            rms = float(np.sqrt(np.mean(res**2)))
+            e = proj.reshape(-1, 2) - img
+            res = np.sqrt((e * e).sum(axis=1))  # np.linalg.norm(e, axis=1)
+            rms = math.sqrt(float((res**2).sum()) / res.size)
             if rms <= self.max_reprojection_error_px:
                 if guided_done:
                     break

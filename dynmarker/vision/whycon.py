@@ -859,15 +859,21 @@ def _edge_points(
     h, w = ring.shape
     Lf, rf, inf = L.ravel(), ring.ravel(), inner.ravel()
     # Both directions at once on flat indices: a row step is 1, a column step w.
-    hy, hx = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
-    vy, vx = np.nonzero(ring[:-1, :] ^ ring[1:, :])
-    first = np.concatenate([hy * w + hx, vy * w + vx])
-    unit = np.concatenate([np.ones(hy.size, np.intp), np.full(vy.size, w, np.intp)])
-    first_is_ring = rf[first]
+    # Pair (y, x)-(y, x+1) is flat index f = y (w - 1) + x of the (h, w - 1)
+    # comparison, pixel y w + x = f + f // (w - 1); pair (y, x)-(y+1, x) is
+    # already the pixel's flat index.
+    fh = np.flatnonzero(ring[:, :-1] ^ ring[:, 1:])
+    fv = np.flatnonzero(ring[:-1, :] ^ ring[1:, :])
+    first = np.concatenate([fh + fh // (w - 1), fv])
+    unit = np.empty(first.size, np.intp)
+    unit[: fh.size] = 1
+    unit[fh.size :] = w
+    first_is_ring = rf.take(first)
     d = np.where(first_is_ring, unit, -unit)  # outward from the ring pixel p
     p = np.where(first_is_ring, first, first + unit)
-    am, a0, a1, a2 = Lf[p - d], Lf[p], Lf[p + d], Lf[p + 2 * d]
-    is_in = inf[p + d]
+    p_out = p + d
+    am, a0, a1, a2 = Lf.take(p - d), Lf.take(p), Lf.take(p_out), Lf.take(p_out + d)
+    is_in = inf.take(p_out)
     inward = level < a0
     middle = ~inward & (level < a1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -881,11 +887,12 @@ def _edge_points(
     n_mid = int(np.count_nonzero(mid_out))
     step = float((a1[mid_out] - a0[mid_out]).sum()) / n_mid if n_mid else 1.0
     pos, p, d, is_in, a2 = pos[ok], p[ok], d[ok], is_in[ok], a2[ok]
-    horiz = (d == 1) | (d == -1)
+    horiz = np.abs(d) == 1  # d is +-1 along a row, +-w (w > 1) along a column
     off = np.where(d > 0, pos, -pos)
+    row, col = np.divmod(p, w)
     pts = np.empty((p.size, 2))
-    pts[:, 0] = p % w + np.where(horiz, off, 0.0)
-    pts[:, 1] = p // w + np.where(horiz, 0.0, off)
+    pts[:, 0] = col + np.where(horiz, off, 0.0)
+    pts[:, 1] = row + np.where(horiz, 0.0, off)
     out = ~is_in
     if bright_min is None:
         bright = np.ones(int(np.count_nonzero(out)), bool)
