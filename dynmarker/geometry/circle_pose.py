@@ -308,4 +308,13 @@ def conic_from_ellipse(
     g1 = -(A01 * x + A11 * y)
     f = A00 * x * x + 2 * A01 * x * y + A11 * y * y - 1.0
     C = np.array([[A00, A01, g0], [A01, A11, g1], [g0, g1, f]])
-    return C / np.linalg.norm(C)
+    return C / frobenius_norm(C)
+
+
+def frobenius_norm(M: np.ndarray) -> float:
+    """``np.linalg.norm(M)`` of a float array, the same value without the wrapper's cost.
+
+    (numpy computes it as sqrt(x . x) of the flattened array; so does this.)
+    """
+    x = M.ravel(order="K")
+    return math.sqrt(x.dot(x))

@@ -79,6 +79,7 @@ from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.circle_pose import (
     candidate_normals,
     conic_from_ellipse,
+    frobenius_norm,
     plane_cuts,
     rotation_from_normal,
     sampson_distances,
@@ -138,6 +139,10 @@ _ROI_MARGIN = 3
 _ANG = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
 #: The unit circle in the marker plane, for the outline drawn from the pose.
 _OUTLINE = np.column_stack([np.cos(_ANG), np.sin(_ANG), np.zeros_like(_ANG)])
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
+_ZERO3 = np.zeros(3)  # rvec and tvec of the camera frame itself
+_ZERO3.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -622,8 +627,8 @@ class WhyConDetector:
         # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
         Co = self._K.T @ Co_px @ self._K
         Ci = self._K.T @ Ci_px @ self._K
-        Co /= np.linalg.norm(Co)
-        Ci /= np.linalg.norm(Ci)
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
         bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
         # The next search threshold: between the ring's and the disk's grey
         # levels (the original takes the mean of their mean brightness).
@@ -679,7 +684,7 @@ class WhyConDetector:
         if not self._has_dist:
             xy = rays[:, :2] / rays[:, 2:3]
             return xy * (self.camera.fx, self.camera.fy) + (self.camera.cx, self.camera.cy)
-        px, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self._K, self._dist)
+        px, _ = cv2.projectPoints(rays, _ZERO3, _ZERO3, self._K, self._dist)
         return px.reshape(-1, 2)
 
     # ------------------------------------------------------------------ pose
@@ -755,20 +760,26 @@ class WhyConDetector:
         off = np.asarray(model.center_marker_m, dtype=np.float64)
         R = rotation_from_normal(n_p)
         R_alt = rotation_from_normal(n_q)
-        T = np.eye(4)
+        T = _EYE4.copy()  # np.eye(4), without its call cost
         T[:3, :3] = R
         T[:3, 3] = c - R @ off
-        T_alt = np.eye(4)
+        T_alt = _EYE4.copy()
         T_alt[:3, :3] = R_alt
         T_alt[:3, 3] = c_alt - R_alt @ off
 
         semi_major, semi_minor = f.outer_semi_axes_px
         ex, ey = f.outer_center_px
-        e_c = np.array(
-            [(ex - self.camera.cx) / self.camera.fx, (ey - self.camera.cy) / self.camera.fy, 1.0]
+        # The centres (both normals', the ellipse's) and, as a drawing aid,
+        # the circle's outline, 24 points.
+        pts = np.empty((3 + len(_OUTLINE), 3))
+        pts[0] = ray_p
+        pts[1] = ray_q
+        pts[2] = (
+            (ex - self.camera.cx) / self.camera.fx,
+            (ey - self.camera.cy) / self.camera.fy,
+            1.0,
         )
-        # With a drawing aid: the circle's outline, 24 points.
-        pts = np.concatenate([np.stack([ray_p, ray_q, e_c]), _OUTLINE @ R.T * radius_m + c])
+        pts[3:] = _OUTLINE @ R.T * radius_m + c
         px = self._to_px(pts)
         quality = max(0.0, 1.0 - f.fit_rms_px / (self.max_fit_rms_px + 1e-9))
         quality *= min(1.0, semi_major / 10.0)
@@ -906,8 +917,11 @@ def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> t
 
     One histogram over (region, grey value): far cheaper than np.percentile.
     """
-    code = ring.astype(np.intp) + 2 * inner
-    hist = np.bincount((code * 256 + G).ravel(), minlength=3 * 256).reshape(3, 256)
+    # Key region * 256 + grey (region 0 outside, 1 ring, 2 disk; the masks
+    # are disjoint) in 16 bits: the same histogram, fewer bytes to touch.
+    code = ring.view(np.uint8) | (inner.view(np.uint8) << 1)
+    key = (code.astype(np.uint16) << 8) | G
+    hist = np.bincount(key.ravel(), minlength=3 * 256).reshape(3, 256)
     cum = np.cumsum(hist, axis=1)
     q = np.array([0.9, 0.1, 0.9]) * cum[:, -1]
     idx = (cum < q[:, None]).sum(axis=1)
