@@ -83,7 +83,7 @@ def viewing_T_cam_marker(
 def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle of the rotation taking R_a to R_b (both (3, 3)), radians in [0, π]."""
     R = np.asarray(R_a, float).T @ np.asarray(R_b, float)
-    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    c = max(-1.0, min(1.0, (float(R.trace()) - 1.0) / 2.0))
     return math.acos(c)
 
 

@@ -759,12 +759,8 @@ class ArucoBoardDetector:
             self._last_t = t_capture_s
             self._last_config = det.config_id
             pts = det.image_points_px
-            self._last_bbox = (
-                float(pts[:, 0].min()),
-                float(pts[:, 1].min()),
-                float(pts[:, 0].max()),
-                float(pts[:, 1].max()),
-            )
+            (bx0, by0), (bx1, by1) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+            self._last_bbox = (bx0, by0, bx1, by1)
         else:
             self._last_bbox = None
             self._last_config = None
@@ -896,7 +892,7 @@ class ArucoBoardDetector:
         if alt is not None:
             R_alt, _ = cv2.Rodrigues(alt[0])
             T_alt = make_T(R_alt, alt[1].ravel())
-        side_px = float(np.mean([o.side_px for o in obs]))
+        side_px = _mean_of_floats([o.side_px for o in obs])
         quality = (1.0 / (1.0 + rms)) * min(1.0, side_px / 20.0) * (0.5 if ambiguous else 1.0)
         extra = dict(extra)
         extra["ambiguous"] = ambiguous
@@ -1029,6 +1025,20 @@ class ArucoBoardDetector:
 
         chosen, other = (alt, best) if angle(alt) < angle(best) else (best, alt)
         return chosen, other, True, "prior"
+
+
+def _mean_of_floats(values: list[float]) -> float:
+    """``float(np.mean(values))`` for a short list, without building an array.
+
+    numpy adds fewer than 8 values one after the other (its pairwise sum
+    starts at 8), so a plain loop gives the same value; longer lists go to numpy.
+    """
+    if len(values) >= 8:
+        return float(np.mean(values))
+    total = values[0]
+    for v in values[1:]:
+        total += v
+    return total / len(values)
 
 
 def _median_rows(a: np.ndarray) -> np.ndarray:

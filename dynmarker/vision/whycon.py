@@ -698,8 +698,8 @@ class WhyConDetector:
         t_capture_s: float,
     ) -> Detection | None:
         try:
-            N = np.stack(candidate_normals(f.C_outer))
-            N, rays_o, r_o = plane_cuts(f.C_outer, N)
+            # (plane_cuts takes the two normals as they come: no np.stack)
+            N, rays_o, r_o = plane_cuts(f.C_outer, candidate_normals(f.C_outer))
             _, rays_i, r_i = plane_cuts(f.C_inner, N)
         except (ValueError, np.linalg.LinAlgError):
             return self._reject("pose")
