@@ -572,8 +572,8 @@ class ArucoBoardDetector:
         (or, without ``keep_unrefined``, is dropped).
         (Written for few array operations: the arrays are small — usually one
         marker, 4 x 9 profiles of 15 samples — and numpy's per-call cost
-        dominates. Points are kept as interleaved (x, y) pairs, which is also
-        the two-channel map ``cv2.remap`` takes.)
+        dominates. Corner and profile points are (x, y) pairs; the samples'
+        coordinates are x and y rows with the 15 samples last, numpy's inner loop.)
         """
         if not markers:
             return markers
