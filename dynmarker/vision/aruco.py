@@ -890,8 +890,7 @@ class ArucoBoardDetector:
         T = make_T(R, tvec.ravel())
         T_alt = None
         if alt is not None:
-            R_alt, _ = cv2.Rodrigues(alt[0])
-            T_alt = make_T(R_alt, alt[1].ravel())
+            T_alt = make_T(alt[3], alt[1].ravel())
         side_px = _mean_of_floats([o.side_px for o in obs])
         quality = (1.0 / (1.0 + rms)) * min(1.0, side_px / 20.0) * (0.5 if ambiguous else 1.0)
         extra = dict(extra)
@@ -985,8 +984,13 @@ class ArucoBoardDetector:
                 out.append(refined[i])
         return out
 
-    def _ippe(self, obj: np.ndarray, img: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
-        """Both IPPE solutions (rvec, tvec, rms), in front of the screen, best first."""
+    def _ippe(
+        self, obj: np.ndarray, img: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray, float, np.ndarray]]:
+        """Both IPPE solutions (rvec, tvec, rms, R), in front of the screen, best first.
+
+        R is rvec's rotation matrix (computed here anyway; callers reuse it).
+        """
         try:
             n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
                 obj, img, self.camera.K, self.camera.dist, flags=cv2.SOLVEPNP_IPPE
@@ -994,6 +998,7 @@ class ArucoBoardDetector:
         except cv2.error:
             return []
         sols = []
+        errs = np.ravel(errs).tolist()
         for i in range(int(n)):
             rvec = np.asarray(rvecs[i], dtype=np.float64).reshape(3, 1)
             tvec = np.asarray(tvecs[i], dtype=np.float64).reshape(3, 1)
@@ -1002,7 +1007,7 @@ class ArucoBoardDetector:
             eye_z = float(-(R.T @ tvec)[2, 0])
             if tvec[2, 0] <= 0 or eye_z >= 0:
                 continue
-            sols.append((rvec, tvec, float(np.ravel(errs)[i])))
+            sols.append((rvec, tvec, float(errs[i]), R))
         sols.sort(key=lambda s: s[2])
         return sols
 
@@ -1020,8 +1025,7 @@ class ArucoBoardDetector:
         R_prior = np.asarray(prior, dtype=np.float64)[:3, :3]
 
         def angle(s) -> float:
-            R, _ = cv2.Rodrigues(s[0])
-            return rotation_angle_rad(R_prior, R)
+            return rotation_angle_rad(R_prior, s[3])
 
         chosen, other = (alt, best) if angle(alt) < angle(best) else (best, alt)
         return chosen, other, True, "prior"
