@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -87,6 +88,12 @@ class VehicleParams:
     @property
     def T_body_cam(self) -> np.ndarray:
         """The camera mount: p_body = T_body_cam @ p_cam, (4, 4)."""
+        return self._T_body_cam.copy()
+
+    @cached_property
+    def _T_body_cam(self) -> np.ndarray:
+        # Built once: the mount is read every frame (a copy goes out, so no caller
+        # can change the cached one).
         return make_T(self.R_body_cam, np.asarray(self.t_body_cam_m, dtype=np.float64))
 
 
@@ -155,11 +162,18 @@ class Vehicle:
             p_world_m=p.copy(), yaw_rad=float(yaw_rad), v_world_mps=np.zeros(3)
         )
         self._cmd = VelocityCommand.hover()
+        self._hover = self._cmd
         std = self.wind.gust_std_mps
-        self._gust = np.array([std, std, self.wind.gust_std_z_mps]) * self._rng.standard_normal(3)
+        # The wind state is kept as plain floats: the physics steps at 200 Hz and
+        # numpy's per-call overhead on 3-vectors is most of its cost.
+        self._gust_std = (std, std, self.wind.gust_std_z_mps)
+        self._gust_on = self.wind.gust_std_mps != 0 or self.wind.gust_std_z_mps != 0
+        self._wind_mean = tuple(float(m) for m in self.wind.mean_mps)
+        n = self._rng.standard_normal(3).tolist()
+        self._gust = tuple(a * b for a, b in zip(self._gust_std, n, strict=True))
         # What the velocity loop has already compensated of the wind (starts caught up).
-        self._wind_rejected = self.wind_world_mps.copy()
-        self._land_hold_xy: np.ndarray | None = None
+        self._wind_rejected = self._wind_xyz()
+        self._land_hold_xy: tuple[float, float] | None = None
         self._t_last_command_s = 0.0
         self.n_command_timeouts = 0
         self.t_s = 0.0
@@ -185,7 +199,7 @@ class Vehicle:
         if self.landing_mode:
             return
         self._cmd = VelocityCommand((0.0, 0.0, -self.params.land_speed_mps), 0.0)
-        self._land_hold_xy = self.state.p_world_m[:2].copy()
+        self._land_hold_xy = (float(self.state.p_world_m[0]), float(self.state.p_world_m[1]))
         self.landing_mode = True
 
     def disarm(self) -> None:
@@ -195,22 +209,37 @@ class Vehicle:
 
     @property
     def wind_world_mps(self) -> np.ndarray:
-        return np.asarray(self.wind.mean_mps, dtype=np.float64) + self._gust
+        return np.array(self._wind_xyz())
+
+    def _wind_xyz(self) -> tuple[float, float, float]:
+        m, g = self._wind_mean, self._gust
+        return (m[0] + g[0], m[1] + g[1], m[2] + g[2])
 
     def _saturated_command_world(self) -> tuple[np.ndarray, float]:
+        vx, vy, vz, r = self._saturated_command_world_xyz()
+        return np.array([vx, vy, vz]), r
+
+    def _saturated_command_world_xyz(self) -> tuple[float, float, float, float]:
+        """The command in the world frame after the limits: (vx, vy, vz) m/s, yaw rate rad/s."""
         p = self.params
         if not self.landing_mode and self.t_s - self._t_last_command_s > p.command_timeout_s:
-            if self._cmd != VelocityCommand.hover():
+            if self._cmd != self._hover:
                 self.n_command_timeouts += 1
-                self._cmd = VelocityCommand.hover()
-        v = np.asarray(self._cmd.v_body_mps, dtype=np.float64)
-        v_world = rot_z(self.state.yaw_rad) @ v
-        speed_xy = math.hypot(v_world[0], v_world[1])
+                self._cmd = self._hover
+        bx, by, bz = self._cmd.v_body_mps
+        c, s = math.cos(self.state.yaw_rad), math.sin(self.state.yaw_rad)
+        # rot_z(yaw) @ v_body
+        vx = c * bx - s * by
+        vy = s * bx + c * by
+        vz = float(bz)
+        speed_xy = math.hypot(vx, vy)
         if speed_xy > p.max_speed_xy_mps:
-            v_world[:2] *= p.max_speed_xy_mps / speed_xy
-        v_world[2] = min(max(v_world[2], -p.max_speed_z_mps), p.max_speed_z_mps)
+            k = p.max_speed_xy_mps / speed_xy
+            vx *= k
+            vy *= k
+        vz = min(max(vz, -p.max_speed_z_mps), p.max_speed_z_mps)
         r = min(max(self._cmd.yaw_rate_radps, -p.max_yaw_rate_radps), p.max_yaw_rate_radps)
-        return v_world, r
+        return vx, vy, vz, r
 
     def step(self, dt_s: float) -> None:
         if not dt_s > 0:
@@ -222,45 +251,62 @@ class Vehicle:
             s.yaw_rate_radps = 0.0
             return
         p = self.params
-        v_cmd, r_cmd = self._saturated_command_world()
+        cx, cy, cz, r_cmd = self._saturated_command_world_xyz()
+        px, py, pz = s.p_world_m.tolist()
         if self._land_hold_xy is not None:
-            v_cmd[:2] = p.land_hold_gain * (self._land_hold_xy - s.p_world_m[:2])
+            hx, hy = self._land_hold_xy
+            cx = p.land_hold_gain * (hx - px)
+            cy = p.land_hold_gain * (hy - py)
         # Exact discretisation of the first-order lag, so any step is stable.
         a = 1.0 - math.exp(-dt_s / p.tau_s)
         a_yaw = 1.0 - math.exp(-dt_s / p.tau_yaw_s)
-        s.v_world_mps += a * (v_cmd - s.v_world_mps)
+        vx, vy, vz = s.v_world_mps.tolist()
+        vx += a * (cx - vx)
+        vy += a * (cy - vy)
+        vz += a * (cz - vz)
         s.yaw_rate_radps += a_yaw * (r_cmd - s.yaw_rate_radps)
         self._step_wind(dt_s)
-        wind = self.wind_world_mps
-        self._wind_rejected += a * (wind - self._wind_rejected)
-        v_total = s.v_world_mps + (wind - self._wind_rejected)
+        wx, wy, wz = self._wind_xyz()
+        rx, ry, rz = self._wind_rejected
+        rx += a * (wx - rx)
+        ry += a * (wy - ry)
+        rz += a * (wz - rz)
+        self._wind_rejected = (rx, ry, rz)
         if s.on_ground:
             # Standing on the ground: wind does not slide the vehicle, only a
             # climb command lifts it off.
-            if v_cmd[2] > 0.05:
+            if cz > 0.05:
                 s.on_ground = False
             else:
                 s.v_world_mps[:] = 0.0
                 return
-        s.p_world_m += v_total * dt_s
+        s.v_world_mps[:] = (vx, vy, vz)
+        px += (vx + (wx - rx)) * dt_s
+        py += (vy + (wy - ry)) * dt_s
+        pz += (vz + (wz - rz)) * dt_s
         s.yaw_rad = wrap_angle_rad(s.yaw_rad + s.yaw_rate_radps * dt_s)
-        if s.p_world_m[2] <= 0.0:
-            s.p_world_m[2] = 0.0
+        if pz <= 0.0:
+            s.p_world_m[:] = (px, py, 0.0)
             s.v_world_mps[:] = 0.0
             s.yaw_rate_radps = 0.0
             s.on_ground = True
             if self.touchdown_t_s is None:
                 self.touchdown_t_s = self.t_s
+            return
+        s.p_world_m[:] = (px, py, pz)
 
     def _step_wind(self, dt_s: float) -> None:
-        w = self.wind
-        if w.gust_std_mps == 0 and w.gust_std_z_mps == 0:
+        if not self._gust_on:
             return
         # Exact OU update: keeps the stationary std whatever the step.
-        phi = math.exp(-dt_s / w.correlation_s)
-        std = np.array([w.gust_std_mps, w.gust_std_mps, w.gust_std_z_mps])
-        self._gust = phi * self._gust + std * math.sqrt(1 - phi * phi) * self._rng.standard_normal(
-            3
+        phi = math.exp(-dt_s / self.wind.correlation_s)
+        k = math.sqrt(1 - phi * phi)
+        n = self._rng.standard_normal(3).tolist()
+        g, std = self._gust, self._gust_std
+        self._gust = (
+            phi * g[0] + std[0] * k * n[0],
+            phi * g[1] + std[1] * k * n[1],
+            phi * g[2] + std[2] * k * n[2],
         )
 
     # --- poses -------------------------------------------------------------
@@ -271,7 +317,7 @@ class Vehicle:
 
     @property
     def T_world_cam(self) -> np.ndarray:
-        return self.T_world_body @ self.params.T_body_cam
+        return self.T_world_body @ self.params._T_body_cam
 
     def velocity_cam_mps(self) -> np.ndarray:
         """Camera velocity (with wind) expressed in the camera frame, for motion blur, (3,)."""
