@@ -30,11 +30,13 @@ import numpy as np
 from dynmarker.control.pbvs import (
     T_BODY_CAM_DOWN_FRD,
     CameraTwist,
+    MountTwist,
     PbvsGains,
-    camera_position_marker_m,
-    camera_twist_to_body,
+    Vec3,
+    _camera_position_marker_xyz,
+    _check_T,
+    _pbvs_twist_xyz,
     desired_T_cstar_marker,
-    pbvs_twist,
 )
 
 
@@ -125,6 +127,7 @@ class LandingController:
         self._T_cstar_marker = desired_T_cstar_marker(
             self.config.hover_height_m, self.config.desired_yaw_rad
         )
+        self._mount = MountTwist(self.config.T_body_cam)
 
     def request_landing(self) -> None:
         """The operator's landing signal (the paper sent it once tracking was stable)."""
@@ -136,21 +139,23 @@ class LandingController:
         if self.state == LandingState.DESCEND:
             self.state = LandingState.TRACK
 
-    def _output(self, twist: CameraTwist, reason: str, height=None, lateral=None) -> LandingOutput:
-        v_body, w_body = camera_twist_to_body(twist, self.config.T_body_cam)
+    def _output(
+        self, v_cam_mps: Vec3, w_cam_radps: Vec3, reason: str, height=None, lateral=None
+    ) -> LandingOutput:
+        v_body, w_body = self._mount.to_body_xyz(v_cam_mps, w_cam_radps)
         return LandingOutput(
             self.state,
-            v_body,
+            np.array(v_body),
             float(w_body[2]),
-            twist,
+            CameraTwist(np.array(v_cam_mps), np.array(w_cam_radps)),
             self.state == LandingState.TOUCHDOWN,
             height,
             lateral,
             reason,
         )
 
-    def _zero(self) -> CameraTwist:
-        return CameraTwist(np.zeros(3), np.zeros(3))
+    def _zero_output(self, reason: str, height=None, lateral=None) -> LandingOutput:
+        return self._output(_ZERO3, _ZERO3, reason, height, lateral)
 
     def step(
         self, now_s: float, pose: PoseInput | None, *, descent_allowed: bool = True
@@ -162,7 +167,7 @@ class LandingController:
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s}")
         if self.state == LandingState.TOUCHDOWN:
-            return self._output(self._zero(), "landed")
+            return self._zero_output("landed")
         fresh = (
             pose is not None
             and not pose.ambiguous
@@ -174,7 +179,7 @@ class LandingController:
             return self._with_pose(pose, descent_allowed)
         why = "no pose" if pose is None else ("ambiguous frame" if pose.ambiguous else "stale pose")
         if self.state == LandingState.ACQUIRE:
-            return self._output(self._zero(), f"acquiring: {why}")
+            return self._zero_output(f"acquiring: {why}")
         last = self._last_good_capture_s
         if (
             self.state != LandingState.LOST
@@ -186,21 +191,21 @@ class LandingController:
         if self.state == LandingState.LOST:
             lost_for = now_s - (self._lost_since_s if self._lost_since_s is not None else now_s)
             if lost_for < cfg.hold_s:
-                return self._output(self._zero(), "lost: holding")
+                return self._zero_output("lost: holding")
             if lost_for < cfg.hold_s + cfg.climb_max_s:
                 # climb along the optical axis away from the screen (the camera looks down)
-                up = CameraTwist(np.array([0.0, 0.0, -cfg.climb_speed_mps]), np.zeros(3))
-                return self._output(up, "lost: climbing to re-acquire")
-            return self._output(self._zero(), "lost: climb limit reached, holding")
+                up = (0.0, 0.0, -cfg.climb_speed_mps)
+                return self._output(up, _ZERO3, "lost: climbing to re-acquire")
+            return self._zero_output("lost: climb limit reached, holding")
         # TRACK or DESCEND without a usable pose: hover, never descend.
-        return self._output(self._zero(), f"holding: {why}")
+        return self._zero_output(f"holding: {why}")
 
     def _with_pose(self, pose: PoseInput, descent_allowed: bool = True) -> LandingOutput:
         cfg = self.config
-        T = np.asarray(pose.T_cam_marker, dtype=np.float64)
-        p_marker_cam = camera_position_marker_m(T)
-        height = -float(p_marker_cam[2])
-        lateral = float(np.hypot(p_marker_cam[0], p_marker_cam[1]))
+        T = _check_T("T_cam_marker", pose.T_cam_marker)
+        px, py, pz = _camera_position_marker_xyz(T)
+        height = -float(pz)
+        lateral = math.hypot(px, py)
         centred = lateral <= cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height, 0.0)
         if self.state in (LandingState.ACQUIRE, LandingState.LOST):
             self.state = LandingState.TRACK
@@ -212,18 +217,25 @@ class LandingController:
             and height <= cfg.touchdown_height_m
         ):
             self.state = LandingState.TOUCHDOWN
-            return self._output(self._zero(), "touchdown", height, lateral)
-        twist = pbvs_twist(T, self._T_cstar_marker, cfg.gains, yaw_observable=pose.yaw_observable)
+            return self._zero_output("touchdown", height, lateral)
+        v, w = _pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
         if self.state == LandingState.TRACK:
-            return self._output(twist, "tracking at hover height", height, lateral)
+            return self._output(v, w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
-        n_cam = T[:3, 2]  # marker z (into the screen) in the camera frame: towards the marker
-        v = twist.v_cam_mps - float(twist.v_cam_mps @ n_cam) * n_cam
+        # n_cam: marker z (into the screen) in the camera frame: towards the marker.
+        n0, n1, n2 = float(T[0, 2]), float(T[1, 2]), float(T[2, 2])
+        d = v[0] * n0 + v[1] * n1 + v[2] * n2
+        v = (v[0] - d * n0, v[1] - d * n1, v[2] - d * n2)
         if not descent_allowed:
             reason = "descent held: display link down"
         elif centred:
-            v = v + cfg.descent_speed_mps * n_cam
+            s = cfg.descent_speed_mps
+            v = (v[0] + s * n0, v[1] + s * n1, v[2] + s * n2)
             reason = "descending"
         else:
             reason = "off-centre: holding height"
-        return self._output(CameraTwist(v, twist.w_cam_radps), reason, height, lateral)
+        return self._output(v, w, reason, height, lateral)
+
+
+#: The zero twist, (0, 0, 0) m/s or rad/s.
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynmarker.geometry.transforms import R_to_rotvec, inv_T, make_T, rot_z
+from dynmarker.geometry.transforms import R_to_rotvec, make_T, rot_z
 
 #: A camera looking straight down from an FRD body (x forward, y right, z down):
 #: image x = body right, image y = body backward (the image top points forward),
@@ -90,6 +90,97 @@ def _saturate(x: np.ndarray, limit: float) -> np.ndarray:
     return x * (limit / n) if n > limit else x
 
 
+# --- plain-float 3-vector / 3×3 helpers ---------------------------------------------
+# The control step runs every frame on 3-vectors and 3×3 rotations, where numpy's
+# per-call overhead is most of the cost; these work on tuples of floats. ``R`` is a
+# row-major tuple of 3 rows.
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+
+
+def _split_T(T: np.ndarray) -> tuple[Mat3, Vec3]:
+    """(R rows, t) of a (4, 4) transform, as floats."""
+    r0, r1, r2, _ = T.tolist()
+    return (
+        ((r0[0], r0[1], r0[2]), (r1[0], r1[1], r1[2]), (r2[0], r2[1], r2[2])),
+        (r0[3], r1[3], r2[3]),
+    )
+
+
+def _mat_vec(R: Mat3, v: Vec3) -> Vec3:
+    """R @ v."""
+    a, b, c = v
+    return (
+        R[0][0] * a + R[0][1] * b + R[0][2] * c,
+        R[1][0] * a + R[1][1] * b + R[1][2] * c,
+        R[2][0] * a + R[2][1] * b + R[2][2] * c,
+    )
+
+
+def _matT_vec(R: Mat3, v: Vec3) -> Vec3:
+    """Rᵀ @ v."""
+    a, b, c = v
+    return (
+        R[0][0] * a + R[1][0] * b + R[2][0] * c,
+        R[0][1] * a + R[1][1] * b + R[2][1] * c,
+        R[0][2] * a + R[1][2] * b + R[2][2] * c,
+    )
+
+
+def _mat_matT(A: Mat3, B: Mat3) -> Mat3:
+    """A @ Bᵀ."""
+    return tuple(  # type: ignore[return-value]
+        tuple(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] for b in B) for a in A
+    )
+
+
+def _cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _saturated(x: Vec3, limit: float) -> Vec3:
+    n = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    if n > limit:
+        k = limit / n
+        return (x[0] * k, x[1] * k, x[2] * k)
+    return x
+
+
+def _rotvec(R: Mat3) -> Vec3:
+    """θu of a rotation (as ``R_to_rotvec``), θ in [0, π]."""
+    cos_theta = max(-1.0, min(1.0, (R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0))
+    theta = math.acos(cos_theta)
+    if theta < 1e-9:
+        return (0.0, 0.0, 0.0)
+    if math.pi - theta < 1e-6:
+        return tuple(R_to_rotvec(np.array(R)).tolist())  # type: ignore[return-value]
+    k = theta / (2.0 * math.sin(theta))
+    return ((R[2][1] - R[1][2]) * k, (R[0][2] - R[2][0]) * k, (R[1][0] - R[0][1]) * k)
+
+
+def _pbvs_twist_xyz(
+    T_cam_marker: np.ndarray, T_cstar_marker: np.ndarray, gains: PbvsGains, yaw_observable: bool
+) -> tuple[Vec3, Vec3]:
+    """``pbvs_twist`` on validated transforms, as float tuples (v_cam_mps, w_cam_radps)."""
+    R_cm, t_cm = _split_T(T_cam_marker)
+    R_sm, t_sm = _split_T(T_cstar_marker)
+    # T_cstar_cam = T_cstar_marker @ inv(T_cam_marker)
+    R = _mat_matT(R_sm, R_cm)
+    Rt = _mat_vec(R, t_cm)
+    t = (t_sm[0] - Rt[0], t_sm[1] - Rt[1], t_sm[2] - Rt[2])
+    lv, lw = gains.lambda_v, gains.lambda_w
+    Rtt = _matT_vec(R, t)
+    v = (-lv * Rtt[0], -lv * Rtt[1], -lv * Rtt[2])
+    u = _rotvec(R)
+    w = (-lw * u[0], -lw * u[1], -lw * u[2])
+    if not yaw_observable:
+        n_cam = (R_cm[0][2], R_cm[1][2], R_cm[2][2])
+        d = w[0] * n_cam[0] + w[1] * n_cam[1] + w[2] * n_cam[2]
+        w = (w[0] - d * n_cam[0], w[1] - d * n_cam[1], w[2] - d * n_cam[2])
+    return _saturated(v, gains.v_max_mps), _saturated(w, gains.w_max_radps)
+
+
 def pbvs_twist(
     T_cam_marker: np.ndarray,
     T_cstar_marker: np.ndarray,
@@ -103,15 +194,42 @@ def pbvs_twist(
     gains = gains or PbvsGains()
     T_cam_marker = _check_T("T_cam_marker", T_cam_marker)
     T_cstar_marker = _check_T("T_cstar_marker", T_cstar_marker)
-    T_cstar_cam = T_cstar_marker @ inv_T(T_cam_marker)
-    R = T_cstar_cam[:3, :3]
-    t = T_cstar_cam[:3, 3]
-    v = -gains.lambda_v * (R.T @ t)
-    w = -gains.lambda_w * R_to_rotvec(R)
-    if not yaw_observable:
-        n_cam = T_cam_marker[:3, 2]
-        w = w - float(w @ n_cam) * n_cam
-    return CameraTwist(_saturate(v, gains.v_max_mps), _saturate(w, gains.w_max_radps))
+    v, w = _pbvs_twist_xyz(T_cam_marker, T_cstar_marker, gains, yaw_observable)
+    return CameraTwist(np.array(v), np.array(w))
+
+
+class MountTwist:
+    """Twist conversions for one fixed, validated camera mount ``T_body_cam`` (4, 4).
+
+    The same maths as ``camera_twist_to_body`` / ``body_to_camera_twist``, with the
+    mount split once, for callers that convert every control step.
+    """
+
+    def __init__(self, T_body_cam: np.ndarray) -> None:
+        self.T_body_cam = _check_T("T_body_cam", T_body_cam)
+        self._R_body_cam, self._t_body_cam_m = _split_T(self.T_body_cam)
+
+    def to_body_xyz(self, v_cam_mps: Vec3, w_cam_radps: Vec3) -> tuple[Vec3, Vec3]:
+        """Camera twist → (v_body_mps, w_body_radps) as float tuples."""
+        R, r = self._R_body_cam, self._t_body_cam_m
+        w_body = _mat_vec(R, w_cam_radps)
+        Rv = _mat_vec(R, v_cam_mps)
+        c = _cross(w_body, r)
+        return (Rv[0] - c[0], Rv[1] - c[1], Rv[2] - c[2]), w_body
+
+    def to_camera_xyz(self, v_body_mps: Vec3, w_body_radps: Vec3) -> tuple[Vec3, Vec3]:
+        """Body twist → (v_cam_mps, w_cam_radps) as float tuples."""
+        R, r = self._R_body_cam, self._t_body_cam_m
+        c = _cross(w_body_radps, r)
+        v = (v_body_mps[0] + c[0], v_body_mps[1] + c[1], v_body_mps[2] + c[2])
+        return _matT_vec(R, v), _matT_vec(R, w_body_radps)
+
+
+def _vec3(name: str, x) -> Vec3:
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.shape != (3,):
+        raise ValueError(f"{name}: expected shape (3,), got {np.shape(x)}")
+    return tuple(a.tolist())  # type: ignore[return-value]
 
 
 def camera_twist_to_body(
@@ -121,12 +239,11 @@ def camera_twist_to_body(
 
     The camera sits at t_body_cam on the rigid body: v_cam = v_body + ω × t_body_cam.
     """
-    T_body_cam = _check_T("T_body_cam", T_body_cam)
-    R = T_body_cam[:3, :3]
-    r = T_body_cam[:3, 3]
-    w_body = R @ twist.w_cam_radps
-    v_body = R @ twist.v_cam_mps - np.cross(w_body, r)
-    return v_body, w_body
+    mount = MountTwist(T_body_cam)
+    v, w = mount.to_body_xyz(
+        _vec3("v_cam_mps", twist.v_cam_mps), _vec3("w_cam_radps", twist.w_cam_radps)
+    )
+    return np.array(v), np.array(w)
 
 
 def body_velocity(twist: CameraTwist, T_body_cam: np.ndarray = T_BODY_CAM_DOWN_FRD) -> BodyVelocity:
@@ -143,16 +260,19 @@ def body_to_camera_twist(
     T_body_cam: np.ndarray = T_BODY_CAM_DOWN_FRD,
 ) -> CameraTwist:
     """Inverse of ``camera_twist_to_body``: body twist → camera twist in the camera frame."""
-    T_body_cam = _check_T("T_body_cam", T_body_cam)
-    R = T_body_cam[:3, :3]
-    r = T_body_cam[:3, 3]
-    w_b = np.asarray(w_body_radps, dtype=np.float64).reshape(3)
-    v_b = np.asarray(v_body_mps, dtype=np.float64).reshape(3)
-    return CameraTwist(R.T @ (v_b + np.cross(w_b, r)), R.T @ w_b)
+    mount = MountTwist(T_body_cam)
+    v, w = mount.to_camera_xyz(_vec3("v_body_mps", v_body_mps), _vec3("w_body_radps", w_body_radps))
+    return CameraTwist(np.array(v), np.array(w))
+
+
+def _camera_position_marker_xyz(T_cam_marker: np.ndarray) -> Vec3:
+    R, t = _split_T(T_cam_marker)
+    p = _matT_vec(R, t)
+    return (-p[0], -p[1], -p[2])
 
 
 def camera_position_marker_m(T_cam_marker: np.ndarray) -> np.ndarray:
     """The camera's position in the marker frame, metres, shape (3,). A camera above a
     screen lying face up has a negative z (the marker's z points into the screen)."""
     T = _check_T("T_cam_marker", T_cam_marker)
-    return -T[:3, :3].T @ T[:3, 3]
+    return np.array(_camera_position_marker_xyz(T))

@@ -26,6 +26,14 @@ import numpy as np
 
 from dynmarker.geometry.transforms import inv_T, make_T, rot_z, wrap_angle_rad
 
+_EYE8 = np.eye(8)
+#: Where dt goes in the state transition F = [[I, dt I], [0, I]] (position/yaw from velocity).
+_F_DT_INDEX = (np.arange(4), np.arange(4) + 4)
+#: The process noise entries of the three position axes: (i, i), (i, i+4) and (i+4, i), (i+4, i+4).
+_Q_DIAG_POS = (np.arange(3), np.arange(3))
+_Q_CROSS_POS = (np.r_[0:3, 4:7], np.r_[4:7, 0:3])
+_Q_VEL_POS = (np.arange(4, 7), np.arange(4, 7))
+
 
 @dataclass(frozen=True)
 class PosePrediction:
@@ -131,18 +139,22 @@ class RelativePosePredictor:
             dp, dyaw = self._command_integral(t_a, t_b)
         else:
             dp, dyaw = override[0] * dt, override[1] * dt
-        F = np.eye(8)
-        F[0:4, 4:8] = np.eye(4) * dt
+        F = _EYE8.copy()
+        F[_F_DT_INDEX] = dt
         x = F @ x
         x[0:3] += dp
         x[3] = wrap_angle_rad(x[3] + dyaw)
         # white-acceleration process noise per axis: [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] q
+        q_pos = self.accel_noise**2
+        q_yaw = self.yaw_accel_noise**2
+        q4, q3, q2 = dt**4 / 4, dt**3 / 2, dt**2
         Q = np.zeros((8, 8))
-        for i in range(4):
-            q = (self.accel_noise if i < 3 else self.yaw_accel_noise) ** 2
-            Q[i, i] = q * dt**4 / 4
-            Q[i, i + 4] = Q[i + 4, i] = q * dt**3 / 2
-            Q[i + 4, i + 4] = q * dt**2
+        Q[_Q_DIAG_POS] = q_pos * q4
+        Q[3, 3] = q_yaw * q4
+        Q[_Q_CROSS_POS] = q_pos * q3
+        Q[3, 7] = Q[7, 3] = q_yaw * q3
+        Q[_Q_VEL_POS] = q_pos * q2
+        Q[7, 7] = q_yaw * q2
         return x, F @ P @ F.T + Q
 
     # -- filter ---------------------------------------------------------------------
@@ -174,23 +186,25 @@ class RelativePosePredictor:
         if t_capture_s < self.t_s:
             return False
         x, P = self._propagate(self.x, self.P, self.t_s, t_capture_s)
+        # H = [I 0] picks the first m states (position, and yaw when observed); the
+        # products with H are written as the slices they are (exact, same numbers).
         if yaw_observable:
-            H = np.zeros((4, 8))
-            H[0:4, 0:4] = np.eye(4)
+            m = 4
             z = np.concatenate([p, [yaw]])
-            y = z - H @ x
+            y = z - x[:4]
             y[3] = wrap_angle_rad(y[3])
             Rn = np.diag([self.pos_noise**2] * 3 + [self.yaw_noise**2])
         else:
-            H = np.zeros((3, 8))
-            H[0:3, 0:3] = np.eye(3)
-            y = p - H @ x
+            m = 3
+            y = p - x[:3]
             Rn = np.eye(3) * self.pos_noise**2
-        S = H @ P @ H.T + Rn
-        K = P @ H.T @ np.linalg.inv(S)
+        S = P[:m, :m] + Rn
+        K = np.ascontiguousarray(P[:, :m]) @ np.linalg.inv(S)
         x = x + K @ y
         x[3] = wrap_angle_rad(x[3])
-        P = (np.eye(8) - K @ H) @ P
+        I_KH = _EYE8.copy()
+        I_KH[:, :m] -= K
+        P = I_KH @ P
         self.x, self.P, self.t_s = x, 0.5 * (P + P.T), float(t_capture_s)
         self._set_tilt(T_marker_cam[:3, :3], yaw)
         # commands older than the filter time are no longer needed (keep the one in effect)

@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 
+#: Copied for every new transform: cheaper than building an identity each call.
+_EYE4 = np.eye(4)
+
 
 def _check(name: str, a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
@@ -18,7 +21,7 @@ def make_T(R_a_b: np.ndarray, t_a_b: np.ndarray) -> np.ndarray:
     """4×4 transform from a rotation (3, 3) and a translation (3,)."""
     R = _check("R_a_b", R_a_b, (3, 3))
     t = _check("t_a_b", np.ravel(t_a_b), (3,))
-    T = np.eye(4)
+    T = _EYE4.copy()
     T[:3, :3] = R
     T[:3, 3] = t
     return T
@@ -27,11 +30,10 @@ def make_T(R_a_b: np.ndarray, t_a_b: np.ndarray) -> np.ndarray:
 def inv_T(T_a_b: np.ndarray) -> np.ndarray:
     """T_b_a from T_a_b, using the rotation's transpose (exact for rigid transforms)."""
     T = _check("T_a_b", T_a_b, (4, 4))
-    R = T[:3, :3]
-    t = T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
+    R_b_a = T[:3, :3].T
+    out = _EYE4.copy()
+    out[:3, :3] = R_b_a
+    out[:3, 3] = -R_b_a @ T[:3, 3]
     return out
 
 
@@ -56,7 +58,7 @@ def rot_y(angle_rad: float) -> np.ndarray:
 
 def rot_z(angle_rad: float) -> np.ndarray:
     c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
 
 
 def rotvec_to_R(rotvec_rad: np.ndarray) -> np.ndarray:
