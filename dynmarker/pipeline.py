@@ -47,7 +47,7 @@ from dynmarker.control.marker_controller import (
     MarkerController,
     MarkerControllerConfig,
 )
-from dynmarker.control.pbvs import PbvsGains, body_to_camera_twist
+from dynmarker.control.pbvs import MountTwist, PbvsGains, _matT_vec, _split_T
 from dynmarker.control.predictor import RelativePosePredictor
 from dynmarker.control.timeline import MarkerTimeline
 from dynmarker.geometry.camera import CameraModel
@@ -306,6 +306,8 @@ class _Parts:
             )
         )
         self.predictor = RelativePosePredictor() if lo.predictor else None
+        self._mount_cam = MountTwist(T_body_cam)
+        self._mount_vcam = MountTwist(self.T_body_vcam)
         self._centred_since: float | None = None
         self._whycon = None
         self._aruco = None
@@ -439,7 +441,10 @@ class _Parts:
         lo = self.config.landing
         pose = None
         if det is not None:
-            T_vcam = self.T_vcam_cam @ levelled_T_cam_marker(det)
+            # = T_vcam_cam @ levelled_T_cam_marker(det): T_vcam_cam is a pure translation.
+            T = det.T_cam_marker
+            yaw = math.atan2(T[1, 0], T[0, 0]) if det.yaw_observable else 0.0
+            T_vcam = make_T(rot_z(yaw), T[:3, 3] - self._d_cam_vcam)
             T_use = T_vcam
             if self.predictor is not None:
                 self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
@@ -463,11 +468,12 @@ class _Parts:
             else:
                 self._centred_since = None
         v_b = np.asarray(out.v_body_mps, dtype=np.float64)
-        w_b = np.array([0.0, 0.0, out.yaw_rate_radps])
+        v_b_xyz = tuple(v_b.tolist())
+        w_b_xyz = (0.0, 0.0, float(out.yaw_rate_radps))
         res.v_body_mps = v_b
         res.yaw_rate_radps = float(out.yaw_rate_radps)
-        twist = body_to_camera_twist(v_b, w_b, self.T_body_cam)
-        res.v_cam_mps, res.omega_cam_radps = twist.v_cam_mps, twist.w_cam_radps
+        v_cam, w_cam = self._mount_cam.to_camera_xyz(v_b_xyz, w_b_xyz)
+        res.v_cam_mps, res.omega_cam_radps = np.array(v_cam), np.array(w_cam)
         res.phase = out.state.value
         res.land = bool(out.land)
         res.height_est_m = out.height_m
@@ -475,8 +481,9 @@ class _Parts:
         res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.
-            R_marker_vcam = pose.T_cam_marker[:3, :3].T
-            vt = body_to_camera_twist(v_b, w_b, self.T_body_vcam)
-            self.predictor.commanded(
-                now_s, R_marker_vcam @ vt.v_cam_mps, float((R_marker_vcam @ vt.w_cam_radps)[2])
-            )
+            R_vcam_marker, _ = _split_T(pose.T_cam_marker)
+            v_vcam, w_vcam = self._mount_vcam.to_camera_xyz(v_b_xyz, w_b_xyz)
+            # R_marker_vcam @ x = R_vcam_markerᵀ @ x
+            v_marker = _matT_vec(R_vcam_marker, v_vcam)
+            yaw_rate_marker = _matT_vec(R_vcam_marker, w_vcam)[2]
+            self.predictor.commanded(now_s, np.array(v_marker), yaw_rate_marker)
