@@ -311,6 +311,7 @@ class _Parts:
         self._centred_since: float | None = None
         self._whycon = None
         self._aruco = None
+        self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
 
     def initial_command(self, now_s: float) -> MarkerCommand | None:
         return self._strategy_filter(self.controller.update(None, now_s))
@@ -412,9 +413,21 @@ class _Parts:
             return min(det.extra["tied_configs"])  # ArUco computes ties with the lowest id
         return det.config_id
 
+    def _model_3d(self, config_id: int, spec):
+        """``spec.model_3d()``, built once per config (specs are frozen; the same
+        spec object gives the same model)."""
+        hit = self._models.get(config_id)
+        if hit is not None and hit[0] is spec:
+            return hit[1]
+        model = spec.model_3d()
+        self._models[config_id] = (spec, model)
+        if len(self._models) > 8:  # only the last few configs are ever searched for
+            del self._models[next(iter(self._models))]
+        return model
+
     def _detect(self, image, specs: dict, t_capture_s: float) -> Detection | None:
-        whycon = {k: s.model_3d() for k, s in specs.items() if isinstance(s, WhyCon)}
-        aruco = {k: s.model_3d() for k, s in specs.items() if isinstance(s, ArucoBoard)}
+        whycon = {k: self._model_3d(k, s) for k, s in specs.items() if isinstance(s, WhyCon)}
+        aruco = {k: self._model_3d(k, s) for k, s in specs.items() if isinstance(s, ArucoBoard)}
         det = None
         if aruco:
             det = self._detect_aruco(image, aruco, t_capture_s)

@@ -91,6 +91,9 @@ class RelativePosePredictor:
         self.yaw_noise = yaw_noise_rad
         self.v0_std = initial_velocity_std_mps
         self.max_history = max_history
+        # Measurement noise covariances, position + yaw and position only.
+        self._Rn_pos_yaw = np.diag([pos_noise_m**2] * 3 + [yaw_noise_rad**2])
+        self._Rn_pos = np.eye(3) * pos_noise_m**2
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.t_s: float | None = None
@@ -193,11 +196,11 @@ class RelativePosePredictor:
             z = np.concatenate([p, [yaw]])
             y = z - x[:4]
             y[3] = wrap_angle_rad(y[3])
-            Rn = np.diag([self.pos_noise**2] * 3 + [self.yaw_noise**2])
+            Rn = self._Rn_pos_yaw
         else:
             m = 3
             y = p - x[:3]
-            Rn = np.eye(3) * self.pos_noise**2
+            Rn = self._Rn_pos
         S = P[:m, :m] + Rn
         K = np.ascontiguousarray(P[:, :m]) @ np.linalg.inv(S)
         x = x + K @ y

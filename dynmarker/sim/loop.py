@@ -107,6 +107,14 @@ class LandingRecorder:
         self._status: dict = {}
         #: Subtracted from every station time recorded (real time: the run's start).
         self.t_offset_s = 0.0
+        self._inv_cache: tuple[bytes, np.ndarray] | None = None
+
+    def _inv(self, T: np.ndarray) -> np.ndarray:
+        """np.linalg.inv of the camera mount, kept while the mount stays the same."""
+        key = np.asarray(T, dtype=np.float64).tobytes()
+        if self._inv_cache is None or self._inv_cache[0] != key:
+            self._inv_cache = (key, np.linalg.inv(T))
+        return self._inv_cache[1]
 
     def open_video(self, run_dir: Path, fps: float, camera) -> None:
         from dynmarker.sim.video import FrameVideo
@@ -176,7 +184,7 @@ class LandingRecorder:
             # Body origin in the world as the controller saw it (the levelled pose;
             # the screen's pose is known).
             T_level = levelled_T_cam_marker(res.detection)
-            T_world_body_est = T_world_marker @ np.linalg.inv(T_level) @ np.linalg.inv(T_body_cam)
+            T_world_body_est = T_world_marker @ np.linalg.inv(T_level) @ self._inv(T_body_cam)
             est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
             if res.detection is not None and res.detection.yaw_observable:
                 est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])

@@ -186,8 +186,14 @@ class Vehicle:
 
         Ignored once the vehicle's own landing mode has taken over (``land()``).
         """
-        v = np.asarray(cmd.v_body_mps, dtype=np.float64)
-        if v.shape != (3,) or not np.all(np.isfinite(v)) or not math.isfinite(cmd.yaw_rate_radps):
+        # Checked on the numbers themselves (no array per command): 3 finite numbers.
+        v = cmd.v_body_mps
+        try:
+            ok = len(v) == 3 and all(math.isfinite(x) for x in v)
+            ok = ok and math.isfinite(cmd.yaw_rate_radps)
+        except TypeError:
+            ok = False
+        if not ok:
             raise ValueError(f"velocity command must be 3 finite numbers and a yaw rate: {cmd}")
         if self.landing_mode:
             return

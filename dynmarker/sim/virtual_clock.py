@@ -10,19 +10,26 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 
-@dataclass(order=True)
 class _Event:
-    t_s: float
-    order: int
-    fn: Callable[[], None] = field(compare=False)
-    cancelled: bool = field(default=False, compare=False)
+    """One scheduled call; the queue orders ``(t_s, order, event)`` tuples, so the
+    heap compares plain floats and ints (the ``order`` is unique: no tie reaches
+    the event itself)."""
+
+    __slots__ = ("t_s", "order", "fn", "cancelled")
+
+    def __init__(self, t_s: float, order: int, fn: Callable[[], None]) -> None:
+        self.t_s = t_s
+        self.order = order
+        self.fn = fn
+        self.cancelled = False
 
 
 class EventHandle:
     """Returned by ``call_at``; ``cancel()`` drops the event if it has not run."""
+
+    __slots__ = ("_event",)
 
     def __init__(self, event: _Event) -> None:
         self._event = event
@@ -40,34 +47,39 @@ class VirtualClock:
 
     def __init__(self, start_s: float = 0.0) -> None:
         self.now_s = float(start_s)
-        self._queue: list[_Event] = []
+        self._queue: list[tuple[float, int, _Event]] = []
         self._order = 0
 
     def call_at(self, t_s: float, fn: Callable[[], None]) -> EventHandle:
         if not math.isfinite(t_s):
             raise ValueError(f"event time must be finite, got {t_s}")
         # An event asked for the past runs now: time never goes backwards.
-        ev = _Event(max(t_s, self.now_s), self._order, fn)
+        t = max(t_s, self.now_s)
+        ev = _Event(t, self._order, fn)
+        heapq.heappush(self._queue, (t, self._order, ev))
         self._order += 1
-        heapq.heappush(self._queue, ev)
         return EventHandle(ev)
 
     def call_later(self, delay_s: float, fn: Callable[[], None]) -> EventHandle:
         return self.call_at(self.now_s + delay_s, fn)
 
     def next_time_s(self) -> float | None:
-        while self._queue and self._queue[0].cancelled:
-            heapq.heappop(self._queue)
-        return self._queue[0].t_s if self._queue else None
+        q = self._queue
+        while q and q[0][2].cancelled:
+            heapq.heappop(q)
+        return q[0][0] if q else None
 
     def run_until(self, t_end_s: float, stop: Callable[[], bool] | None = None) -> None:
         """Run every event up to and including ``t_end_s`` (or until ``stop()``)."""
+        q = self._queue
+        pop = heapq.heappop
         while True:
-            t = self.next_time_s()
-            if t is None or t > t_end_s:
+            while q and q[0][2].cancelled:
+                pop(q)
+            if not q or q[0][0] > t_end_s:
                 break
-            ev = heapq.heappop(self._queue)
-            self.now_s = ev.t_s
+            t, _, ev = pop(q)
+            self.now_s = t
             ev.fn()
             if stop is not None and stop():
                 return
