@@ -67,8 +67,14 @@ def _rot_z_rows(angle_rad: float) -> tuple[tuple[float, float, float], ...]:
 
 def _mat_mul(A, B) -> tuple[tuple[float, float, float], ...]:
     """A @ B of two 3×3 row tuples."""
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
     return tuple(
-        tuple(a[0] * B[0][j] + a[1] * B[1][j] + a[2] * B[2][j] for j in range(3)) for a in A
+        (
+            a0 * b00 + a1 * b10 + a2 * b20,
+            a0 * b01 + a1 * b11 + a2 * b21,
+            a0 * b02 + a1 * b12 + a2 * b22,
+        )
+        for a0, a1, a2 in A
     )
 
 
