@@ -36,7 +36,7 @@ T_BODY_CAM_DOWN_FRD = make_T(
 
 def _check_T(name: str, T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError(f"{name}: expected a finite (4, 4) transform, got shape {T.shape}")
     return T
 

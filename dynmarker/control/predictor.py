@@ -139,7 +139,7 @@ class RelativePosePredictor:
         """Log the velocity command in effect from ``t_s`` on (marker frame, m/s; yaw rate
         about the marker normal, rad/s). Commands must come in time order."""
         u = np.asarray(velocity_marker_mps, dtype=np.float64).reshape(-1)
-        if u.shape != (3,) or not np.all(np.isfinite(u)) or not math.isfinite(yaw_rate_radps):
+        if u.shape != (3,) or not np.isfinite(u).all() or not math.isfinite(yaw_rate_radps):
             raise ValueError(f"velocity_marker_mps: expected finite shape (3,), got {u.shape}")
         if self._commands and t_s < self._commands[-1][0]:
             raise ValueError(
@@ -201,7 +201,7 @@ class RelativePosePredictor:
         """Fuse one measured pose captured at ``t_capture_s``. Returns False (and ignores
         it) when it is older than the last fused measurement."""
         T = np.asarray(T_cam_marker, dtype=np.float64)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ValueError(f"T_cam_marker: expected a finite (4, 4) transform, got {T.shape}")
         if not math.isfinite(t_capture_s):
             raise ValueError(f"t_capture_s must be finite, got {t_capture_s}")
