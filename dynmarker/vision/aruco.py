@@ -54,7 +54,9 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9
 _EDGE_ALONG = np.linspace(0.15, 0.85, 9)
 _EDGE_ACROSS = np.linspace(-1.0, 1.0, 15)
 _NEXT = [1, 2, 3, 0]
+_NEXT_IDX = np.array(_NEXT)
 _PREV = [3, 0, 1, 2]
+_PREV_IDX = np.array(_PREV)
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,51 @@ def _code_table(name: str) -> tuple[np.ndarray, dict[bytes, tuple[int, int]]]:
             key = np.ascontiguousarray(np.rot90(m, k)).tobytes()
             table.setdefault(key, (marker_id, k))
     return codes, table
+
+
+@lru_cache(maxsize=8)
+def _cell_points(cells: int) -> np.ndarray:
+    """Unit-square points (k, 2): the cell centres row by row, then the quiet-zone ring."""
+    g = np.arange(cells) + 0.5
+    cu, cv_ = np.meshgrid(g, g)
+    g2 = np.arange(cells + 2) - 0.5
+    ru, rv = np.meshgrid(g2, g2)
+    on_ring = (ru < 0) | (rv < 0) | (ru > cells) | (rv > cells)
+    pts = (
+        np.vstack(
+            [
+                np.column_stack([cu.ravel(), cv_.ravel()]),
+                np.column_stack([ru[on_ring], rv[on_ring]]),
+            ]
+        )
+        / cells
+    )
+    pts.flags.writeable = False  # shared by every call
+    return pts
+
+
+@lru_cache(maxsize=16)
+def _profile_rows(n_markers: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat-index bases for the edge profiles of n markers (see ``_refine_edges``).
+
+    ``rows``: the first sample of each profile in the (M, 4, A, X) samples;
+    ``srows``: s_steps[m, side, k - 1] of the (M, 4, X) steps is at srows + k.
+    """
+    n_along, n_across = _EDGE_ALONG.size, _EDGE_ACROSS.size
+    rows = np.arange(n_markers * 4 * n_along) * n_across
+    srows = np.repeat(np.arange(n_markers * 4) * n_across - 1, n_along)
+    rows.flags.writeable = False
+    srows.flags.writeable = False
+    return rows, srows
+
+
+@lru_cache(maxsize=8)
+def _border_mask(cells: int) -> np.ndarray:
+    """(cells, cells) True on the black border cells of a marker."""
+    mask = np.ones((cells, cells), bool)
+    mask[1:-1, 1:-1] = False
+    mask.flags.writeable = False
+    return mask
 
 
 def _detector_parameters(adaptive_window_px: tuple[int, ...], min_side_px: float, image_max: int):
@@ -288,13 +335,15 @@ class ArucoBoardDetector:
         that is not finite (a degenerate quad) gets the whole frame.
         """
         h, w = gray.shape
+        # cv2.LUT with the float32 table: the same values as indexing the
+        # table with the pixels, several times faster.
         if not all(map(math.isfinite, (x_min, y_min, x_max, y_max))):
-            return self._lut_f32[gray], 0, 0
+            return cv2.LUT(gray, self._lut_f32), 0, 0
         x0 = min(max(math.floor(x_min), 0), w - 1)
         y0 = min(max(math.floor(y_min), 0), h - 1)
         x1 = min(max(math.floor(x_max) + 2, x0 + 1), w)
         y1 = min(max(math.floor(y_max) + 2, y0 + 1), h)
-        return self._lut_f32[gray[y0:y1, x0:x1]], x0, y0
+        return cv2.LUT(gray[y0:y1, x0:x1], self._lut_f32), x0, y0
 
     def _sample_linear(
         self,
@@ -456,8 +505,7 @@ class ArucoBoardDetector:
         flip = area2 < 0
         q[flip] = q[flip][:, [0, 3, 2, 1]]
         grid, quiet = self._sample_cells(gray, q, cells)
-        border_mask = np.ones((cells, cells), bool)
-        border_mask[1:-1, 1:-1] = False
+        border_mask = _border_mask(cells)
         black = np.median(grid[:, border_mask], axis=1)
         white = np.median(quiet, axis=1)
         thr = 0.5 * (black + white)
@@ -501,22 +549,8 @@ class ArucoBoardDetector:
         self, gray: np.ndarray, q: np.ndarray, cells: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centre samples (n, cells, cells) and the quiet-zone ring (n, k) of quads q."""
-        g = np.arange(cells) + 0.5
-        cu, cv_ = np.meshgrid(g, g)
-        g2 = np.arange(cells + 2) - 0.5
-        ru, rv = np.meshgrid(g2, g2)
-        on_ring = (ru < 0) | (rv < 0) | (ru > cells) | (rv > cells)
-        pts = (
-            np.vstack(
-                [
-                    np.column_stack([cu.ravel(), cv_.ravel()]),
-                    np.column_stack([ru[on_ring], rv[on_ring]]),
-                ]
-            )
-            / cells
-        )
-        xy = _square_to_quads(q, pts)  # (n, k, 2)
-        vals = self._sample_linear(gray, xy[..., 0], xy[..., 1])
+        x, y = _square_to_quads(q, _cell_points(cells))  # (n, k) each
+        vals = self._sample_linear(gray, x, y)
         n_c = cells * cells
         return vals[:, :n_c].reshape(-1, cells, cells), vals[:, n_c:]
 
@@ -536,8 +570,10 @@ class ArucoBoardDetector:
         side, and adjacent lines intersect at the corners, which are
         distorted back. A marker whose edges do not all fit keeps its corners
         (or, without ``keep_unrefined``, is dropped).
-        (Written for few array operations: the arrays are small and numpy's
-        per-call cost dominates.)
+        (Written for few array operations: the arrays are small — usually one
+        marker, 4 x 9 profiles of 15 samples — and numpy's per-call cost
+        dominates. Corner and profile points are (x, y) pairs; the samples'
+        coordinates are x and y rows with the 15 samples last, numpy's inner loop.)
         """
         if not markers:
             return markers
@@ -545,89 +581,107 @@ class ArucoBoardDetector:
         f, t = _EDGE_ALONG, _EDGE_ACROSS
         n_along, n_across = f.size, t.size
         M = len(markers)
-        c = np.stack([m.corners_px for m in markers])  # (M, 4, 2)
-        d = c[:, _NEXT] - c
+        c = (
+            markers[0].corners_px[None] if M == 1 else np.stack([m.corners_px for m in markers])
+        )  # (M, 4, 2)
+        d = c[:, _NEXT_IDX] - c
         length = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # (M, 4)
-        # Outward normal for clockwise corners, as x and y parts (M, 4, 1).
-        nx_ = (d[..., 1] / length)[..., None]
-        ny_ = (-d[..., 0] / length)[..., None]
+        # Outward normal for clockwise corners, (x, y) = (dy, -dx) / length: (M, 4, 1, 2).
+        nrm = d[..., ::-1] / length[..., None]
+        nrm[..., 1] *= -1.0
+        nrm = nrm[:, :, None, :]
         # px each side of the edge: inside the border cell and the quiet zone
-        reach = np.clip(0.5 * length / cells, 1.2, 3.0)  # (M, 4)
-        bx = c[:, :, 0, None] + f * d[:, :, 0, None]  # (M, 4, A)
-        by = c[:, :, 1, None] + f * d[:, :, 1, None]
+        reach = np.minimum(np.maximum(0.5 * length / cells, 1.2), 3.0)  # (M, 4)
+        base = c[:, :, None, :] + f[:, None] * d[:, :, None, :]  # (M, 4, A, 2)
         s_steps = t * reach[..., None]  # (M, 4, X)
-        sx = (s_steps * nx_)[:, :, None, :]  # (M, 4, 1, X)
-        sy = (s_steps * ny_)[:, :, None, :]
+        # Steps across the edge as x and y rows (M, 4, 1, 2, X): the sample
+        # arrays below then have the 15 samples as their last axis (numpy's
+        # inner loop), not the (x, y) pair.
+        s_xy = nrm[..., None] * s_steps[:, :, None, None, :]
         step = (t[1] - t[0]) * reach[..., None]  # (M, 4, 1)
         offset = np.zeros((M, 4, n_along))
         good = np.ones((M, 4, n_along), bool)
-        rows = np.arange(M * 4 * n_along) * n_across
+        rows, srows = _profile_rows(M)
+        s_flat = s_steps.ravel()
         # Each step moves a profile by at most one reach and a profile spans one
         # reach each side: one crop holds every sample of the three steps.
         grow = 4.0 * float(reach.max()) + 1.0
-        cx_all, cy_all = c[..., 0], c[..., 1]
-        crop = self._linear_crop(
-            gray,
-            float(cx_all.min()) - grow,
-            float(cy_all.min()) - grow,
-            float(cx_all.max()) + grow,
-            float(cy_all.max()) + grow,
-        )
-        for _ in range(3):
-            cx_ = bx + offset * nx_
-            cy_ = by + offset * ny_
-            prof = self._sample_linear(gray, cx_[..., None] + sx, cy_[..., None] + sy, crop)
+        (lo_x, lo_y), (hi_x, hi_y) = c.min(axis=(0, 1)).tolist(), c.max(axis=(0, 1)).tolist()
+        img, x0, y0 = self._linear_crop(gray, lo_x - grow, lo_y - grow, hi_x + grow, hi_y + grow)
+        origin = np.array([[x0], [y0]], dtype=np.float64)
+        for it in range(3):
+            # The profile centres: on the side's line, moved by the offsets so far
+            # (none in the first step).
+            centres = base if it == 0 else base + offset[..., None] * nrm
+            xy = (centres[..., None] + s_xy - origin).astype(np.float32).reshape(-1, 2, n_across)
+            prof = cv2.remap(
+                img, xy[:, 0], xy[:, 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            ).reshape(M, 4, n_along, n_across)
             lo = prof[..., 0] + prof[..., 1]
             hi = prof[..., -2] + prof[..., -1]
             mid = 0.25 * (lo + hi)
             above = prof > mid[..., None]
-            # The first sample above the midpoint, from inside (dark) outwards.
-            k = np.argmax(above, axis=-1)
-            valid = (hi - lo > 16.0) & (k > 0) & above[..., -1] & ~above[..., 0]
-            k = np.maximum(k, 1)
+            # The first sample above the midpoint, from inside (dark) outwards
+            # (k > 0 whenever the first sample is below and the last above).
+            k = above.argmax(axis=-1)
+            valid = (hi - lo > 16.0) & (above[..., -1] > above[..., 0])
+            kf = np.maximum(k, 1).ravel()
             flat = prof.ravel()
-            i1 = rows + k.ravel()
+            i1 = rows + kf
             p0 = flat[i1 - 1].reshape(k.shape)
             p1 = flat[i1].reshape(k.shape)
             frac = np.where(p1 > p0, (mid - p0) / np.maximum(p1 - p0, 1e-6), 0.5)
-            s_cross = t[k - 1] * reach[..., None] + frac * step
+            s_cross = s_flat[srows + kf].reshape(k.shape) + frac * step
             offset += np.where(valid, s_cross, 0.0)
             good &= valid
-        edge_pts = np.stack([bx + offset * nx_, by + offset * ny_], axis=-1)
+        edge_pts = base + offset[..., None] * nrm
         und = cv2.undistortPoints(
             edge_pts.reshape(-1, 1, 2), cam.K, cam.dist, criteria=_UNDISTORT_CRITERIA
         ).reshape(M, 4, n_along, 2)
-        ux, uy = und[..., 0].astype(np.float64), und[..., 1].astype(np.float64)
+        # x and y as the rows of one C-ordered array (2, M, 4, A): every sum
+        # below runs over a contiguous last axis, as with separate arrays.
+        u = np.array(und.reshape(-1, 2).T, dtype=np.float64, order="C").reshape(2, M, 4, n_along)
         # Total-least-squares line per side, in closed form, for all sides at once.
         w = good.astype(np.float64)
         nw = np.maximum(w.sum(axis=-1), 1.0)
-        mx = (ux * w).sum(axis=-1) / nw  # (M, 4)
-        my = (uy * w).sum(axis=-1) / nw
-        dx = ux - mx[..., None]
-        dy = uy - my[..., None]
-        sxx = (w * dx * dx).sum(axis=-1)
-        syy = (w * dy * dy).sum(axis=-1)
-        sxy = (w * dx * dy).sum(axis=-1)
+        m_xy = (u * w).sum(axis=-1) / nw  # (2, M, 4)
+        mx, my = m_xy
+        du = u - m_xy[..., None]
+        w_du = w * du
+        sxx, syy = (w_du * du).sum(axis=-1)
+        sxy = (w_du[0] * du[1]).sum(axis=-1)
         theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of the line
         nx, ny = -np.sin(theta), np.cos(theta)
         rho = nx * mx + ny * my
         # Corner j joins side j-1 and side j: solve the two line equations.
-        nx0, ny0, r0 = nx[:, _PREV], ny[:, _PREV], rho[:, _PREV]
+        nx0, ny0, r0 = np.stack([nx, ny, rho])[:, :, _PREV_IDX]
         det = nx0 * ny - ny0 * nx
         safe = np.abs(det) > 1e-9
         det = np.where(safe, det, 1.0)
         cx = (r0 * ny - ny0 * rho) / det
         cy = (nx0 * rho - r0 * nx) / det
         ok_lines = safe.all(axis=1) & (good.sum(axis=-1) >= 4).all(axis=1)
-        cx = np.where(ok_lines[:, None], cx, 0.0)
-        cy = np.where(ok_lines[:, None], cy, 0.0)
-        refined = cam.project_points(
-            np.column_stack([cx.ravel(), cy.ravel(), np.ones(cx.size)])
+        # Back to distorted pixels (the corners are rays with z = 1: what
+        # CameraModel.project_points computes, without its checks).
+        xy_d = cam.distort_normalized(
+            np.column_stack(
+                [
+                    np.where(ok_lines[:, None], cx, 0.0).ravel(),
+                    np.where(ok_lines[:, None], cy, 0.0).ravel(),
+                ]
+            )
+        )
+        refined = np.column_stack(
+            [
+                cam.fx * xy_d[:, 0] + cam.K[0, 1] * xy_d[:, 1] + cam.cx,
+                cam.fy * xy_d[:, 1] + cam.cy,
+            ]
         ).reshape(M, 4, 2)
         e = refined - c
         moved = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2).max(axis=1)
         # Lines that disagree with the detector by much: keep its corners.
-        ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * length.mean(axis=1)))
+        # (sum / 4: the mean, as ndarray.mean computes it)
+        ok = ok_lines & (moved <= np.maximum(1.5, 0.1 * (length.sum(axis=1) / 4)))
         n_bad = int(M - ok.sum())
         if n_bad:
             self.stats["refine_fallback"] = self.stats.get("refine_fallback", 0) + n_bad
@@ -705,12 +759,8 @@ class ArucoBoardDetector:
             self._last_t = t_capture_s
             self._last_config = det.config_id
             pts = det.image_points_px
-            self._last_bbox = (
-                float(pts[:, 0].min()),
-                float(pts[:, 1].min()),
-                float(pts[:, 0].max()),
-                float(pts[:, 1].max()),
-            )
+            (bx0, by0), (bx1, by1) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+            self._last_bbox = (bx0, by0, bx1, by1)
         else:
             self._last_bbox = None
             self._last_config = None
@@ -813,8 +863,9 @@ class ArucoBoardDetector:
             chosen, alt, ambiguous, resolved_by = self._choose(sols, prior)
             rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, chosen[0].copy(), chosen[1].copy())
             proj, _ = cv2.projectPoints(obj, rvec, tvec, K, dist)
-            res = np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)
-            rms = float(np.sqrt(np.mean(res**2)))
+            e = proj.reshape(-1, 2) - img
+            res = np.sqrt((e * e).sum(axis=1))  # np.linalg.norm(e, axis=1)
+            rms = math.sqrt(float((res**2).sum()) / res.size)
             if rms <= self.max_reprojection_error_px:
                 if guided_done:
                     break
@@ -839,9 +890,8 @@ class ArucoBoardDetector:
         T = make_T(R, tvec.ravel())
         T_alt = None
         if alt is not None:
-            R_alt, _ = cv2.Rodrigues(alt[0])
-            T_alt = make_T(R_alt, alt[1].ravel())
-        side_px = float(np.mean([o.side_px for o in obs]))
+            T_alt = make_T(alt[3], alt[1].ravel())
+        side_px = _mean_of_floats([o.side_px for o in obs])
         quality = (1.0 / (1.0 + rms)) * min(1.0, side_px / 20.0) * (0.5 if ambiguous else 1.0)
         extra = dict(extra)
         extra["ambiguous"] = ambiguous
@@ -897,12 +947,12 @@ class ArucoBoardDetector:
         proj, _ = cv2.projectPoints(obj, rvec, tvec, self.camera.K, self.camera.dist)
         q = proj.reshape(-1, 4, 2).astype(np.float64)
         h, w = gray.shape
-        side = np.linalg.norm(q - q[:, _NEXT], axis=2)
+        e = q - q[:, _NEXT]
+        side = np.sqrt(e[..., 0] * e[..., 0] + e[..., 1] * e[..., 1])  # (n, 4)
+        q_lo, q_hi = q.min(axis=1), q.max(axis=1)  # (n, 2)
         inside = (
-            (q[..., 0].min(axis=1) >= 3)
-            & (q[..., 1].min(axis=1) >= 3)
-            & (q[..., 0].max(axis=1) <= w - 4)
-            & (q[..., 1].max(axis=1) <= h - 4)
+            (q_lo >= 3).all(axis=1)
+            & (q_hi <= (w - 4, h - 4)).all(axis=1)
             & (side.min(axis=1) >= 0.5 * cells)
         )
         if not inside.any():
@@ -914,18 +964,17 @@ class ArucoBoardDetector:
             return []
         qr = np.stack([m.corners_px for m in refined])
         grid, quiet = self._sample_cells(gray, qr, cells)
-        border_mask = np.ones((cells, cells), bool)
-        border_mask[1:-1, 1:-1] = False
+        border_mask = _border_mask(cells)
         border = grid[:, border_mask]
-        black = np.median(border, axis=1)
-        white = np.median(quiet, axis=1)
+        black = _median_rows(border)
+        white = _median_rows(quiet)
         thr = 0.5 * (black + white)
         inner = grid[:, 1:-1, 1:-1]
-        margin = np.min(np.abs(inner - thr[:, None, None]), axis=(1, 2))
+        margin = np.abs(inner - thr[:, None, None]).min(axis=(1, 2))
         ok = (
             (white - black >= 12.0)
             & (border.max(axis=1) < thr)
-            & (np.mean(quiet <= thr[:, None], axis=1) <= 0.15)
+            & ((quiet <= thr[:, None]).sum(axis=1) / quiet.shape[1] <= 0.15)
             & (margin >= 0.1 * (white - black))
         )
         out = []
@@ -935,8 +984,13 @@ class ArucoBoardDetector:
                 out.append(refined[i])
         return out
 
-    def _ippe(self, obj: np.ndarray, img: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
-        """Both IPPE solutions (rvec, tvec, rms), in front of the screen, best first."""
+    def _ippe(
+        self, obj: np.ndarray, img: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray, float, np.ndarray]]:
+        """Both IPPE solutions (rvec, tvec, rms, R), in front of the screen, best first.
+
+        R is rvec's rotation matrix (computed here anyway; callers reuse it).
+        """
         try:
             n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
                 obj, img, self.camera.K, self.camera.dist, flags=cv2.SOLVEPNP_IPPE
@@ -944,6 +998,7 @@ class ArucoBoardDetector:
         except cv2.error:
             return []
         sols = []
+        errs = np.ravel(errs).tolist()
         for i in range(int(n)):
             rvec = np.asarray(rvecs[i], dtype=np.float64).reshape(3, 1)
             tvec = np.asarray(tvecs[i], dtype=np.float64).reshape(3, 1)
@@ -952,7 +1007,7 @@ class ArucoBoardDetector:
             eye_z = float(-(R.T @ tvec)[2, 0])
             if tvec[2, 0] <= 0 or eye_z >= 0:
                 continue
-            sols.append((rvec, tvec, float(np.ravel(errs)[i])))
+            sols.append((rvec, tvec, float(errs[i]), R))
         sols.sort(key=lambda s: s[2])
         return sols
 
@@ -970,19 +1025,64 @@ class ArucoBoardDetector:
         R_prior = np.asarray(prior, dtype=np.float64)[:3, :3]
 
         def angle(s) -> float:
-            R, _ = cv2.Rodrigues(s[0])
-            return rotation_angle_rad(R_prior, R)
+            return rotation_angle_rad(R_prior, s[3])
 
         chosen, other = (alt, best) if angle(alt) < angle(best) else (best, alt)
         return chosen, other, True, "prior"
 
 
-def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Map unit-square points uv (k, 2) into each quad (n, 4, 2) by its homography: (n, k, 2).
+def _mean_of_floats(values: list[float]) -> float:
+    """``float(np.mean(values))`` for a short list, without building an array.
+
+    numpy adds fewer than 8 values one after the other (its pairwise sum
+    starts at 8), so a plain loop gives the same value; longer lists go to numpy.
+    """
+    if len(values) >= 8:
+        return float(np.mean(values))
+    total = values[0]
+    for v in values[1:]:
+        total += v
+    return total / len(values)
+
+
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=1) of a finite 2-D array, without its per-call overhead.
+
+    Same values: the middle element, or the mean of the two middle ones
+    computed as np.median does ((a + b) / 2 in a's dtype).
+    """
+    n = a.shape[1]
+    s = np.sort(a, axis=1)
+    if n % 2:
+        return s[:, n // 2]
+    return (s[:, n // 2 - 1] + s[:, n // 2]) / 2
+
+
+def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Map unit-square points uv (k, 2) into each quad (n, 4, 2) by its homography: x, y (n, k).
 
     Corners (0,0), (1,0), (1,1), (0,1) go to quad corners 0..3 (Heckbert's
-    closed form, vectorised over quads).
+    closed form). One or two quads (the tracking case) get their
+    coefficients in plain floats, more get them vectorised over the quads:
+    the same operations either way, so the same values.
     """
+    u, v = uv[:, 0], uv[:, 1]
+    if len(quads) <= 2:
+        xs, ys = [], []
+        for (x0, y0), (x1, y1), (x2, y2), (x3, y3) in quads.tolist():
+            dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+            dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+            den = dx1 * dy2 - dx2 * dy1
+            if abs(den) < 1e-12:
+                den = 1e-12
+            g = (dx3 * dy2 - dx2 * dy3) / den
+            h = (dx1 * dy3 - dx3 * dy1) / den
+            w = g * u + h * v + 1.0
+            xs.append((((x1 - x0 + g * x1) * u) + (x3 - x0 + h * x3) * v + x0) / w)
+            ys.append((((y1 - y0 + g * y1) * u) + (y3 - y0 + h * y3) * v + y0) / w)
+        if len(xs) == 1:
+            return xs[0][None], ys[0][None]
+        return np.stack(xs), np.stack(ys)
     x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
     y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
     dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
@@ -993,12 +1093,12 @@ def _square_to_quads(quads: np.ndarray, uv: np.ndarray) -> np.ndarray:
     h = (dx1 * dy3 - dx3 * dy1) / den
     a, b, c = x1 - x0 + g * x1, x3 - x0 + h * x3, x0
     d, e, f = y1 - y0 + g * y1, y3 - y0 + h * y3, y0
-    u = uv[None, :, 0]
-    v = uv[None, :, 1]
+    u = u[None, :]
+    v = v[None, :]
     w = g[:, None] * u + h[:, None] * v + 1.0
     x = (a[:, None] * u + b[:, None] * v + c[:, None]) / w
     y = (d[:, None] * u + e[:, None] * v + f[:, None]) / w
-    return np.stack([x, y], axis=-1)
+    return x, y
 
 
 def marker_side_px(detection: Detection) -> float | None:

@@ -79,6 +79,7 @@ from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.circle_pose import (
     candidate_normals,
     conic_from_ellipse,
+    frobenius_norm,
     plane_cuts,
     rotation_from_normal,
     sampson_distances,
@@ -138,6 +139,10 @@ _ROI_MARGIN = 3
 _ANG = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
 #: The unit circle in the marker plane, for the outline drawn from the pose.
 _OUTLINE = np.column_stack([np.cos(_ANG), np.sin(_ANG), np.zeros_like(_ANG)])
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
+_ZERO3 = np.zeros(3)  # rvec and tvec of the camera frame itself
+_ZERO3.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -575,14 +580,15 @@ class WhyConDetector:
         # each boundary pair of the segmentation (whose threshold may differ).
         level = 0.5 * (black + white)
         w_out = float(lin[g_out])
-        L = lin[G]
-        po, pi, step = _edge_points(
+        L = cv2.LUT(G, lin)  # lin[G], faster
+        po_all, pi, step, bright = _edge_points(
             L, ring, inner, level, bright_min=level + self.surround_min * (w_out - level)
         )
+        po = po_all[bright]
         if len(po) < max(10.0, 1.5 * diam):
             # Too much of the outline faces dim surroundings: use it all (the
             # fit is then biased a little outward there, but the ring is found).
-            po, pi, step = _edge_points(L, ring, inner, level)
+            po = po_all
         # Enough of the outer boundary must be there (all of it gives ~4
         # points per pixel of diameter); where the ring touches other dark
         # areas there is none.
@@ -621,8 +627,8 @@ class WhyConDetector:
         # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
         Co = self._K.T @ Co_px @ self._K
         Ci = self._K.T @ Ci_px @ self._K
-        Co /= np.linalg.norm(Co)
-        Ci /= np.linalg.norm(Ci)
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
         bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
         # The next search threshold: between the ring's and the disk's grey
         # levels (the original takes the mean of their mean brightness).
@@ -678,7 +684,7 @@ class WhyConDetector:
         if not self._has_dist:
             xy = rays[:, :2] / rays[:, 2:3]
             return xy * (self.camera.fx, self.camera.fy) + (self.camera.cx, self.camera.cy)
-        px, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), self._K, self._dist)
+        px, _ = cv2.projectPoints(rays, _ZERO3, _ZERO3, self._K, self._dist)
         return px.reshape(-1, 2)
 
     # ------------------------------------------------------------------ pose
@@ -692,8 +698,8 @@ class WhyConDetector:
         t_capture_s: float,
     ) -> Detection | None:
         try:
-            N = np.stack(candidate_normals(f.C_outer))
-            N, rays_o, r_o = plane_cuts(f.C_outer, N)
+            # (plane_cuts takes the two normals as they come: no np.stack)
+            N, rays_o, r_o = plane_cuts(f.C_outer, candidate_normals(f.C_outer))
             _, rays_i, r_i = plane_cuts(f.C_inner, N)
         except (ValueError, np.linalg.LinAlgError):
             return self._reject("pose")
@@ -754,20 +760,26 @@ class WhyConDetector:
         off = np.asarray(model.center_marker_m, dtype=np.float64)
         R = rotation_from_normal(n_p)
         R_alt = rotation_from_normal(n_q)
-        T = np.eye(4)
+        T = _EYE4.copy()  # np.eye(4), without its call cost
         T[:3, :3] = R
         T[:3, 3] = c - R @ off
-        T_alt = np.eye(4)
+        T_alt = _EYE4.copy()
         T_alt[:3, :3] = R_alt
         T_alt[:3, 3] = c_alt - R_alt @ off
 
         semi_major, semi_minor = f.outer_semi_axes_px
         ex, ey = f.outer_center_px
-        e_c = np.array(
-            [(ex - self.camera.cx) / self.camera.fx, (ey - self.camera.cy) / self.camera.fy, 1.0]
+        # The centres (both normals', the ellipse's) and, as a drawing aid,
+        # the circle's outline, 24 points.
+        pts = np.empty((3 + len(_OUTLINE), 3))
+        pts[0] = ray_p
+        pts[1] = ray_q
+        pts[2] = (
+            (ex - self.camera.cx) / self.camera.fx,
+            (ey - self.camera.cy) / self.camera.fy,
+            1.0,
         )
-        # With a drawing aid: the circle's outline, 24 points.
-        pts = np.concatenate([np.stack([ray_p, ray_q, e_c]), _OUTLINE @ R.T * radius_m + c])
+        pts[3:] = _OUTLINE @ R.T * radius_m + c
         px = self._to_px(pts)
         quality = max(0.0, 1.0 - f.fit_rms_px / (self.max_fit_rms_px + 1e-9))
         quality *= min(1.0, semi_major / 10.0)
@@ -835,11 +847,16 @@ def _edge_points(
     inner: np.ndarray,
     level: float,
     bright_min: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Sub-pixel boundary points of the ring: outer (N, 2) and inner (M, 2), ROI pixels (x, y).
 
     Also the mean rise of ``L`` over the pixel step that holds an outer
-    crossing (a measure of the blur; the outer edge faces a wide white).
+    crossing (a measure of the blur; the outer edge faces a wide white),
+    and which outer points (N,) have a bright surround: the profile two
+    pixels outside reaches ``bright_min`` (all True without it). Outer
+    points whose surround stays dim (the ring nearly touches other dark
+    areas there) are biased outward; the caller leaves them out if enough
+    remain.
 
     ``L`` (h, w) linear light; ``ring``/``inner`` masks with >= 3 pixels of
     margin around the ring. Every 4-neighbour pair with exactly one ring
@@ -853,15 +870,21 @@ def _edge_points(
     h, w = ring.shape
     Lf, rf, inf = L.ravel(), ring.ravel(), inner.ravel()
     # Both directions at once on flat indices: a row step is 1, a column step w.
-    hy, hx = np.nonzero(ring[:, :-1] ^ ring[:, 1:])
-    vy, vx = np.nonzero(ring[:-1, :] ^ ring[1:, :])
-    first = np.concatenate([hy * w + hx, vy * w + vx])
-    unit = np.concatenate([np.ones(hy.size, np.intp), np.full(vy.size, w, np.intp)])
-    first_is_ring = rf[first]
+    # Pair (y, x)-(y, x+1) is flat index f = y (w - 1) + x of the (h, w - 1)
+    # comparison, pixel y w + x = f + f // (w - 1); pair (y, x)-(y+1, x) is
+    # already the pixel's flat index.
+    fh = np.flatnonzero(ring[:, :-1] ^ ring[:, 1:])
+    fv = np.flatnonzero(ring[:-1, :] ^ ring[1:, :])
+    first = np.concatenate([fh + fh // (w - 1), fv])
+    unit = np.empty(first.size, np.intp)
+    unit[: fh.size] = 1
+    unit[fh.size :] = w
+    first_is_ring = rf.take(first)
     d = np.where(first_is_ring, unit, -unit)  # outward from the ring pixel p
     p = np.where(first_is_ring, first, first + unit)
-    am, a0, a1, a2 = Lf[p - d], Lf[p], Lf[p + d], Lf[p + 2 * d]
-    is_in = inf[p + d]
+    p_out = p + d
+    am, a0, a1, a2 = Lf.take(p - d), Lf.take(p), Lf.take(p_out), Lf.take(p_out + d)
+    is_in = inf.take(p_out)
     inward = level < a0
     middle = ~inward & (level < a1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -871,20 +894,22 @@ def _edge_points(
             np.where(middle, (level - a0) / (a1 - a0), 1.0 + (level - a1) / (a2 - a1)),
         )
     ok = np.where(inward, am <= level, middle | (a2 > level))
-    if bright_min is not None:
-        # Outer points whose surround stays dim (the ring nearly touches
-        # other dark areas there) are biased outward: leave them out.
-        ok &= is_in | (a2 >= bright_min)
     mid_out = middle & ~is_in
     n_mid = int(np.count_nonzero(mid_out))
     step = float((a1[mid_out] - a0[mid_out]).sum()) / n_mid if n_mid else 1.0
-    pos, p, d, is_in = pos[ok], p[ok], d[ok], is_in[ok]
-    horiz = (d == 1) | (d == -1)
+    pos, p, d, is_in, a2 = pos[ok], p[ok], d[ok], is_in[ok], a2[ok]
+    horiz = np.abs(d) == 1  # d is +-1 along a row, +-w (w > 1) along a column
     off = np.where(d > 0, pos, -pos)
+    row, col = np.divmod(p, w)
     pts = np.empty((p.size, 2))
-    pts[:, 0] = p % w + np.where(horiz, off, 0.0)
-    pts[:, 1] = p // w + np.where(horiz, 0.0, off)
-    return pts[~is_in], pts[is_in], step
+    pts[:, 0] = col + np.where(horiz, off, 0.0)
+    pts[:, 1] = row + np.where(horiz, 0.0, off)
+    out = ~is_in
+    if bright_min is None:
+        bright = np.ones(int(np.count_nonzero(out)), bool)
+    else:
+        bright = a2[out] >= bright_min
+    return pts[out], pts[is_in], step, bright
 
 
 def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> tuple[int, int, int]:
@@ -892,8 +917,11 @@ def _region_percentiles(G: np.ndarray, ring: np.ndarray, inner: np.ndarray) -> t
 
     One histogram over (region, grey value): far cheaper than np.percentile.
     """
-    code = ring.astype(np.intp) + 2 * inner
-    hist = np.bincount((code * 256 + G).ravel(), minlength=3 * 256).reshape(3, 256)
+    # Key region * 256 + grey (region 0 outside, 1 ring, 2 disk; the masks
+    # are disjoint) in 16 bits: the same histogram, fewer bytes to touch.
+    code = ring.view(np.uint8) | (inner.view(np.uint8) << 1)
+    key = (code.astype(np.uint16) << 8) | G
+    hist = np.bincount(key.ravel(), minlength=3 * 256).reshape(3, 256)
     cum = np.cumsum(hist, axis=1)
     q = np.array([0.9, 0.1, 0.9]) * cum[:, -1]
     idx = (cum < q[:, None]).sum(axis=1)
