@@ -47,11 +47,12 @@ from dynmarker.control.marker_controller import (
     MarkerController,
     MarkerControllerConfig,
 )
-from dynmarker.control.pbvs import MountTwist, PbvsGains, _matT_vec, _split_T
+from dynmarker.control.pbvs import MountTwist, PbvsGains
 from dynmarker.control.predictor import RelativePosePredictor
 from dynmarker.control.timeline import MarkerTimeline
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import make_T, rot_z
+from dynmarker.geometry.vec3 import matT_vec, split_T
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard, WhyCon
 from dynmarker.protocol.events import ShowDisplayed, ShowReceived
@@ -494,9 +495,9 @@ class _Parts:
         res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.
-            R_vcam_marker, _ = _split_T(pose.T_cam_marker)
+            R_vcam_marker, _ = split_T(pose.T_cam_marker)
             v_vcam, w_vcam = self._mount_vcam.to_camera_xyz(v_b_xyz, w_b_xyz)
             # R_marker_vcam @ x = R_vcam_markerᵀ @ x
-            v_marker = _matT_vec(R_vcam_marker, v_vcam)
-            yaw_rate_marker = _matT_vec(R_vcam_marker, w_vcam)[2]
+            v_marker = matT_vec(R_vcam_marker, v_vcam)
+            yaw_rate_marker = matT_vec(R_vcam_marker, w_vcam)[2]
             self.predictor.commanded(now_s, np.array(v_marker), yaw_rate_marker)

@@ -32,12 +32,12 @@ from dynmarker.control.pbvs import (
     CameraTwist,
     MountTwist,
     PbvsGains,
-    Vec3,
-    _camera_position_marker_xyz,
-    _check_T,
-    _pbvs_twist_xyz,
+    camera_position_marker_xyz,
+    check_T,
     desired_T_cstar_marker,
+    pbvs_twist_xyz,
 )
+from dynmarker.geometry.vec3 import Vec3
 
 
 class LandingState(StrEnum):
@@ -202,8 +202,8 @@ class LandingController:
 
     def _with_pose(self, pose: PoseInput, descent_allowed: bool = True) -> LandingOutput:
         cfg = self.config
-        T = _check_T("T_cam_marker", pose.T_cam_marker)
-        px, py, pz = _camera_position_marker_xyz(T)
+        T = check_T("T_cam_marker", pose.T_cam_marker)
+        px, py, pz = camera_position_marker_xyz(T)
         height = -float(pz)
         lateral = math.hypot(px, py)
         centred = lateral <= cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height, 0.0)
@@ -218,7 +218,7 @@ class LandingController:
         ):
             self.state = LandingState.TOUCHDOWN
             return self._zero_output("touchdown", height, lateral)
-        v, w = _pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
+        v, w = pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
         if self.state == LandingState.TRACK:
             return self._output(v, w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.

@@ -24,7 +24,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynmarker.geometry.transforms import R_to_rotvec, make_T, rot_z
+from dynmarker.geometry.transforms import make_T, rot_z
+from dynmarker.geometry.vec3 import (
+    Vec3,
+    cross,
+    mat_matT,
+    mat_vec,
+    matT_vec,
+    rotvec,
+    saturated,
+    split_T,
+)
 
 #: A camera looking straight down from an FRD body (x forward, y right, z down):
 #: image x = body right, image y = body backward (the image top points forward),
@@ -34,7 +44,7 @@ T_BODY_CAM_DOWN_FRD = make_T(
 )
 
 
-def _check_T(name: str, T: np.ndarray) -> np.ndarray:
+def check_T(name: str, T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError(f"{name}: expected a finite (4, 4) transform, got shape {T.shape}")
@@ -90,95 +100,26 @@ def _saturate(x: np.ndarray, limit: float) -> np.ndarray:
     return x * (limit / n) if n > limit else x
 
 
-# --- plain-float 3-vector / 3×3 helpers ---------------------------------------------
-# The control step runs every frame on 3-vectors and 3×3 rotations, where numpy's
-# per-call overhead is most of the cost; these work on tuples of floats. ``R`` is a
-# row-major tuple of 3 rows.
-
-Vec3 = tuple[float, float, float]
-Mat3 = tuple[Vec3, Vec3, Vec3]
-
-
-def _split_T(T: np.ndarray) -> tuple[Mat3, Vec3]:
-    """(R rows, t) of a (4, 4) transform, as floats."""
-    r0, r1, r2, _ = T.tolist()
-    return (
-        ((r0[0], r0[1], r0[2]), (r1[0], r1[1], r1[2]), (r2[0], r2[1], r2[2])),
-        (r0[3], r1[3], r2[3]),
-    )
-
-
-def _mat_vec(R: Mat3, v: Vec3) -> Vec3:
-    """R @ v."""
-    a, b, c = v
-    return (
-        R[0][0] * a + R[0][1] * b + R[0][2] * c,
-        R[1][0] * a + R[1][1] * b + R[1][2] * c,
-        R[2][0] * a + R[2][1] * b + R[2][2] * c,
-    )
-
-
-def _matT_vec(R: Mat3, v: Vec3) -> Vec3:
-    """Rᵀ @ v."""
-    a, b, c = v
-    return (
-        R[0][0] * a + R[1][0] * b + R[2][0] * c,
-        R[0][1] * a + R[1][1] * b + R[2][1] * c,
-        R[0][2] * a + R[1][2] * b + R[2][2] * c,
-    )
-
-
-def _mat_matT(A: Mat3, B: Mat3) -> Mat3:
-    """A @ Bᵀ."""
-    return tuple(  # type: ignore[return-value]
-        tuple(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] for b in B) for a in A
-    )
-
-
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _saturated(x: Vec3, limit: float) -> Vec3:
-    n = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    if n > limit:
-        k = limit / n
-        return (x[0] * k, x[1] * k, x[2] * k)
-    return x
-
-
-def _rotvec(R: Mat3) -> Vec3:
-    """θu of a rotation (as ``R_to_rotvec``), θ in [0, π]."""
-    cos_theta = max(-1.0, min(1.0, (R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0))
-    theta = math.acos(cos_theta)
-    if theta < 1e-9:
-        return (0.0, 0.0, 0.0)
-    if math.pi - theta < 1e-6:
-        return tuple(R_to_rotvec(np.array(R)).tolist())  # type: ignore[return-value]
-    k = theta / (2.0 * math.sin(theta))
-    return ((R[2][1] - R[1][2]) * k, (R[0][2] - R[2][0]) * k, (R[1][0] - R[0][1]) * k)
-
-
-def _pbvs_twist_xyz(
+def pbvs_twist_xyz(
     T_cam_marker: np.ndarray, T_cstar_marker: np.ndarray, gains: PbvsGains, yaw_observable: bool
 ) -> tuple[Vec3, Vec3]:
     """``pbvs_twist`` on validated transforms, as float tuples (v_cam_mps, w_cam_radps)."""
-    R_cm, t_cm = _split_T(T_cam_marker)
-    R_sm, t_sm = _split_T(T_cstar_marker)
+    R_cm, t_cm = split_T(T_cam_marker)
+    R_sm, t_sm = split_T(T_cstar_marker)
     # T_cstar_cam = T_cstar_marker @ inv(T_cam_marker)
-    R = _mat_matT(R_sm, R_cm)
-    Rt = _mat_vec(R, t_cm)
+    R = mat_matT(R_sm, R_cm)
+    Rt = mat_vec(R, t_cm)
     t = (t_sm[0] - Rt[0], t_sm[1] - Rt[1], t_sm[2] - Rt[2])
     lv, lw = gains.lambda_v, gains.lambda_w
-    Rtt = _matT_vec(R, t)
+    Rtt = matT_vec(R, t)
     v = (-lv * Rtt[0], -lv * Rtt[1], -lv * Rtt[2])
-    u = _rotvec(R)
+    u = rotvec(R)
     w = (-lw * u[0], -lw * u[1], -lw * u[2])
     if not yaw_observable:
         n_cam = (R_cm[0][2], R_cm[1][2], R_cm[2][2])
         d = w[0] * n_cam[0] + w[1] * n_cam[1] + w[2] * n_cam[2]
         w = (w[0] - d * n_cam[0], w[1] - d * n_cam[1], w[2] - d * n_cam[2])
-    return _saturated(v, gains.v_max_mps), _saturated(w, gains.w_max_radps)
+    return saturated(v, gains.v_max_mps), saturated(w, gains.w_max_radps)
 
 
 def pbvs_twist(
@@ -192,9 +133,9 @@ def pbvs_twist(
     the camera to c*. Saturated by norm; ω about the marker normal is zero when the
     yaw is not observable (WhyCon)."""
     gains = gains or PbvsGains()
-    T_cam_marker = _check_T("T_cam_marker", T_cam_marker)
-    T_cstar_marker = _check_T("T_cstar_marker", T_cstar_marker)
-    v, w = _pbvs_twist_xyz(T_cam_marker, T_cstar_marker, gains, yaw_observable)
+    T_cam_marker = check_T("T_cam_marker", T_cam_marker)
+    T_cstar_marker = check_T("T_cstar_marker", T_cstar_marker)
+    v, w = pbvs_twist_xyz(T_cam_marker, T_cstar_marker, gains, yaw_observable)
     return CameraTwist(np.array(v), np.array(w))
 
 
@@ -206,23 +147,23 @@ class MountTwist:
     """
 
     def __init__(self, T_body_cam: np.ndarray) -> None:
-        self.T_body_cam = _check_T("T_body_cam", T_body_cam)
-        self._R_body_cam, self._t_body_cam_m = _split_T(self.T_body_cam)
+        self.T_body_cam = check_T("T_body_cam", T_body_cam)
+        self._R_body_cam, self._t_body_cam_m = split_T(self.T_body_cam)
 
     def to_body_xyz(self, v_cam_mps: Vec3, w_cam_radps: Vec3) -> tuple[Vec3, Vec3]:
         """Camera twist → (v_body_mps, w_body_radps) as float tuples."""
         R, r = self._R_body_cam, self._t_body_cam_m
-        w_body = _mat_vec(R, w_cam_radps)
-        Rv = _mat_vec(R, v_cam_mps)
-        c = _cross(w_body, r)
+        w_body = mat_vec(R, w_cam_radps)
+        Rv = mat_vec(R, v_cam_mps)
+        c = cross(w_body, r)
         return (Rv[0] - c[0], Rv[1] - c[1], Rv[2] - c[2]), w_body
 
     def to_camera_xyz(self, v_body_mps: Vec3, w_body_radps: Vec3) -> tuple[Vec3, Vec3]:
         """Body twist → (v_cam_mps, w_cam_radps) as float tuples."""
         R, r = self._R_body_cam, self._t_body_cam_m
-        c = _cross(w_body_radps, r)
+        c = cross(w_body_radps, r)
         v = (v_body_mps[0] + c[0], v_body_mps[1] + c[1], v_body_mps[2] + c[2])
-        return _matT_vec(R, v), _matT_vec(R, w_body_radps)
+        return matT_vec(R, v), matT_vec(R, w_body_radps)
 
 
 def _vec3(name: str, x) -> Vec3:
@@ -265,14 +206,14 @@ def body_to_camera_twist(
     return CameraTwist(np.array(v), np.array(w))
 
 
-def _camera_position_marker_xyz(T_cam_marker: np.ndarray) -> Vec3:
-    R, t = _split_T(T_cam_marker)
-    p = _matT_vec(R, t)
+def camera_position_marker_xyz(T_cam_marker: np.ndarray) -> Vec3:
+    R, t = split_T(T_cam_marker)
+    p = matT_vec(R, t)
     return (-p[0], -p[1], -p[2])
 
 
 def camera_position_marker_m(T_cam_marker: np.ndarray) -> np.ndarray:
     """The camera's position in the marker frame, metres, shape (3,). A camera above a
     screen lying face up has a negative z (the marker's z points into the screen)."""
-    T = _check_T("T_cam_marker", T_cam_marker)
-    return np.array(_camera_position_marker_xyz(T))
+    T = check_T("T_cam_marker", T_cam_marker)
+    return np.array(camera_position_marker_xyz(T))
