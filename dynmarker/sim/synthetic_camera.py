@@ -43,6 +43,9 @@ from dynmarker.geometry.camera import CameraModel
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.sim.textures import ground_texture
 
+#: cv2.LUT accepts 16-bit indices from OpenCV 5 on (the project allows 4.8+).
+_LUT_TAKES_16_BIT = int(cv2.__version__.split(".")[0]) >= 5
+
 #: Depth beyond which the ground is replaced by sky, metres (keeps the
 #: near-horizon band, where the ground texture would be compressed without
 #: limit, out of the image).
@@ -708,9 +711,10 @@ class SyntheticCamera:
             lut = np.concatenate([lut, np.full(65536 - 4096, 255, np.uint8)])
             self._gamma_luts[gamma] = lut
         # Scale, round and saturate (negatives to 0) to uint16 in one OpenCV pass;
-        # OpenCV 5's LUT takes 16-bit indices and is faster than np.take.
+        # OpenCV 5's LUT takes 16-bit indices and is faster than np.take
+        # (OpenCV 4's LUT takes 8-bit ones only).
         idx = cv2.addWeighted(img, 4095.0, img, 0.0, 0.0, dtype=cv2.CV_16U)
-        return cv2.LUT(idx, lut)
+        return cv2.LUT(idx, lut) if _LUT_TAKES_16_BIT else np.take(lut, idx)
 
 
 def _check_T(T: np.ndarray) -> np.ndarray:

@@ -148,3 +148,13 @@ def test_closed_form_compression_matches_the_svd():
         assert sc_mod._compression(G, X, Y, 1000.0) == pytest.approx(expect, rel=1e-9)
     # Behind the camera: no compression.
     assert sc_mod._compression(np.diag([1.0, 1.0, -1.0]), 0.0, 0.0, 1000.0) is None
+
+
+def test_encoding_table_lookup_matches_numpy(monkeypatch):
+    cam = SyntheticCamera(preset("320x240"), SCREEN)
+    img = np.linspace(-0.1, 1.2, 320 * 240, dtype=np.float32).reshape(240, 320)
+    fast = cam._encode(img, 2.2)
+    monkeypatch.setattr(sc_mod, "_LUT_TAKES_16_BIT", False)  # the OpenCV 4 path
+    plain = cam._encode(img, 2.2)
+    np.testing.assert_array_equal(fast, plain)
+    assert fast.dtype == np.uint8 and fast[0, 0] == 0 and fast[-1, -1] == 255
