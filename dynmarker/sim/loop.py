@@ -314,13 +314,10 @@ def build_world(scenario: Scenario, options: SimOptions, screen=None):
     return camera, screen, T_world_marker, vehicle, rig, pipeline
 
 
-class FastSim:
-    """One landing in fast mode. ``run()`` returns its SimResult."""
+class SimBase:
+    """What both modes set up alike: the world's parts as attributes, and the run's records."""
 
-    def __init__(self, scenario: Scenario, options: SimOptions | None = None) -> None:
-        self.scenario = scenario
-        self.options = options or SimOptions()
-        sc, opt = scenario, self.options
+    def _build_world(self, scenario: Scenario, options: SimOptions, screen=None) -> None:
         (
             self.camera,
             self.screen,
@@ -328,11 +325,24 @@ class FastSim:
             self.vehicle,
             self.rig,
             self.pipeline,
-        ) = build_world(sc, opt)
-        self.log = RunLog(opt.run_dir)
-        self.recorder = LandingRecorder(sc, self.rig, self.log, opt)
-        if opt.video and opt.run_dir is not None:
-            self.recorder.open_video(opt.run_dir, sc.camera_fps, self.camera)
+        ) = build_world(scenario, options, screen=screen)
+
+    def _start_records(self, scenario: Scenario, options: SimOptions) -> None:
+        self.log = RunLog(options.run_dir)
+        self.recorder = LandingRecorder(scenario, self.rig, self.log, options)
+        if options.video and options.run_dir is not None:
+            self.recorder.open_video(options.run_dir, scenario.camera_fps, self.camera)
+
+
+class FastSim(SimBase):
+    """One landing in fast mode. ``run()`` returns its SimResult."""
+
+    def __init__(self, scenario: Scenario, options: SimOptions | None = None) -> None:
+        self.scenario = scenario
+        self.options = options or SimOptions()
+        sc, opt = scenario, self.options
+        self._build_world(sc, opt)
+        self._start_records(sc, opt)
         self.clock = VirtualClock()
         root = np.random.default_rng([sc.seed, 0x51])
         self._rng_video = np.random.default_rng(root.integers(2**63))

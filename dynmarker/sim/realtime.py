@@ -55,13 +55,11 @@ from dynmarker.protocol.events import (
 )
 from dynmarker.sim.faults import Faults
 from dynmarker.sim.loop import (
-    LandingRecorder,
+    SimBase,
     SimOptions,
     SimResult,
-    build_world,
     video_jitter_s,
 )
-from dynmarker.sim.runlog import RunLog
 from dynmarker.sim.scenarios import Scenario
 from dynmarker.sim.vehicle import VelocityCommand
 from dynmarker.sim.world import DisplayHistory
@@ -206,7 +204,7 @@ def needs_relay(f: Faults) -> bool:
     return bool(f.loss or f.duplicate or f.reorder or f.extra_delay_s or f.never_ack)
 
 
-class RealtimeSim:
+class RealtimeSim(SimBase):
     """One landing in real time against a real display over WebSockets."""
 
     def __init__(
@@ -233,18 +231,8 @@ class RealtimeSim:
         self.port = port
         self.connect_timeout_s = connect_timeout_s
         self.render_after_s = min(render_after_s, 0.8 * scenario.video_latency_s)
-        (
-            self.camera,
-            self.screen,
-            self.T_world_marker,
-            self.vehicle,
-            self.rig,
-            self.pipeline,
-        ) = build_world(scenario, options)
-        self.log = RunLog(options.run_dir)
-        self.recorder = LandingRecorder(scenario, self.rig, self.log, options)
-        if options.video and options.run_dir is not None:
-            self.recorder.open_video(options.run_dir, scenario.camera_fps, self.camera)
+        self._build_world(scenario, options)
+        self._start_records(scenario, options)
         self.history: DisplayHistory | None = None
         self._rng = np.random.default_rng([scenario.seed, 0x7E])
         self._render_pool = ThreadPoolExecutor(1, thread_name_prefix="sim-render")
@@ -411,14 +399,7 @@ class RealtimeSim:
                 f"{screen.px_per_mm:.2f} px/mm ({screen.width_mm:.0f}x{screen.height_mm:.0f} mm)",
                 file=sys.stderr,
             )
-            (
-                self.camera,
-                self.screen,
-                self.T_world_marker,
-                self.vehicle,
-                self.rig,
-                self.pipeline,
-            ) = build_world(self.scenario, self.options, screen=screen)
+            self._build_world(self.scenario, self.options, screen=screen)
             self.recorder.rig = self.rig
         self.history = DisplayHistory(screen)
         self._started = False
