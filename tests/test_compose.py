@@ -16,7 +16,7 @@ from urllib.parse import urlparse
 import pytest
 import yaml
 
-from dynmarker.cli import STATION_COMMANDS
+from dynmarker.station.cli import STATION_COMMANDS
 from dynmarker.transports.server import DISPLAY_WS_PATH
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from dynmarker.cli import _dispatch
+from dynmarker.station.cli import _dispatch
 
 BENCHES = {
     "protocol": ("dynmarker.bench.protocol", "show→displayed round trips and clock sync"),

@@ -46,10 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def one_faulty_landing(
     scenario_name: str, seed: int, fault: str, id_banks: bool, camera: str | None
 ) -> dict:
-    from dynmarker.pipeline import PipelineConfig
     from dynmarker.sim.faults import FAULT_CLASSES
-    from dynmarker.sim.loop import SimOptions, run_fast
     from dynmarker.sim.scenarios import scenario
+    from dynmarker.station.pipeline import PipelineConfig
+    from dynmarker.station.sim_fast import SimOptions, run_fast
 
     sc = scenario(scenario_name).sample(seed)
     if camera is not None:

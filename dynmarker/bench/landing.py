@@ -69,9 +69,9 @@ def one_landing(
     camera: str | None = None,
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs."""
-    from dynmarker.pipeline import PipelineConfig
-    from dynmarker.sim.loop import SimOptions, run_fast
     from dynmarker.sim.scenarios import scenario
+    from dynmarker.station.pipeline import PipelineConfig
+    from dynmarker.station.sim_fast import SimOptions, run_fast
 
     sc = scenario(scenario_name).sample(seed)
     if camera is not None:
@@ -265,7 +265,7 @@ def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> d
     from dynmarker.control.marker_controller import MarkerController
     from dynmarker.geometry.camera import preset
     from dynmarker.geometry.transforms import make_T, rot_z
-    from dynmarker.sim.screens import screen_preset
+    from dynmarker.markers.screen_presets import screen_preset
     from dynmarker.sim.vehicle import R_BODY_CAM_DOWN, screen_pose
     from dynmarker.sim.world import CameraRig, FramebufferCache
     from dynmarker.vision.aruco import ArucoBoardDetector

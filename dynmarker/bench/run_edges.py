@@ -56,7 +56,7 @@ def bench_camera(tmp: Path, n_frames: int, work_ms: float) -> dict:
 
 def bench_recorder(tmp: Path, n_frames: int) -> dict:
     from dynmarker.geometry.camera import preset
-    from dynmarker.recording import RunRecorder
+    from dynmarker.station.recording import RunRecorder
 
     rec = RunRecorder(tmp / "rec", camera=preset("640x480"))
     img = np.random.default_rng(1).integers(0, 255, (480, 640), dtype=np.uint8)

@@ -1,4 +1,4 @@
-"""Reading a recorded run folder (see ``dynmarker.recording``) back as a camera.
+"""Reading a recorded run folder (see ``dynmarker.station.recording``) back as a camera.
 
 ``ReplayCamera`` has the reader interface of ``CameraReader`` (start, read,
 close), hands out every recorded frame in order with its *recorded* capture
@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 
 from dynmarker.cameras.capture import CameraOpenError, Frame
-from dynmarker.recording import FRAMES, META, RESULTS, TIMELINE, camera_from_json
+from dynmarker.station.recording import FRAMES, META, RESULTS, TIMELINE, camera_from_json
 
 
 def is_run_folder(path: str | Path) -> bool:

@@ -15,9 +15,9 @@ import contextlib
 import pytest
 from browser_station import chromium_path, launched_browser
 
-from dynmarker.sim.loop import SimOptions
-from dynmarker.sim.realtime import RealtimeSim
 from dynmarker.sim.scenarios import SCENARIOS
+from dynmarker.station.sim_fast import SimOptions
+from dynmarker.station.sim_realtime import RealtimeSim
 
 pytestmark = pytest.mark.browser
 

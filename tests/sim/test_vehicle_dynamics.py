@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dynmarker.geometry.transforms import inv_T
-from dynmarker.sim.screens import SCREEN_PRESETS, screen_preset
+from dynmarker.markers.screen_presets import SCREEN_PRESETS, screen_preset
 from dynmarker.sim.vehicle import (
     Vehicle,
     VehicleParams,

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from dynmarker import station_serve
+from dynmarker.station import serve as station_serve
 from dynmarker.transports import display_agent_cli
 
 
@@ -32,7 +32,7 @@ def test_serve_refuses_open_bind_without_token(capsys):
 
 def test_serve_with_demo_agent_prints_each_change_with_delays():
     out = subprocess.run(
-        [sys.executable, "-c", "from dynmarker.cli import station_main; station_main()",
+        [sys.executable, "-c", "from dynmarker.station.cli import station_main; station_main()",
          "serve", "--port", "0", "--demo-agent", "--changes", "3", "--interval-s", "0",
          "--agent-refresh-hz", "0", "--agent-clock-offset-s", "0.0874", "--no-qr"],
         capture_output=True, text=True, timeout=60,

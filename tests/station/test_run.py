@@ -13,19 +13,19 @@ import cv2
 import numpy as np
 import pytest
 
-from dynmarker.cli import station_main
 from dynmarker.geometry.camera import preset
 from dynmarker.geometry.pose import viewing_T_cam_marker
 from dynmarker.markers.render import render
-from dynmarker.pipeline import PipelineConfig, StationPipeline
-from dynmarker.run_cli import pipeline_T_body_cam
-from dynmarker.sim.screens import screen_preset
+from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.sim.synthetic_camera import SyntheticCamera
+from dynmarker.station.cli import station_main
+from dynmarker.station.pipeline import PipelineConfig, StationPipeline
+from dynmarker.station.run import pipeline_T_body_cam
 from dynmarker.vehicles.landing_target import CameraMount
 from dynmarker.vehicles.mavlink import mavutil
 
 _spec = importlib.util.spec_from_file_location(
-    "mjpeg_http", pathlib.Path(__file__).parent / "cameras" / "mjpeg_http.py"
+    "mjpeg_http", pathlib.Path(__file__).parents[1] / "cameras" / "mjpeg_http.py"
 )
 mjpeg_http = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(mjpeg_http)
@@ -109,7 +109,7 @@ def test_video_through_run_gives_the_simulator_detections_and_replays(rig, tmp_p
     pipe = StationPipeline(
         CAMERA, SCREEN, pipeline_T_body_cam(CameraMount()), PipelineConfig(strategy="static_whycon")
     )
-    from dynmarker.run_cli import StaticDisplay
+    from dynmarker.station.run import StaticDisplay
 
     disp = StaticDisplay(SCREEN, 0.0)
     for cmd in pipe.start(0.0):

@@ -19,9 +19,9 @@ from dynmarker.geometry.camera import preset
 from dynmarker.geometry.pose import viewing_T_cam_marker
 from dynmarker.markers.render import render
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.pipeline import PipelineConfig, StationPipeline
-from dynmarker.run_cli import pipeline_T_body_cam
 from dynmarker.sim.synthetic_camera import SyntheticCamera
+from dynmarker.station.pipeline import PipelineConfig, StationPipeline
+from dynmarker.station.run import pipeline_T_body_cam
 from dynmarker.vehicles.landing_target import CameraMount
 
 BIN = Path(sys.executable).parent

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import pytest
 
-from dynmarker.pipeline import PipelineConfig
 from dynmarker.sim.faults import Faults
-from dynmarker.sim.loop import SimOptions
-from dynmarker.sim.realtime import run_realtime
 from dynmarker.sim.scenarios import scenario
+from dynmarker.station.pipeline import PipelineConfig
+from dynmarker.station.sim_fast import SimOptions
+from dynmarker.station.sim_realtime import run_realtime
 
 
 def short(seed: int = 0, **over):

@@ -7,7 +7,7 @@
 
 Per camera frame: the newest frame (capture time = arrival − video latency)
 goes through the station pipeline (perception → a(t) timeline → marker
-controller → landing logic + PBVS, ``dynmarker.pipeline``); marker changes go
+controller → landing logic + PBVS, ``dynmarker.station.pipeline``); marker changes go
 to the display; the pose and the velocity go to the vehicle link, which
 sends only what ``--control`` asked for (default: nothing that moves the
 vehicle). A camera that fails to open is an error before anything is sent;
@@ -21,7 +21,7 @@ is a marker that is already there and never changes (printed, or a video
 of one); a replay uses the recorded display timeline.
 
 With ``--record DIR`` the run's frames, display timeline and per-frame
-results are written (``dynmarker.recording``); ``--camera DIR`` replays them
+results are written (``dynmarker.station.recording``); ``--camera DIR`` replays them
 through the same pipeline with the recorded times and reports whether every
 detection and command was reproduced.
 """
@@ -48,7 +48,7 @@ from dynmarker.cameras.capture import (
 from dynmarker.cameras.replay import RecordedRun, ReplayCamera, is_run_folder
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.recording import RunRecorder, jsonable
+from dynmarker.station.recording import RunRecorder, jsonable
 from dynmarker.vehicles import landing_target as lt
 from dynmarker.vehicles.base import CONTROL_MODES, TargetObservation, VelocityCommand
 
@@ -357,7 +357,7 @@ def _web_display(args):
     """Start the station server and wait for a display; returns (display, its screen)."""
     import os
 
-    from dynmarker.run_web import WebDisplay
+    from dynmarker.station.run_web import WebDisplay
     from dynmarker.transports.qr import print_display_url
 
     # An empty --token (an unset compose variable) means: make a random one.
@@ -559,7 +559,7 @@ def _open_camera(args):
 def _screen_for(args, replay_run: RecordedRun | None) -> ScreenGeometry:
     if replay_run is not None:
         return ReplayDisplay(replay_run).screen
-    from dynmarker.sim.screens import screen_preset
+    from dynmarker.markers.screen_presets import screen_preset
 
     try:
         return screen_preset(args.screen).geometry()
@@ -589,7 +589,7 @@ def _resolve_vehicle_args(args, replay_run: RecordedRun | None) -> None:
 
 def run_station(args) -> RunSummary:
     """The run loop. Raises RunError for problems the user must fix."""
-    from dynmarker.pipeline import PipelineConfig, StationPipeline
+    from dynmarker.station.pipeline import PipelineConfig, StationPipeline
 
     t_wall0 = time.monotonic()
     summary = RunSummary()

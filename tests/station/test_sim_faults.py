@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from dynmarker.pipeline import PipelineConfig
 from dynmarker.sim.faults import FAULT_CLASSES, Faults
-from dynmarker.sim.loop import SimOptions, run_fast
 from dynmarker.sim.scenarios import scenario
+from dynmarker.station.pipeline import PipelineConfig
+from dynmarker.station.sim_fast import SimOptions, run_fast
 
 
 def short(seed: int, **over):

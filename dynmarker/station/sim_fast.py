@@ -25,12 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dynmarker.geometry.camera import preset as camera_preset
-from dynmarker.pipeline import (
-    PipelineConfig,
-    StationPipeline,
-    StepResult,
-    levelled_T_cam_marker,
-)
+from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.protocol.events import (
     DisplayConnected,
     ErrorReceived,
@@ -47,13 +42,18 @@ from dynmarker.sim.metrics import (
     summarize,
     yaw_of_R_cam_marker_deg,
 )
-from dynmarker.sim.runlog import RunLog
 from dynmarker.sim.scenarios import Scenario
-from dynmarker.sim.screens import screen_preset
 from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.virtual_net import Link, LinkParams
 from dynmarker.sim.world import CameraRig, DisplayHistory, SessionTimer, VirtualDisplay
+from dynmarker.station.pipeline import (
+    PipelineConfig,
+    StationPipeline,
+    StepResult,
+    levelled_T_cam_marker,
+)
+from dynmarker.station.runlog import RunLog
 
 
 @dataclass
@@ -117,7 +117,7 @@ class LandingRecorder:
         return self._inv_cache[1]
 
     def open_video(self, run_dir: Path, fps: float, camera) -> None:
-        from dynmarker.sim.video import FrameVideo
+        from dynmarker.station.video import FrameVideo
 
         self.video = FrameVideo(run_dir / "camera", fps, camera)
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from dynmarker.bench.cli import main as bench_main
-from dynmarker.cli import station_main
+from dynmarker.station.cli import station_main
 
 SIM_BAD = [
     (["--screen", "giant"], "--screen"),

@@ -5,7 +5,7 @@ take any ``capture(framebuffer, T_cam_marker, rng) -> uint8 image`` callable
 (normally ``SyntheticCamera.capture``), so this module does not depend on the
 simulator; ``main`` wires up the synthetic camera:
 
-    python -m dynmarker.vision.whycon_eval --json
+    python -m dynmarker.bench.whycon_eval --json
 
 Conventions: a marker "of d px" is one whose outer diameter spans d pixels
 seen head-on at that distance (distance = fx * D / d); tilts turn the marker
@@ -265,7 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from dynmarker.markers.specs import Blank, WhyCon
     from dynmarker.sim.synthetic_camera import SyntheticCamera
 
-    ap = argparse.ArgumentParser(prog="python -m dynmarker.vision.whycon_eval")
+    ap = argparse.ArgumentParser(prog="python -m dynmarker.bench.whycon_eval")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
     args = ap.parse_args(argv)

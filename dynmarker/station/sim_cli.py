@@ -154,7 +154,7 @@ def format_summary(s: dict) -> str:
 
 
 def write_plot(run_dir: Path, result) -> Path | None:
-    from dynmarker.sim.plot import landing_figure
+    from dynmarker.station.plot import landing_figure
 
     frames = result.metrics.frames
     if not frames:
@@ -174,9 +174,9 @@ def write_plot(run_dir: Path, result) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dynmarker.pipeline import PipelineConfig
-    from dynmarker.sim.loop import SimOptions
-    from dynmarker.sim.runlog import default_run_dir
+    from dynmarker.station.pipeline import PipelineConfig
+    from dynmarker.station.runlog import default_run_dir
+    from dynmarker.station.sim_fast import SimOptions
 
     try:
         sc = scenario_from_args(args)
@@ -198,11 +198,11 @@ def run(args: argparse.Namespace) -> int:
         if args.display == "web":
             print("dynmarker-station sim: --display web needs --mode realtime", file=sys.stderr)
             return 2
-        from dynmarker.sim.loop import run_fast
+        from dynmarker.station.sim_fast import run_fast
 
         result = run_fast(sc, options)
     else:
-        from dynmarker.sim.realtime import RealtimeError, run_realtime
+        from dynmarker.station.sim_realtime import RealtimeError, run_realtime
 
         try:
             result = run_realtime(

@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from dynmarker.sim.runlog import read_log
+from dynmarker.station.runlog import read_log
 
 
 def test_realtime_landing_with_the_headless_agent(tmp_path):
@@ -14,7 +14,7 @@ def test_realtime_landing_with_the_headless_agent(tmp_path):
     cmd = [
         sys.executable,
         "-c",
-        "import sys; from dynmarker.cli import station_main; sys.exit(station_main())",
+        "import sys; from dynmarker.station.cli import station_main; sys.exit(station_main())",
         "sim",
         "--mode",
         "realtime",

@@ -9,9 +9,9 @@ import importlib
 import sys
 
 STATION_COMMANDS = {
-    "serve": ("dynmarker.station_serve", "serve displays and print each marker change"),
-    "sim": ("dynmarker.sim.cli", "simulated landing, no hardware (the demo)"),
-    "run": ("dynmarker.run_cli", "real camera, display and vehicle"),
+    "serve": ("dynmarker.station.serve", "serve displays and print each marker change"),
+    "sim": ("dynmarker.station.sim_cli", "simulated landing, no hardware (the demo)"),
+    "run": ("dynmarker.station.run", "real camera, display and vehicle"),
 }
 
 

@@ -8,11 +8,11 @@ import pytest
 from dynmarker.geometry.camera import preset
 from dynmarker.geometry.transforms import inv_T, make_T, rot_z
 from dynmarker.markers.render import render
-from dynmarker.pipeline import PipelineConfig, StationPipeline, desired_T_cam_marker
+from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.protocol.events import ShowDisplayed
-from dynmarker.sim.screens import screen_preset
 from dynmarker.sim.synthetic_camera import SyntheticCamera
 from dynmarker.sim.vehicle import R_BODY_CAM_DOWN, VehicleParams, screen_pose
+from dynmarker.station.pipeline import PipelineConfig, StationPipeline, desired_T_cam_marker
 
 CAMERA = preset("640x480")
 SCREEN = screen_preset("laptop").geometry()

@@ -9,8 +9,8 @@ import subprocess
 import sys
 import time
 
+from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.sim.scenarios import scenario
-from dynmarker.sim.screens import screen_preset
 
 TOKEN = "compose-t0ken_1"
 
@@ -20,7 +20,7 @@ def agent(url: str, *extra: str) -> subprocess.Popen:
     cmd = [
         sys.executable,
         "-c",
-        "import sys; from dynmarker.cli import display_main; sys.exit(display_main())",
+        "import sys; from dynmarker.station.cli import display_main; sys.exit(display_main())",
         "--url",
         url,
         "--screen",
@@ -38,7 +38,7 @@ def test_external_agent_with_the_token_lands_and_a_wrong_token_is_refused(tmp_pa
         [
             sys.executable,
             "-c",
-            "import sys; from dynmarker.cli import station_main; sys.exit(station_main())",
+            "import sys; from dynmarker.station.cli import station_main; sys.exit(station_main())",
             "sim",
             "--display",
             "web",

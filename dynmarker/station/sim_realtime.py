@@ -54,15 +54,15 @@ from dynmarker.protocol.events import (
     ShowRejected,
 )
 from dynmarker.sim.faults import Faults
-from dynmarker.sim.loop import (
+from dynmarker.sim.scenarios import Scenario
+from dynmarker.sim.vehicle import VelocityCommand
+from dynmarker.sim.world import DisplayHistory
+from dynmarker.station.sim_fast import (
     SimBase,
     SimOptions,
     SimResult,
     video_jitter_s,
 )
-from dynmarker.sim.scenarios import Scenario
-from dynmarker.sim.vehicle import VelocityCommand
-from dynmarker.sim.world import DisplayHistory
 
 
 class RealtimeError(RuntimeError):
@@ -85,7 +85,8 @@ def display_agent_command(
             else [
                 sys.executable,
                 "-c",
-                "import sys; from dynmarker.cli import display_main; sys.exit(display_main())",
+                "import sys; from dynmarker.station.cli import display_main; "
+                "sys.exit(display_main())",
             ]
         )
         return [
@@ -265,7 +266,7 @@ class RealtimeSim(SimBase):
     # --- the run -------------------------------------------------------------
 
     async def run(self) -> SimResult:
-        from dynmarker.sim.station_link import StationLink
+        from dynmarker.station.sim_display_link import StationLink
 
         wall0 = time.perf_counter()
         self._t0 = self.now()
@@ -466,7 +467,7 @@ class RealtimeSim(SimBase):
     async def _restart_station_link(self) -> None:
         """A new display server on the same port and token (the agent knows both); the
         config that should be on screen is shown again once a display connects."""
-        from dynmarker.sim.station_link import StationLink
+        from dynmarker.station.sim_display_link import StationLink
         from dynmarker.transports.server import make_app
 
         old = self.link
