@@ -176,7 +176,7 @@ def _preset(name: str, w: int, h: int, hfov_deg: float, dist: tuple[float, ...])
 #: Shipped presets: typical small-drone downward cameras. Square pixels,
 #: principal point at the image centre, plumb-bob distortion (k1, k2, p1, p2, k3).
 #: The figures are those of common modules, rounded; calibrate a real camera
-#: (OpenCV or ROS YAML, see dynmarker.geometry.calibration) for real flights.
+#: (OpenCV or ROS YAML, see dynmarker.cameras.calibration) for real flights.
 PRESETS: dict[str, CameraModel] = {
     # A 640×480 board camera (1/4" sensor, 3.6 mm M12 lens): ~70° horizontal,
     # ~55° vertical, fx ≈ 457 px, mild barrel distortion.

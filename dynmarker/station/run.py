@@ -526,7 +526,7 @@ def _event_to_record(event, frame_index: int) -> dict:
 
 def _load_camera_model(args, replay_run: RecordedRun | None) -> CameraModel:
     if args.calibration:
-        from dynmarker.geometry.calibration import load_camera
+        from dynmarker.cameras.calibration import load_camera
 
         path = Path(args.calibration)
         if not path.is_file():

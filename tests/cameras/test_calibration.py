@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dynmarker.geometry.calibration import (
+from dynmarker.cameras.calibration import (
     CalibrationError,
     load_camera,
     load_opencv_yaml,
@@ -159,7 +159,7 @@ def test_top_level_not_a_mapping(tmp_path):
 
 def test_geometry_import_pulls_in_no_cv2():
     code = (
-        "import sys; import dynmarker.geometry.calibration, dynmarker.geometry.camera, "
+        "import sys; import dynmarker.cameras.calibration, dynmarker.geometry.camera, "
         "dynmarker.geometry.pose; print('cv2' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

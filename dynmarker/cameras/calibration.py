@@ -17,7 +17,7 @@ ROS ``camera_info`` (camera_calibration_parsers)::
     distortion_coefficients: {rows: 1, cols: 5, data: [...]}
 
 Both are read with ``cv2.FileStorage`` (imported only when a file is loaded,
-so ``dynmarker.geometry`` itself stays free of OpenCV). Any problem is a
+it is the camera edge: the pure geometry never opens a file). Any problem is a
 :class:`CalibrationError` (a ValueError) naming the file and the field.
 """
 

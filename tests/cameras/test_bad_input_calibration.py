@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dynmarker.geometry.calibration import load_camera
+from dynmarker.cameras.calibration import load_camera
 
 
 def write(path, K, dist=None, size=(640, 480)):
