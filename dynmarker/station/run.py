@@ -526,12 +526,14 @@ def _event_to_record(event, frame_index: int) -> dict:
 
 def _load_camera_model(args, replay_run: RecordedRun | None) -> CameraModel:
     if args.calibration:
-        from dynmarker.cameras.calibration import load_camera
+        from dynmarker.cameras.calibration import load_calibration
 
-        path = Path(args.calibration)
-        if not path.is_file():
-            raise RunError(f"calibration file {path} does not exist")
-        return load_camera(path)  # CalibrationError (a ValueError) names file and field
+        # CalibrationError (a ValueError) names the file and the problem: exit 2.
+        loaded = load_calibration(Path(args.calibration))
+        print(f"calibration {args.calibration}: {loaded.describe()}", file=sys.stderr)
+        for text in loaded.warnings:
+            print(f"{PROG}: warning: calibration {args.calibration}: {text}", file=sys.stderr)
+        return loaded.camera
     if replay_run is not None:
         return replay_run.camera
     raise RunError("--calibration FILE is required (OpenCV or ROS camera_info YAML)")

@@ -223,9 +223,8 @@ def test_mavlink_landing_target_from_video(rig, tmp_path, capsys):
 def test_missing_or_malformed_calibration_is_a_clear_error(rig, tmp_path, capsys):
     base = ["run", "--camera", str(rig["video"]), "--display", "static"]
     assert station_main([*base, "--calibration", str(tmp_path / "nope.yaml")]) == 2
-    assert (
-        "calibration file" in capsys.readouterr().err and "does not exist" in "" + "does not exist"
-    )
+    err = capsys.readouterr().err
+    assert "nope.yaml: calibration file not found" in err and "Traceback" not in err
     bad = tmp_path / "bad.yaml"
     bad.write_text("%YAML:1.0\nimage_width: 640\nimage_height: 480\n")
     assert station_main([*base, "--calibration", str(bad)]) == 2
