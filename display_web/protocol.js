@@ -27,14 +27,16 @@ export const ERROR_CODES = Object.freeze([
   "protocol_violation", "internal",
 ]);
 
-// Mirrors specs.ARUCO_DICTIONARIES: name -> [bits per side, number of ids].
+// Mirrors dictionaries.ARUCO_DICTIONARIES (the predefined ones): name -> [bits, ids].
 export const ARUCO_DICTIONARIES = Object.freeze({
   DICT_4X4_50: [4, 50], DICT_4X4_100: [4, 100], DICT_4X4_250: [4, 250],
   DICT_4X4_1000: [4, 1000], DICT_5X5_50: [5, 50], DICT_5X5_100: [5, 100],
   DICT_5X5_250: [5, 250], DICT_5X5_1000: [5, 1000], DICT_6X6_50: [6, 50],
   DICT_6X6_100: [6, 100], DICT_6X6_250: [6, 250], DICT_6X6_1000: [6, 1000],
   DICT_7X7_50: [7, 50], DICT_7X7_100: [7, 100], DICT_7X7_250: [7, 250],
-  DICT_7X7_1000: [7, 1000],
+  DICT_7X7_1000: [7, 1000], DICT_ARUCO_ORIGINAL: [5, 1024],
+  DICT_ARUCO_MIP_36h12: [6, 250], DICT_APRILTAG_16h5: [4, 30], DICT_APRILTAG_25h9: [5, 35],
+  DICT_APRILTAG_36h10: [6, 2320], DICT_APRILTAG_36h11: [6, 587],
 });
 export const MAX_SIZE_MM = 10000.0;
 const MAX_SEQ = 2n ** 53n;

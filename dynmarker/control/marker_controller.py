@@ -80,6 +80,9 @@ class MarkerControllerConfig:
     switch_distance_m: float | None = None
     #: Back to WhyCon only above switch distance × (1 + hysteresis_frac).
     hysteresis_frac: float = 0.15
+    #: The ArUco dictionary of the boards (any name of dynmarker.markers.dictionaries:
+    #: OpenCV's predefined ones, AprilTag, or a registered custom file).
+    aruco_dictionary: str = "DICT_4X4_100"
     #: Smallest image side the ArUco detector reads reliably (perception: ~14 px for 4x4).
     min_side_px: float = 14.0
     #: Safety factor on min_side_px for the derived switch distance.
@@ -185,7 +188,7 @@ class MarkerController:
         self.camera = camera
         self.screen = screen
         self.config = config or MarkerControllerConfig()
-        self.banks = banks or IdBanks()
+        self.banks = banks or IdBanks(dictionary=self.config.aruco_dictionary)
         cfg = self.config
         cells = ARUCO_DICTIONARIES[self.banks.dictionary][0] + 2
         self._cells = cells

@@ -27,6 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from dynmarker.markers.dictionaries import custom_dictionary
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard, Blank, MarkerSpec, WhyCon
 
@@ -38,6 +39,11 @@ class SpecDoesNotFitError(ValueError):
 @lru_cache(maxsize=64)
 def aruco_bits(dictionary: str, marker_id: int) -> np.ndarray:
     """The marker's cells including the black border: shape (cells, cells), 1 = white."""
+    custom = custom_dictionary(dictionary)
+    if custom is not None:
+        bits = np.pad(custom.bits[int(marker_id)], 1, constant_values=0)
+        bits.setflags(write=False)
+        return bits
     import cv2  # only the dictionary tables; detection lives in dynmarker.vision
 
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))

@@ -24,26 +24,11 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-#: OpenCV predefined ArUco dictionaries we accept, with their bit size and
-#: number of ids. The bits themselves come from cv2.aruco at render time.
-ARUCO_DICTIONARIES: dict[str, tuple[int, int]] = {
-    "DICT_4X4_50": (4, 50),
-    "DICT_4X4_100": (4, 100),
-    "DICT_4X4_250": (4, 250),
-    "DICT_4X4_1000": (4, 1000),
-    "DICT_5X5_50": (5, 50),
-    "DICT_5X5_100": (5, 100),
-    "DICT_5X5_250": (5, 250),
-    "DICT_5X5_1000": (5, 1000),
-    "DICT_6X6_50": (6, 50),
-    "DICT_6X6_100": (6, 100),
-    "DICT_6X6_250": (6, 250),
-    "DICT_6X6_1000": (6, 1000),
-    "DICT_7X7_50": (7, 50),
-    "DICT_7X7_100": (7, 100),
-    "DICT_7X7_250": (7, 250),
-    "DICT_7X7_1000": (7, 1000),
-}
+from dynmarker.markers.dictionaries import ARUCO_DICTIONARIES as _DICTIONARIES
+
+#: ArUco dictionaries we accept (OpenCV's predefined ones and registered custom
+#: ones), with their bit size and number of ids: see dynmarker.markers.dictionaries.
+ARUCO_DICTIONARIES = _DICTIONARIES
 
 #: Largest physical size a spec may ask for; no screen is bigger than this.
 MAX_SIZE_MM = 10_000.0

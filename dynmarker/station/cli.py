@@ -12,6 +12,10 @@ STATION_COMMANDS = {
     "serve": ("dynmarker.station.serve", "serve displays and print each marker change"),
     "sim": ("dynmarker.station.sim_cli", "simulated landing, no hardware (the demo)"),
     "run": ("dynmarker.station.run", "real camera, display and vehicle"),
+    "print-marker": (
+        "dynmarker.station.print_marker",
+        "the static marker (or any spec) as PDF, SVG and PNG at true size",
+    ),
 }
 
 

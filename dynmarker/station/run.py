@@ -33,7 +33,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -200,6 +200,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("whycon", "aruco"),
         default="whycon",
         help="static display: which family the fixed marker is",
+    )
+    p.add_argument(
+        "--dictionary",
+        default=None,
+        metavar="NAME|FILE",
+        help="ArUco dictionary of the boards: any OpenCV predefined one (DICT_4X4_100,"
+        " the default; DICT_ARUCO_ORIGINAL; DICT_APRILTAG_16h5, _25h9, _36h10, _36h11; ...)"
+        " or a custom dictionary file as OpenCV's Dictionary.writeDictionary writes it"
+        " (static display only)",
     )
     p.add_argument(
         "--video-latency-ms",
@@ -569,6 +578,55 @@ def _screen_for(args, replay_run: RecordedRun | None) -> ScreenGeometry:
         raise RunError(str(exc)) from None
 
 
+def resolve_dictionary(args, replay_run: RecordedRun | None) -> str | None:
+    """The --dictionary as a registered name (a file is read and registered), or None."""
+    from dynmarker.markers.dictionaries import canonical_name
+    from dynmarker.markers.dictionary_file import load_dictionary_file, looks_like_file
+
+    text = getattr(args, "dictionary", None)
+    if text is None and replay_run is not None:
+        text = replay_run.meta.get("dictionary")
+    if text is None:
+        return None
+    if looks_like_file(text):
+        name = load_dictionary_file(text).name  # DictionaryFileError (ValueError): exit 2
+        if replay_run is None and args.display == "web":
+            raise RunError(
+                f"--dictionary {text}: a custom dictionary needs --display static (the web"
+                " display page draws OpenCV's predefined dictionaries only)"
+            )
+        return name
+    try:
+        return canonical_name(text)
+    except ValueError as exc:
+        raise RunError(f"--dictionary: {exc}") from None
+
+
+def describe_spec(spec) -> str:
+    """What a marker is, in words a user can check against a print (sizes in mm)."""
+    if spec.kind == "whycon":
+        return (
+            f"a WhyCon ring, outer diameter {spec.outer_diameter_mm:.1f} mm, inner"
+            f" {spec.inner_diameter_mm:.1f} mm (ratio {spec.diameter_ratio:.3f})"
+        )
+    if spec.kind == "aruco_board":
+        ids = list(spec.ids)
+        shown = ", ".join(map(str, ids[:12])) + (" ..." if len(ids) > 12 else "")
+        return (
+            f"an ArUco board, {spec.dictionary}, {spec.cols}x{spec.rows} markers of"
+            f" {spec.marker_length_mm:.1f} mm (gap {spec.separation_mm:.1f} mm), ids {shown}"
+        )
+    return spec.kind
+
+
+def static_print_args(args) -> str:
+    """The print-marker options that print the marker this static run looks for."""
+    out = f"--screen {args.screen} --marker {args.marker}"
+    if args.dictionary:
+        out += f" --dictionary {args.dictionary}"
+    return out
+
+
 def record_path(template: str) -> Path:
     """``--record`` with ``{t}`` replaced by the UTC time (a name only; no logic uses it)."""
     import datetime
@@ -599,6 +657,7 @@ def run_station(args) -> RunSummary:
     _resolve_vehicle_args(args, replay_run)
     camera = _load_camera_model(args, replay_run)
     mount = lt.CameraMount.downward(args.camera_yaw_deg, args.camera_offset_m)
+    dictionary = resolve_dictionary(args, replay_run)
     vehicle = make_vehicle(args, mount)  # validates --control before any server starts
     if replay_run is not None:
         display = ReplayDisplay(replay_run)
@@ -613,9 +672,10 @@ def run_station(args) -> RunSummary:
         strategy = "dynamic"
     recorder = None
     try:  # the web display is already listening: close it on any error
-        pipeline = StationPipeline(
-            camera, screen, pipeline_T_body_cam(mount), PipelineConfig(strategy=strategy)
-        )
+        config = PipelineConfig(strategy=strategy)
+        if dictionary is not None:
+            config = replace(config, marker=replace(config.marker, aruco_dictionary=dictionary))
+        pipeline = StationPipeline(camera, screen, pipeline_T_body_cam(mount), config)
         if args.record:
             record_dir = record_path(args.record)
             recorder = RunRecorder(
@@ -636,6 +696,7 @@ def run_station(args) -> RunSummary:
                     "control": args.control,
                     "camera_yaw_deg": args.camera_yaw_deg,
                     "camera_offset_m": list(args.camera_offset_m),
+                    "dictionary": args.dictionary,
                 },
             )
             summary.record_dir = str(record_dir)
@@ -652,6 +713,13 @@ def run_station(args) -> RunSummary:
 
     def send_shows(cmds, frame_index: int, now_s: float) -> None:
         for cmd in cmds:
+            if display.kind == "static" and summary.marker_changes == 0:
+                # A printed marker must match this exactly: say what we look for.
+                print(
+                    f"static display: looking for {describe_spec(cmd.model_spec)}"
+                    f" (print it: dynmarker-station print-marker {static_print_args(args)})",
+                    file=sys.stderr,
+                )
             rec = display.show(cmd, now_s)
             pipeline.on_show_sent(cmd, rec.seq, rec.t0_s)
             summary.marker_changes += 1

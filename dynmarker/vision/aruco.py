@@ -45,6 +45,7 @@ import numpy as np
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.pose import rotation_angle_rad
 from dynmarker.geometry.transforms import make_T
+from dynmarker.markers.dictionaries import custom_dictionary
 from dynmarker.markers.specs import ARUCO_DICTIONARIES, ArucoBoardModel
 from dynmarker.vision.results import Detection
 
@@ -86,6 +87,10 @@ def _dictionary(name: str):
         raise ValueError(
             f"unknown ArUco dictionary {name!r}; known: {', '.join(ARUCO_DICTIONARIES)}"
         )
+    custom = custom_dictionary(name)
+    if custom is not None:  # a dictionary file: its bits, as OpenCV packs them
+        packed = np.concatenate([cv2.aruco.Dictionary.getByteListFromBits(b) for b in custom.bits])
+        return cv2.aruco.Dictionary(packed, custom.marker_size, custom.max_correction_bits)
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 
