@@ -167,7 +167,7 @@ def layout(spec) -> Page:
         page_w = w_mm + 8 + text_w + 2 * MARGIN_MM
         page_h = max(drawing_h, text_h) + 2 * MARGIN_MM
         tx, ty = MARGIN_MM + w_mm + 8, MARGIN_MM
-    page = Page(page_w, page_h)
+    page = Page(math.ceil(page_w), math.ceil(page_h))  # whole millimetres: a tidy page
     cx, cy = MARGIN_MM + w_mm / 2, MARGIN_MM + h_mm / 2
     page.marker_centre_mm = (cx, cy)
     _draw_marker(page, spec, cx, cy)
@@ -275,13 +275,3 @@ def write_matplotlib(page: Page, path: Path, *, dpi: int) -> None:
     for x, y, text in page.texts:
         ax.text(x, y, text, fontsize=TEXT_PT, family="monospace", va="baseline")
     fig.savefig(path, dpi=dpi, facecolor="white")
-
-
-def marker_centre_px(page: Page, dpi: int) -> tuple[float, float]:
-    """The marker centre in a PNG written at ``dpi`` (pixel-centre convention)."""
-    k = dpi / 25.4
-    return page.marker_centre_mm[0] * k, page.marker_centre_mm[1] * k
-
-
-def png_size_px(page: Page, dpi: int) -> tuple[int, int]:
-    return (math.ceil(page.width_mm / 25.4 * dpi - 1e-9), math.ceil(page.height_mm / 25.4 * dpi))

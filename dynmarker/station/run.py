@@ -612,9 +612,10 @@ def describe_spec(spec) -> str:
     if spec.kind == "aruco_board":
         ids = list(spec.ids)
         shown = ", ".join(map(str, ids[:12])) + (" ..." if len(ids) > 12 else "")
+        gap = f" (gap {spec.separation_mm:.1f} mm)" if len(ids) > 1 else ""
         return (
             f"an ArUco board, {spec.dictionary}, {spec.cols}x{spec.rows} markers of"
-            f" {spec.marker_length_mm:.1f} mm (gap {spec.separation_mm:.1f} mm), ids {shown}"
+            f" {spec.marker_length_mm:.1f} mm{gap}, ids {shown}"
         )
     return spec.kind
 
