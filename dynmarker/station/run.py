@@ -239,6 +239,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="X,Y,Z",
         help="camera position in the body frame (FRD), metres",
     )
+    p.add_argument(
+        "--autopilot-timeout-s",
+        type=float,
+        default=5.0,
+        help="MAVLink: wait this long for the autopilot's heartbeat (and PX4's ATTITUDE +"
+        " LOCAL_POSITION_NED) before the first frame; silence this long mid-run is a lost link."
+        " Either ends the run in the safe state with exit code 4",
+    )
     p.add_argument("--setpoint-rate-hz", type=float, default=20.0)
     p.add_argument(
         "--max-speed-mps", type=float, default=1.0, help="last-guard clamp on velocity setpoints"
@@ -430,7 +438,31 @@ def make_vehicle(args, mount: lt.CameraMount):
         mount=mount,
         setpoint_rate_hz=args.setpoint_rate_hz,
         max_speed_mps=args.max_speed_mps,
+        autopilot_timeout_s=getattr(args, "autopilot_timeout_s", 5.0),
     )
+
+
+def _wait_for_autopilot(vehicle, args) -> None:
+    """A MAVLink link waits for the autopilot before the first frame: no command goes
+    into the void. Silence is a loud error, the safe state, and exit code 4."""
+    wait = getattr(vehicle, "wait_until_ready", None)
+    if wait is None:
+        return
+    print(
+        f"waiting up to {vehicle.autopilot_timeout_s:g} s for the {args.autopilot} autopilot"
+        f" on {vehicle.connection} ...",
+        file=sys.stderr,
+    )
+    try:
+        waited_s = wait()
+    except Exception as exc:  # MavlinkLinkError: what is missing, and where
+        print(f"{PROG}: warning: {exc}", file=sys.stderr)
+        vehicle.enter_safe_state("autopilot not heard", time.monotonic())
+        raise RunError(
+            f"vehicle {args.vehicle}: {exc}; no command was sent (heartbeats and hover only)",
+            EXIT_VEHICLE,
+        ) from None
+    print(f"autopilot heard after {waited_s:.2f} s", file=sys.stderr)
 
 
 def pipeline_T_body_cam(mount: lt.CameraMount) -> np.ndarray:
@@ -453,6 +485,10 @@ class RunSummary:
     marker_changes: int = 0
     frames_dropped: int = 0
     camera_error: str | None = None
+    vehicle_error: str | None = None
+    #: Capture time to command sent (LANDING_TARGET or setpoint from a pose), ms:
+    #: median, p90 and count; what ArduPilot's PLND_LAG should be set to.
+    command_latency_ms: dict | None = None
     safe_state: str | None = None
     vehicle: dict = field(default_factory=dict)
     replay_compared: int = 0
@@ -747,6 +783,7 @@ def run_station(args) -> RunSummary:
             vehicle.start(time.monotonic())
         except Exception as exc:
             raise RunError(f"vehicle {args.vehicle}: {exc}", EXIT_VEHICLE) from None
+        _wait_for_autopilot(vehicle, args)
         t_start_s = time.monotonic()
         if replay_run is not None:
             starts = [e for e in replay_run.timeline if e.get("kind") == "start"]
@@ -756,6 +793,7 @@ def run_station(args) -> RunSummary:
             recorder.display_event({"kind": "start", "t_s": t_start_s})
         send_shows(pipeline.start(t_start_s), -1, t_start_s)
         index = 0
+        command_latency_s: list[float] = []
         while True:
             if args.max_frames is not None and summary.frames >= args.max_frames:
                 break
@@ -808,6 +846,12 @@ def run_station(args) -> RunSummary:
             if res.T_cam_marker is not None:
                 command = VelocityCommand(res.v_cam_mps, res.omega_cam_radps)
             vehicle.on_frame(obs, command, now_s)
+            if res.T_cam_marker is not None and getattr(vehicle, "last_message", None):
+                command_latency_s.append(time.monotonic() - frame.t_capture_s)
+            problem = vehicle.link_problem(now_s) if hasattr(vehicle, "link_problem") else None
+            if problem is not None:
+                summary.vehicle_error = problem
+                break
             send_shows(res.shows, frame.index, now_s)
             if hasattr(display, "publish"):
                 display.publish(frame, res, getattr(cam, "latency_s", None))
@@ -825,9 +869,10 @@ def run_station(args) -> RunSummary:
             index += 1
             if args.verbose and res.shows:
                 log.info("frame %d: marker -> %s", frame.index, [c.config_id for c in res.shows])
-        if summary.camera_error is not None:
+        if summary.camera_error is not None or summary.vehicle_error is not None:
             # Commands stop now; the link holds its safe state, then we exit.
-            vehicle.enter_safe_state("camera stopped", time.monotonic())
+            reason = "camera stopped" if summary.camera_error else summary.vehicle_error
+            vehicle.enter_safe_state(reason, time.monotonic())
             time.sleep(max(0.0, args.safe_hold_s))
         elif replay_run is None:
             # Any end of a live run leaves the vehicle hovering, not on its last command;
@@ -844,6 +889,13 @@ def run_station(args) -> RunSummary:
                 time.sleep(max(0.0, min(args.safe_hold_s, 2.0)))
         raise
     finally:
+        if "command_latency_s" in locals() and command_latency_s:
+            lat_ms = 1000.0 * np.asarray(command_latency_s)
+            summary.command_latency_ms = {
+                "median": float(np.median(lat_ms)),
+                "p90": float(np.percentile(lat_ms, 90)),
+                "n": int(lat_ms.size),
+            }
         summary.frames_dropped = int(getattr(cam, "frames_dropped", 0))
         stats = vehicle.stats
         summary.safe_state = stats.safe_state_reason
@@ -854,6 +906,7 @@ def run_station(args) -> RunSummary:
             "setpoints_sent": stats.setpoints_sent,
             "hover_setpoints_sent": stats.hover_setpoints_sent,
             "heartbeats_sent": stats.heartbeats_sent,
+            "autopilot_heartbeats_heard": getattr(vehicle, "autopilot_heartbeats_heard", None),
             "events": list(stats.events),
         }
         vehicle.close()
@@ -865,6 +918,34 @@ def run_station(args) -> RunSummary:
             summary.replay_mismatches.extend(display.mismatches)
         summary.wall_s = time.monotonic() - t_wall0
     return summary
+
+
+def plnd_lag_s(command_latency_ms: dict) -> float:
+    """ArduPilot's PLND_LAG for this latency: the p90, in its 0.02 s minimum and 0.01 s steps."""
+    return max(0.02, round(command_latency_ms["p90"] / 1000.0, 2))
+
+
+def _print_latency(summary: RunSummary, args) -> None:
+    lat = summary.command_latency_ms
+    if lat is None:
+        return
+    video = summary.video_latency_ms
+    where = "measured" if args.video_latency_ms == "auto" else "configured"
+    print(
+        f"latency capture -> command: median {lat['median']:.0f} ms, p90 {lat['p90']:.0f} ms"
+        f" over {lat['n']} commands (video latency {where}:"
+        f" {0.0 if video is None else video:.0f} ms)",
+        file=sys.stderr,
+    )
+    if args.autopilot == "ardupilot" and args.control == "landing-target":
+        note = ""
+        if where == "configured" and not video:
+            note = " plus your camera's latency (--video-latency-ms is 0)"
+        print(
+            f"ArduPilot ignores LANDING_TARGET time_usec: set PLND_LAG to about"
+            f" {plnd_lag_s(lat):.2f} s{note} (README: 'ArduPilot and PLND_LAG')",
+            file=sys.stderr,
+        )
 
 
 def run(args) -> int:
@@ -899,9 +980,17 @@ def run(args) -> int:
             )
             for m in summary.replay_mismatches[:20]:
                 print(f"  {m}")
+    _print_latency(summary, args)
     if summary.camera_error:
         print(f"{PROG}: error: {summary.camera_error}; vehicle link in safe state", file=sys.stderr)
         return EXIT_CAMERA
+    if summary.vehicle_error:
+        print(
+            f"{PROG}: error: vehicle {args.vehicle}: {summary.vehicle_error};"
+            " vehicle link in safe state",
+            file=sys.stderr,
+        )
+        return EXIT_VEHICLE
     if summary.replay_mismatches:
         return EXIT_REPLAY_MISMATCH
     return 0

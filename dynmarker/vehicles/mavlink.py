@@ -114,6 +114,31 @@ class _AttitudeHistory:
         return self._att[best]
 
 
+class _Liveness:
+    """When the autopilot was last heard: its heartbeat, and PX4's attitude + position pair."""
+
+    def __init__(self) -> None:
+        self.heartbeat_t_s: float | None = None
+        self.heartbeats = 0
+        self._attitude_t_s: float | None = None
+        self._position_t_s: float | None = None
+        self.telemetry_t_s: float | None = None
+
+    def note(self, msg, now_s: float) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            m = mavutil.mavlink
+            if msg.type not in (m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER):
+                self.heartbeat_t_s = now_s
+                self.heartbeats += 1
+        elif kind == "ATTITUDE":
+            self._attitude_t_s = now_s
+        elif kind == "LOCAL_POSITION_NED":
+            self._position_t_s = now_s
+        if self._attitude_t_s is not None and self._position_t_s is not None:
+            self.telemetry_t_s = min(self._attitude_t_s, self._position_t_s)
+
+
 class MavlinkVehicle:
     """A MAVLink link to PX4 or ArduPilot. Times are station time (monotonic seconds)."""
 
@@ -136,6 +161,7 @@ class MavlinkVehicle:
         command_timeout_s: float = 0.5,
         max_speed_mps: float | None = 1.0,
         telemetry_max_age_s: float = 0.5,
+        autopilot_timeout_s: float = 5.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if autopilot not in lt.AUTOPILOTS:
@@ -162,8 +188,12 @@ class MavlinkVehicle:
         self.command_timeout_s = command_timeout_s
         self.max_speed_mps = max_speed_mps
         self.telemetry_max_age_s = telemetry_max_age_s
+        if not autopilot_timeout_s > 0:
+            raise ValueError(f"autopilot_timeout_s must be positive, got {autopilot_timeout_s}")
+        self.autopilot_timeout_s = autopilot_timeout_s
         self.stats = VehicleStats()
         self._clock = clock
+        self._liveness = _Liveness()
         self._lock = threading.Lock()  # guards the connection's send path and the state below
         self._conn = None
         self._thread: threading.Thread | None = None
@@ -279,6 +309,60 @@ class MavlinkVehicle:
                 if self._setpoint is not None:
                     self._send_setpoint_locked(self._setpoint)
                 self._send_heartbeat_locked()
+
+    # ------------------------------------------------------------ link liveness
+    def wait_until_ready(self, timeout_s: float | None = None) -> float:
+        """Block until the autopilot is heard (and, for PX4 landing-target, its
+        ATTITUDE + LOCAL_POSITION_NED stream); returns the seconds waited.
+
+        Raises MavlinkLinkError naming what is missing: nothing but our own
+        heartbeats has been sent then, so the caller can stop before the first command.
+        """
+        timeout_s = self.autopilot_timeout_s if timeout_s is None else timeout_s
+        t0 = self._clock()
+        while True:
+            now = self._clock()
+            missing = self._missing()
+            if missing is None:
+                return now - t0
+            if now - t0 >= timeout_s:
+                raise MavlinkLinkError(f"{missing} within {timeout_s:g} s on {self.connection}")
+            self._stop.wait(0.01)
+
+    def link_problem(self, now_s: float) -> str | None:
+        """Why the link is no longer usable (heartbeat or PX4 telemetry silent for
+        ``autopilot_timeout_s``), or None while it is."""
+        lv = self._liveness
+        if lv.heartbeat_t_s is None:
+            return None  # wait_until_ready reports a link that never came up
+        if now_s - lv.heartbeat_t_s > self.autopilot_timeout_s:
+            return f"autopilot heartbeat lost for {now_s - lv.heartbeat_t_s:.1f} s"
+        if self._needs_telemetry() and lv.telemetry_t_s is not None:
+            age = now_s - lv.telemetry_t_s
+            if age > self.autopilot_timeout_s:
+                return f"PX4 ATTITUDE + LOCAL_POSITION_NED silent for {age:.1f} s"
+        return None
+
+    @property
+    def autopilot_heartbeats_heard(self) -> int:
+        return self._liveness.heartbeats
+
+    def _needs_telemetry(self) -> bool:
+        return self.autopilot == "px4" and self.control == "landing-target"
+
+    def _missing(self) -> str | None:
+        lv = self._liveness
+        if lv.heartbeat_t_s is None:
+            return (
+                f"no {self.autopilot} heartbeat (no autopilot heard: check the connection"
+                " string, the port, and that the autopilot streams to this address)"
+            )
+        if self._needs_telemetry() and lv.telemetry_t_s is None:
+            return (
+                "PX4 sent no ATTITUDE + LOCAL_POSITION_NED (needed to convert LANDING_TARGET"
+                " into MAV_FRAME_LOCAL_NED; requested with SET_MESSAGE_INTERVAL)"
+            )
+        return None
 
     # ------------------------------------------------------------------ telemetry
     @property
@@ -442,6 +526,7 @@ class MavlinkVehicle:
                     if msg is None:
                         break
                     if msg.get_type() != "BAD_DATA":
+                        self._liveness.note(msg, now)
                         self._handle(msg, now)
                 with self._lock:
                     if now - self._last_heartbeat_s >= self.heartbeat_period_s:

@@ -29,6 +29,12 @@ _spec = importlib.util.spec_from_file_location(
 )
 mjpeg_http = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(mjpeg_http)
+_spec = importlib.util.spec_from_file_location(
+    "mavlink_peer", pathlib.Path(__file__).parents[1] / "vehicles" / "mavlink_peer.py"
+)
+mavlink_peer = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(mavlink_peer)
+AutopilotPeer = mavlink_peer.AutopilotPeer
 
 N_FRAMES = 16
 CAMERA = preset("640x480")
@@ -66,6 +72,15 @@ def rig(tmp_path_factory):
     fs.write("distortion_coefficients", CAMERA.dist.reshape(1, -1))
     fs.release()
     return {"dir": d, "video": video, "cal": cal, "frames": frames, "spec": spec}
+
+
+def drain(peer, quiet_s: float = 0.3) -> list:
+    """Everything the peer received, once nothing new came for ``quiet_s``."""
+    n = -1
+    while n != len(peer.received):
+        n = len(peer.received)
+        time.sleep(quiet_s)
+    return [m for m in list(peer.received) if m.get_type() != "BAD_DATA"]
 
 
 def run_json(argv, capsys) -> tuple[int, dict | None]:
@@ -174,8 +189,9 @@ def test_replay_detects_a_tampered_recording(rig, tmp_path, capsys):
 
 
 def test_mavlink_landing_target_from_video(rig, tmp_path, capsys):
-    rx = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="ardupilotmega")
-    port = rx.port.getsockname()[1]
+    # The autopilot must be heard before the first frame: a peer that heartbeats.
+    peer = AutopilotPeer("ardupilotmega")
+    port = peer.port
     try:
         argv = [
             "--camera",
@@ -197,13 +213,18 @@ def test_mavlink_landing_target_from_video(rig, tmp_path, capsys):
         ]
         rc, summary = run_json(argv, capsys)
         assert rc == 0
-        msgs = []
         deadline = time.monotonic() + 3.0
-        while len(msgs) < N_FRAMES and time.monotonic() < deadline:
-            m = rx.recv_match(type="LANDING_TARGET", blocking=True, timeout=0.2)
-            if m is not None:
-                msgs.append(m)
+        while len(peer.of("LANDING_TARGET")) < N_FRAMES and time.monotonic() < deadline:
+            time.sleep(0.05)
+        msgs = peer.of("LANDING_TARGET")
         assert len(msgs) == N_FRAMES
+        assert summary["vehicle"]["autopilot_heartbeats_heard"] >= 1
+        # The latency from capture to LANDING_TARGET, for ArduPilot's PLND_LAG.
+        lat = summary["command_latency_ms"]
+        assert lat["n"] == N_FRAMES and 0 < lat["median"] <= lat["p90"] < 5000
+        assert f"set PLND_LAG to about {max(0.02, round(lat['p90'] / 1000, 2)):.2f} s" in (
+            run_json.last_err
+        )
         for m, row in zip(msgs, results(tmp_path / "rec"), strict=True):
             p_body = CameraMount().R_body_cam @ np.array(row["T_cam_marker"])[:3, 3]
             np.testing.assert_allclose([m.x, m.y, m.z], p_body, atol=1e-5)
@@ -215,9 +236,10 @@ def test_mavlink_landing_target_from_video(rig, tmp_path, capsys):
         assert rc == 0 and replay["replay_mismatches"] == []
         assert replay["vehicle"]["name"] == "sim"
         assert replay["vehicle"]["landing_targets_sent"] == N_FRAMES
-        assert rx.recv_match(type="LANDING_TARGET", blocking=True, timeout=0.3) is None
+        time.sleep(0.3)
+        assert len(peer.of("LANDING_TARGET")) == N_FRAMES
     finally:
-        rx.close()
+        peer.close()
 
 
 def test_missing_or_malformed_calibration_is_a_clear_error(rig, tmp_path, capsys):
@@ -275,8 +297,8 @@ def test_bad_camera_and_vehicle_arguments(rig, tmp_path, capsys):
 def test_camera_dying_mid_run_stops_commands_and_reports_safe_state(rig, capsys):
     frames = rig["frames"]
     cam = mjpeg_http.MjpegCamera(lambda i: frames[i % len(frames)], 12, then="close")
-    rx = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="ardupilotmega")
-    port = rx.port.getsockname()[1]
+    rx = AutopilotPeer("ardupilotmega")
+    port = rx.port
     try:
         argv = [
             "--camera",
@@ -298,9 +320,7 @@ def test_camera_dying_mid_run_stops_commands_and_reports_safe_state(rig, capsys)
         assert summary["camera_error"] and "stopped delivering frames" in summary["camera_error"]
         assert summary["safe_state"] == "camera stopped"
         assert summary["paired"] >= 1, "the live frames were used before the camera died"
-        got = []
-        while (m := rx.recv_match(blocking=True, timeout=0.3)) is not None:
-            got.append(m)
+        got = drain(rx)
         kinds = [m.get_type() for m in got]
         i_text = next(
             i
@@ -370,8 +390,8 @@ def test_dry_run_commands_replay_identically(rig, tmp_path, capsys, autopilot, c
 
 
 def test_normal_end_leaves_the_vehicle_hovering_not_flying(rig, capsys):
-    rx = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common")
-    port = rx.port.getsockname()[1]
+    rx = AutopilotPeer("common")
+    port = rx.port
     try:
         argv = [
             "--camera",
@@ -393,9 +413,7 @@ def test_normal_end_leaves_the_vehicle_hovering_not_flying(rig, capsys):
         ]
         rc, summary = run_json(argv, capsys)
         assert rc == 0 and summary["safe_state"] == "run ended"
-        got = []
-        while (m := rx.recv_match(blocking=True, timeout=0.3)) is not None:
-            got.append(m)
+        got = drain(rx)
         i_end = next(i for i, m in enumerate(got) if m.get_type() == "STATUSTEXT")
         assert "run ended" in got[i_end].text
         assert got[i_end].severity == mavutil.mavlink.MAV_SEVERITY_INFO
