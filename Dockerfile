@@ -16,12 +16,13 @@ RUN mkdir dynmarker && touch dynmarker/__init__.py \
     && pip install ".[mavlink]" \
     && pip uninstall -y dynmarker && rm -rf dynmarker build *.egg-info
 
-# The package, the browser display and the protocol spec it serves. Editable,
-# so the station finds display_web/ and protocol/ next to its source.
+# The package, the browser display and the protocol spec it serves, installed as a
+# wheel is: the build copies display_web/ and protocol/ into the package (setup.py).
+COPY setup.py MANIFEST.in ./
 COPY dynmarker ./dynmarker
 COPY display_web ./display_web
 COPY protocol ./protocol
-RUN pip install --no-deps -e .
+RUN pip install --no-deps . && rm -rf build *.egg-info
 
 # Not root; 'video' lets a --device /dev/video0 camera be opened.
 RUN useradd --create-home --uid 1000 dynmarker && usermod -aG video dynmarker \

@@ -6,7 +6,7 @@ time): the 16 ``DICT_{4..7}X{4..7}_*``, ``DICT_ARUCO_ORIGINAL``,
 ``DICT_ARUCO_MIP_36h12`` and the AprilTag families 16h5, 25h9, 36h10, 36h11.
 
 A custom dictionary (OpenCV's ``Dictionary.writeDictionary`` file, read by
-:mod:`dynmarker.markers.dictionary_file`) is registered here under
+:mod:`dynmarker.vision.dictionary_file`) is registered here under
 ``custom:<name>`` with its bits, so specs, the renderer and the detector all
 accept the name. Registration is for the life of the process and a name can
 never change its bits, so every cache keyed by name stays right.

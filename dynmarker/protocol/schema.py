@@ -16,8 +16,9 @@ import sys
 from pathlib import Path
 
 from dynmarker.protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION, message_json_schema
+from dynmarker.resources import data_path
 
-SCHEMA_PATH = Path(__file__).resolve().parents[2] / "protocol" / "schema" / "messages.schema.json"
+SCHEMA_PATH = data_path("protocol", "schema", "messages.schema.json")
 
 
 def schema_document() -> dict:

@@ -617,7 +617,7 @@ def _screen_for(args, replay_run: RecordedRun | None) -> ScreenGeometry:
 def resolve_dictionary(args, replay_run: RecordedRun | None) -> str | None:
     """The --dictionary as a registered name (a file is read and registered), or None."""
     from dynmarker.markers.dictionaries import canonical_name
-    from dynmarker.markers.dictionary_file import load_dictionary_file, looks_like_file
+    from dynmarker.vision.dictionary_file import load_dictionary_file, looks_like_file
 
     text = getattr(args, "dictionary", None)
     if text is None and replay_run is not None:

@@ -21,11 +21,12 @@ from aiohttp import web
 
 from dynmarker.markers.render import aruco_bits
 from dynmarker.markers.specs import ARUCO_DICTIONARIES
+from dynmarker.resources import data_path
 from dynmarker.transports.operator import OPERATOR_FEED_KEY, OperatorFeed, add_operator_routes
 from dynmarker.transports.qr import qr_svg
 
-#: The browser pages' files, next to the package in the source tree.
-WEB_ROOT = Path(__file__).resolve().parents[2] / "display_web"
+#: The browser pages' files: the wheel's copy, else the source tree's display_web/.
+WEB_ROOT = data_path("display_web")
 
 _CONTENT_TYPES = {
     ".html": "text/html",

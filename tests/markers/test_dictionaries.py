@@ -14,12 +14,12 @@ import pytest
 from dynmarker.geometry.camera import preset
 from dynmarker.geometry.pose import viewing_T_cam_marker
 from dynmarker.markers.dictionaries import ARUCO_DICTIONARIES, PREDEFINED, canonical_name
-from dynmarker.markers.dictionary_file import load_dictionary_file
 from dynmarker.markers.render import aruco_bits, render
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard
 from dynmarker.sim.synthetic_camera import SyntheticCamera
 from dynmarker.vision.aruco import ArucoBoardDetector
+from dynmarker.vision.dictionary_file import load_dictionary_file
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CAMERA = preset("640x480")
