@@ -90,3 +90,21 @@ def test_px4_velocity_control_needs_only_the_heartbeat():
     finally:
         v.close()
         peer.close()
+
+
+def test_px4_telemetry_going_silent_is_a_link_problem_while_the_heartbeat_lives():
+    peer = AutopilotPeer("common", telemetry=True)
+    v = _link(peer, autopilot="px4", control="landing-target")
+    try:
+        assert v.wait_until_ready() < 0.6
+        peer.telemetry = False  # heartbeats go on
+        deadline = time.monotonic() + 3.0
+        problem = None
+        while problem is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+            problem = v.link_problem(time.monotonic())
+        assert problem is not None
+        assert problem.startswith("PX4 ATTITUDE + LOCAL_POSITION_NED silent for")
+    finally:
+        v.close()
+        peer.close()
