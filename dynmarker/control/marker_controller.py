@@ -18,7 +18,10 @@ screen minus the quiet zone, quantised on a geometric ladder with hysteresis;
 every command is rate-limited by ``min_change_interval_s`` so the display is
 never flooded. A board marker smaller than the screen gets neighbours of the
 same board (one coordinate frame). Ids and WhyCon ratios come from
-``IdBanks`` so that consecutive configs name themselves.
+``IdBanks`` so that consecutive configs name themselves; with ``id_banks``
+off every config of a family uses the same ids and the same WhyCon ratio, so
+a frame paired with the wrong config of that family gives a wrong pose (the
+wrong size), not a missing detection — what a station without banks risks.
 
 Opt-in unilateral steering (``allow_unilateral_steering``): the displayed spec
 is rotated / offset / scaled while the model spec — what the station pairs
@@ -109,6 +112,10 @@ class MarkerControllerConfig:
     whycon_s: float = 0.5
     #: Alternate WhyCon ratios between configs (id banks); else always the first ratio.
     whycon_alternate_ratio: bool = True
+    #: Id banks: consecutive configs of a family get disjoint ids / another WhyCon
+    #: ratio. Off: every config of a family reuses bank 0's ids and the first ratio,
+    #: and its command names no bank (``MarkerCommand.bank`` is None).
+    id_banks: bool = True
     allow_unilateral_steering: bool = False
 
     def __post_init__(self) -> None:
@@ -156,7 +163,8 @@ class Steering:
 class MarkerCommand:
     """One new config. Send ``displayed_spec`` to the display; register
     ``model_spec`` (a(t)) in the timeline under ``config_id``. The two differ only
-    in unilateral-steering mode. ``bank`` is what a detection of it names."""
+    in unilateral-steering mode. ``bank`` is what a detection of it names (None
+    without id banks: a detection then names only its family)."""
 
     config_id: int
     displayed_spec: WhyCon | ArucoBoard
@@ -392,13 +400,14 @@ class MarkerController:
             config_id=self._next_config_id,
             displayed_spec=displayed,
             model_spec=model,
-            bank=bank,
+            bank=bank if self.config.id_banks else None,
             state=self.state,
             reason=reason,
         )
         self._next_config_id += 1
         self._last_command_s = now_s
-        self._last_bank[bank.family] = bank
+        if bank is not None:
+            self._last_bank[bank.family] = bank
         self._current = cmd
         return cmd
 
@@ -433,7 +442,9 @@ class MarkerController:
         return (max(cols, 1), max(rows, 1))
 
     def _aruco_specs(self, level: int) -> tuple[ArucoBoard, ArucoBoard, BankKey]:
-        bank = self.banks.next_key("aruco_board", self._last_bank["aruco_board"])
+        # Without id banks every board starts over at bank 0: the same ids each time.
+        prev = self._last_bank["aruco_board"] if self.config.id_banks else None
+        bank = self.banks.next_key("aruco_board", prev)
         bank_ids = self.banks.aruco_bank_ids(bank.index)
         while True:
             marker_mm = self.ladder_size_mm(level)
@@ -455,7 +466,7 @@ class MarkerController:
     def _whycon_specs(self) -> tuple[WhyCon, WhyCon, BankKey]:
         cfg = self.config
         prev = self._last_bank["whycon"]
-        if cfg.whycon_alternate_ratio:
+        if cfg.whycon_alternate_ratio and cfg.id_banks:
             bank = self.banks.next_key("whycon", prev)
         else:
             bank = self.banks.next_key("whycon", None)

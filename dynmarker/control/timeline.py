@@ -22,8 +22,11 @@ Modes (``TimingMode``):
   known and t < tb(k+1) − margin, or it is not known and t + margin <
   t0(k+1) + min_display_delay (nothing is on screen before it was sent).
   Otherwise ambiguous — including while a config's displayed-ack is awaited.
+* ``none``: no timing logic, as a naive station has: every frame is paired
+  with the newest commanded config, whatever the frame's capture time, and
+  whatever a detection names (the paper's failure case, kept to measure it).
 
-Id banks on top of every mode: a detection that names its config by itself
+Id banks on top of every mode but ``none``: a detection that names its config by itself
 (``detected_bank`` from ``IdBanks.key_of_detection``, or an exact
 ``detected_config_id``) is paired with the named config with no waiting — but
 only with a config that was commanded and can be on screen at t (sent by
@@ -50,6 +53,7 @@ class TimingMode(StrEnum):
     PAPER_SAFE = "paper-safe"
     PAPER_OPTIMISED = "paper-optimised"
     TIMELINE = "timeline"
+    NONE = "none"
 
 
 @dataclass(frozen=True)
@@ -262,7 +266,9 @@ class MarkerTimeline:
         ``now_s``; or ambiguous. Counts the answer into the per-change stats."""
         t = _finite("t_capture_s", t_capture_s)
         now = _finite("now_s", now_s)
-        if detected_config_id is not None or detected_bank is not None:
+        if self.mode == TimingMode.NONE:
+            result = self._lookup_newest()
+        elif detected_config_id is not None or detected_bank is not None:
             result = self._lookup_named(t, detected_bank, detected_config_id)
         elif self.mode == TimingMode.TIMELINE:
             result = self._lookup_timeline(t)
@@ -292,6 +298,11 @@ class MarkerTimeline:
 
     def _pair(self, cfg: _Config, reason: str, by_bank: bool = False) -> Lookup:
         return Lookup(cfg.config_id, cfg.model_spec, False, reason, by_bank)
+
+    def _lookup_newest(self) -> Lookup:
+        if not self._configs:
+            return self._ambiguous("nothing commanded yet")
+        return self._pair(self._configs[-1], "newest commanded config (no timing logic)")
 
     def _lookup_timeline(self, t: float) -> Lookup:
         m = self.margin_s
@@ -376,6 +387,8 @@ class MarkerTimeline:
             return self.bounds.paper_safe_wait_s(self.frame_period_s, d_fu)
         if self.mode == TimingMode.PAPER_OPTIMISED:
             return d_fu + self.d_safety_s
+        if self.mode == TimingMode.NONE:
+            return 0.0  # waits for nothing: that is its failure
         return 2.0 * self.margin_s
 
     def _stats_of(self, cfg: _Config) -> ChangeStats:

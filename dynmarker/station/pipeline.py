@@ -59,7 +59,8 @@ from dynmarker.protocol.events import ShowDisplayed, ShowReceived
 from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
-TimingMode = Literal["paper-safe", "paper-optimised", "timeline"]
+#: "none": every frame is paired with the newest commanded config (a naive station).
+TimingMode = Literal["paper-safe", "paper-optimised", "timeline", "none"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,8 @@ class LandingOptions:
 class PipelineConfig:
     strategy: Strategy = "dynamic"
     timing: TimingMode = "timeline"
+    #: Off: configs of one family reuse their ids / WhyCon ratio (the marker controller
+    #: allocates no banks) and the timeline alone pairs frames.
     id_banks: bool = True
     landing: LandingOptions = field(default_factory=LandingOptions)
     marker: MarkerControllerConfig = field(default_factory=MarkerControllerConfig)
@@ -268,7 +271,7 @@ class _Parts:
         self.screen = screen
         self.T_body_cam = T_body_cam
         self.config = config
-        mcfg = config.marker
+        mcfg = replace(config.marker, id_banks=config.id_banks)
         if config.max_marker_mm is not None and mcfg.whycon_outer_mm is None:
             probe = MarkerController(camera, screen, mcfg)
             outer = min(config.max_marker_mm, probe.max_whycon_outer_mm)
@@ -279,7 +282,10 @@ class _Parts:
             config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
         )
         self.timeline = MarkerTimeline(
-            config.timing, frame_period_s=config.frame_period_s, margin_s=margin
+            config.timing,
+            frame_period_s=config.frame_period_s,
+            margin_s=margin,
+            id_banks=config.id_banks,
         )
         self._margin_s = margin
         self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
@@ -328,6 +334,7 @@ class _Parts:
         if strategy == "static_aruco":
             # The paper's static ArUco baseline: one board at the largest size, always.
             model, displayed, bank = self.controller._aruco_specs(0)
+            bank = bank if self.config.id_banks else None
             return MarkerCommand(cmd.config_id, displayed, model, bank, cmd.state, "static ArUco")
         return cmd
 

@@ -37,11 +37,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="dynamic marker, or a static baseline",
     )
     parser.add_argument(
-        "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
+        "--timing",
+        choices=("paper-safe", "paper-optimised", "timeline", "none"),
+        default="timeline",
+        help="how frames are paired with marker configs; none: always the newest "
+        "commanded config, as a naive station does (to measure the failure)",
     )
     banks = parser.add_mutually_exclusive_group()
     banks.add_argument("--id-banks", dest="id_banks", action="store_true", default=True)
-    banks.add_argument("--no-id-banks", dest="id_banks", action="store_false")
+    banks.add_argument(
+        "--no-id-banks",
+        dest="id_banks",
+        action="store_false",
+        help="configs of one family reuse the same ArUco ids and WhyCon ratio, so only "
+        "the timing mode keeps a frame from being measured with the wrong config",
+    )
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
