@@ -227,3 +227,24 @@ def test_bad_inputs_give_clear_errors():
     tiny = ScreenGeometry(width_px=16, height_px=16, px_per_mm=1.0)
     with pytest.raises(ValueError, match="legible"):
         MarkerController(CAM, tiny, MarkerControllerConfig(min_cell_screen_px=5.0))
+
+
+def test_without_id_banks_configs_of_a_family_reuse_ids_and_ratio():
+    # No banks: a frame paired with the wrong config of a family is measured with the
+    # wrong size (a wrong pose), which the wrong-model counter must be able to catch.
+    banks = IdBanks()
+    cfg = MarkerControllerConfig(switch_distance_m=1.2, min_dwell_s=0.0, id_banks=False)
+    ctrl = MarkerController(CAM, TABLET, cfg, banks)
+    dists = [3.0] * 30 + [1.0 - 0.9 * i / 399 for i in range(400)] + [3.0] * 40
+    cmds, _ = _feed(ctrl, dists)
+    boards = [c.model_spec for _, c in cmds if isinstance(c.model_spec, ArucoBoard)]
+    rings = [c.model_spec for _, c in cmds if isinstance(c.model_spec, WhyCon)]
+    assert len(boards) >= 3 and len(rings) >= 2
+    assert all(c.bank is None for _, c in cmds)
+    for a, b in zip(boards, boards[1:], strict=False):
+        assert a != b  # a resize: another model ...
+        n = min(len(a.ids), len(b.ids))
+        assert a.ids[:n] == b.ids[:n]  # ... with the same ids
+        assert banks.key_of_spec(a) == banks.key_of_spec(b)
+    for r in rings:
+        assert r.diameter_ratio == pytest.approx(banks.whycon_ratios[0], abs=1e-3)

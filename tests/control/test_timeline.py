@@ -172,3 +172,17 @@ def test_bad_input_is_rejected_clearly():
         timeline_margin_s(0.005, -1.0)
     with pytest.raises(ValueError, match="exceeds"):
         DelayBounds(d_cp_lo_s=0.2, d_cp_hi_s=0.1)
+
+
+def test_mode_none_pairs_every_frame_with_the_newest_config_whatever_it_shows():
+    tl = _two_configs("none")
+    assert tl.mode == TimingMode.NONE
+    # long before config 1 was even sent, and with a detection naming config 0's bank:
+    # a naive station still takes the newest config (the failure it is kept to measure)
+    for t in (0.5, 1.0195, 1.030, 1.5):
+        res = tl.lookup(t, 2.0)
+        assert (res.config_id, res.ambiguous) == (1, False)
+    assert tl.lookup(0.5, 2.0, detected_bank=KW0).config_id == 1
+    assert [s.d_wait_s for s in tl.change_stats()] == [0.0, 0.0]
+    empty = MarkerTimeline("none", frame_period_s=FRAME)
+    assert empty.lookup(0.1, 0.2).ambiguous
