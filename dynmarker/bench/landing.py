@@ -11,6 +11,24 @@ are flown with each strategy:
 A landing succeeds when the vehicle touched down within ``--success-radius-m``
 of the screen centre. Runs go to a process pool (``--jobs``, default the
 number of CPUs). Progress on stderr; ``--json`` prints one JSON object.
+
+``--variants`` flies the dynamic marker again on the same seeds with the
+station's pairing weakened, to show what the timing logic and the id banks
+each prevent (the wrong-model count is against the simulator's truth):
+
+* ``banks-off`` — ``--no-id-banks`` with the main timing mode: the timeline
+  alone keeps frames from being measured with the wrong config;
+* ``timing-none`` — ``--timing none``: every frame paired with the newest
+  commanded config; only the id banks protect;
+* ``naive`` — both: the paper's failure case.
+
+Each reports ``wrong_model_per_1000_paired`` (wrong-model poses per 1000
+paired poses). Static markers never change, so they have no variants.
+
+Speed: ``speedup_per_process`` (simulated time over the summed wall time of
+the runs, what one core does) is the headline; ``speedup_total`` (simulated
+time over the bench's wall time, all workers together; also kept under its
+old name ``speedup_vs_realtime``) is beside it.
 """
 
 from __future__ import annotations
@@ -27,6 +45,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 STRATEGIES = ("dynamic", "static_aruco", "static_whycon")
+#: variant -> how it changes (timing mode, id banks) of the main runs; None: keep.
+VARIANTS: dict[str, tuple[str | None, bool | None]] = {
+    "banks-off": (None, False),
+    "timing-none": ("none", None),
+    "naive": ("none", False),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,9 +76,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (CPUs)")
     parser.add_argument("--success-radius-m", type=float, default=0.10)
     parser.add_argument(
-        "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
+        "--timing",
+        choices=("paper-safe", "paper-optimised", "timeline", "none"),
+        default="timeline",
     )
     parser.add_argument("--no-id-banks", dest="id_banks", action="store_false", default=True)
+    parser.add_argument(
+        "--variants",
+        default="",
+        help="comma-separated, dynamic marker only: banks-off (no id banks), timing-none "
+        "(newest config for every frame), naive (both); e.g. banks-off,timing-none",
+    )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--per-run", action="store_true", help="include every run in the JSON")
     parser.add_argument("--plot", default=None, help="write a PNG of every run's final errors")
@@ -67,8 +99,10 @@ def one_landing(
     timing: str = "timeline",
     id_banks: bool = True,
     camera: str | None = None,
+    variant: str = "main",
 ) -> dict:
-    """One fast-mode landing; the summary fields the bench needs."""
+    """One fast-mode landing; the summary fields the bench needs. ``camera``: a camera
+    preset in place of the scenario's."""
     from dynmarker.sim.scenarios import scenario
     from dynmarker.station.pipeline import PipelineConfig
     from dynmarker.station.sim_fast import SimOptions, run_fast
@@ -95,9 +129,12 @@ def one_landing(
         "never_acquired",
         "first_aruco_pose_height_m",
         "switch_distance_m",
+        "camera",
+        "timing",
+        "id_banks",
     )
     out = {k: s.get(k) for k in keys}
-    out.update(seed=seed, strategy=strategy, wall_s=time.perf_counter() - t0)
+    out.update(seed=seed, strategy=strategy, variant=variant, wall_s=time.perf_counter() - t0)
     out["sim_s"] = s["duration_s"]
     return out
 
@@ -136,11 +173,36 @@ def aggregate(runs: list[dict], success_radius_m: float) -> dict:
         "time_to_land_s_mean": _mean([r["duration_s"] for r in landed]),
         "marker_changes_mean": _mean([r["marker_changes"] for r in runs]),
         "wrong_model_poses": int(sum(r["wrong_model_poses"] for r in runs)),
+        "poses_paired": int(sum(r.get("frames_with_pose") or 0 for r in runs)),
+        "wrong_model_per_1000_paired": _per_1000(
+            sum(r["wrong_model_poses"] for r in runs),
+            sum(r.get("frames_with_pose") or 0 for r in runs),
+        ),
         "invalidated_frames_mean": _mean([r["invalidated_frames"] for r in runs]),
         "first_aruco_pose_height_m_mean": _mean(
             [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
         ),
     }
+
+
+def _per_1000(n: int, of: int) -> float | None:
+    return round(1000.0 * n / of, 3) if of else None
+
+
+def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[str]) -> list:
+    """The landings to fly: (scenario, seed, strategy, timing, id_banks, camera, variant)."""
+    seeds = range(args.first_seed, args.first_seed + args.runs)
+    tasks = [
+        (args.scenario, seed, st, args.timing, args.id_banks, args.camera, "main")
+        for st in strategies
+        for seed in seeds
+    ]
+    for v in variants:
+        timing, banks = VARIANTS[v]
+        timing = args.timing if timing is None else timing
+        banks = args.id_banks if banks is None else banks
+        tasks += [(args.scenario, seed, "dynamic", timing, banks, args.camera, v) for seed in seeds]
+    return tasks
 
 
 def run(args: argparse.Namespace) -> int:
@@ -149,22 +211,35 @@ def run(args: argparse.Namespace) -> int:
     if bad or not strategies:
         print(f"unknown strategies {bad}; known: {', '.join(STRATEGIES)}", file=sys.stderr)
         return 2
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    bad = [v for v in variants if v not in VARIANTS]
+    if bad:
+        print(f"unknown variants {bad}; known: {', '.join(VARIANTS)}", file=sys.stderr)
+        return 2
     if args.runs < 1:
         print(f"--runs must be >= 1, got {args.runs}", file=sys.stderr)
         return 2
+    if args.jobs is not None and args.jobs < 1:
+        print(f"--jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
     jobs = args.jobs or os.cpu_count() or 1
-    seeds = list(range(args.first_seed, args.first_seed + args.runs))
-    tasks = [
-        (args.scenario, seed, st, args.timing, args.id_banks) for st in strategies for seed in seeds
-    ]
+    tasks = make_tasks(args, strategies, variants)
     results: dict[str, list[dict]] = {st: [] for st in strategies}
+    variant_results: dict[str, list[dict]] = {v: [] for v in variants}
+
+    def keep(r: dict) -> None:
+        if r["variant"] == "main":
+            results[r["strategy"]].append(r)
+        else:
+            variant_results[r["variant"]].append(r)
+
     t0 = time.perf_counter()
     done = 0
     if jobs == 1:
         iterator = (one_landing(*t) for t in tasks)
         for r in iterator:
             done += 1
-            results[r["strategy"]].append(r)
+            keep(r)
             _progress(done, len(tasks), r, t0)
     else:
         ctx = multiprocessing.get_context("fork")
@@ -175,28 +250,39 @@ def run(args: argparse.Namespace) -> int:
             for fut in as_completed(futures):
                 r = fut.result()
                 done += 1
-                results[r["strategy"]].append(r)
+                keep(r)
                 _progress(done, len(tasks), r, t0)
     wall = time.perf_counter() - t0
-    sim_total = sum(r["sim_s"] for rs in results.values() for r in rs)
+    every = [r for rs in (*results.values(), *variant_results.values()) for r in rs]
+    sim_total = sum(r["sim_s"] for r in every)
+    run_wall = sum(r["wall_s"] for r in every)
     out: dict = {
         st: aggregate(sorted(rs, key=lambda r: r["seed"]), args.success_radius_m)
         for st, rs in results.items()
     }
+    if variants:
+        out["variants"] = {}
+        for v, rs in variant_results.items():
+            agg = aggregate(sorted(rs, key=lambda r: r["seed"]), args.success_radius_m)
+            timing, banks = rs[0]["timing"], rs[0]["id_banks"]
+            out["variants"][v] = {"strategy": "dynamic", "timing": timing, "id_banks": banks, **agg}
     sc = scenario_of(args)
+    speedup_total = round(sim_total / wall, 2) if wall > 0 else None
     out.update(
         scenario=args.scenario,
         camera=sc.camera,
         screen=sc.screen,
+        timing=args.timing,
+        id_banks=args.id_banks,
         runs_per_strategy=args.runs,
         success_radius_m=args.success_radius_m,
         jobs=jobs,
         wall_s=round(wall, 2),
         sim_s_total=round(sim_total, 1),
-        speedup_vs_realtime=round(sim_total / wall, 2) if wall > 0 else None,
-        speedup_per_process=round(
-            sim_total / sum(r["wall_s"] for rs in results.values() for r in rs), 2
-        ),
+        # The headline: what one process does (the runs' own wall times summed).
+        speedup_per_process=round(sim_total / run_wall, 2) if run_wall > 0 else None,
+        speedup_total=speedup_total,
+        speedup_vs_realtime=speedup_total,  # the old name of speedup_total
     )
     if args.range:
         out["detection_range"] = detection_range(sc)
@@ -204,17 +290,25 @@ def run(args: argparse.Namespace) -> int:
         out["plot"] = str(plot_runs(args.plot, results, args.success_radius_m, args.scenario))
     if args.per_run:
         out["per_run"] = {st: sorted(rs, key=lambda r: r["seed"]) for st, rs in results.items()}
+        for v, rs in variant_results.items():
+            out["per_run"][f"dynamic/{v}"] = sorted(rs, key=lambda r: r["seed"])
     if args.json:
         print(json.dumps(out, default=_plain))
     else:
-        for st in strategies:
-            a = out[st]
+        rows = [(st, out[st]) for st in strategies]
+        rows += [(f"dynamic/{v}", a) for v, a in out.get("variants", {}).items()]
+        for name, a in rows:
             print(
-                f"{st:14s} success {a['success_rate']:.0%}  error {_cm(a['final_error_m_mean'])} "
-                f"(p95 {_cm(a['final_error_m_p95'])})  yaw {_deg(a['yaw_error_deg_mean'])}  "
-                f"time {a['time_to_land_s_mean']} s  wrong-model poses {a['wrong_model_poses']}"
+                f"{name:20s} success {a['success_rate']:.0%}  error "
+                f"{_cm(a['final_error_m_mean'])} (p95 {_cm(a['final_error_m_p95'])})  yaw "
+                f"{_deg(a['yaw_error_deg_mean'])}  time {a['time_to_land_s_mean']} s  "
+                f"wrong-model poses {a['wrong_model_poses']} "
+                f"({a['wrong_model_per_1000_paired']} per 1000 paired)"
             )
-        print(f"wall {out['wall_s']} s, {out['speedup_vs_realtime']}x real time ({jobs} jobs)")
+        print(
+            f"{out['speedup_per_process']}x real time per process "
+            f"({out['speedup_total']}x in total with {jobs} jobs, wall {out['wall_s']} s)"
+        )
     return 0
 
 
@@ -338,8 +432,9 @@ def _plain(v):
 def _progress(done: int, total: int, r: dict, t0: float) -> None:
     el = time.perf_counter() - t0
     eta = el / done * (total - done)
+    name = r["strategy"] if r.get("variant", "main") == "main" else f"dynamic/{r['variant']}"
     print(
-        f"[{done}/{total}] {r['strategy']:13s} seed {r['seed']:3d}: "
+        f"[{done}/{total}] {name:13s} seed {r['seed']:3d}: "
         f"{'landed' if r['landed'] else 'NOT landed'} err {100 * r['final_error_m']:.1f} cm "
         f"yaw {r['yaw_error_deg']:.1f}° in {r['sim_s']:.1f} s sim / {r['wall_s']:.1f} s wall "
         f"(elapsed {el:.0f} s, eta {eta:.0f} s)",

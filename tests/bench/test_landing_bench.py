@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 
 import pytest
 
@@ -47,3 +48,54 @@ def test_bad_arguments_are_refused(capsys):
     assert bench.run(p.parse_args(["--runs", "0"])) == 2
     assert bench.run(p.parse_args(["--strategies", "dynamic,magic"])) == 2
     assert "magic" in capsys.readouterr().err
+
+
+def parse(*argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    return p.parse_args(list(argv))
+
+
+def test_every_task_carries_the_camera_and_its_variant_settings():
+    args = parse("--runs", "2", "--camera", "320x240", "--timing", "paper-safe")
+    tasks = bench.make_tasks(
+        args, ["dynamic", "static_aruco"], ["banks-off", "timing-none", "naive"]
+    )
+    assert len(tasks) == 2 * 2 + 3 * 2
+    assert {t[5] for t in tasks} == {"320x240"}
+    by_variant = {t[6]: (t[2], t[3], t[4]) for t in tasks}
+    assert by_variant == {
+        "main": ("static_aruco", "paper-safe", True),
+        "banks-off": ("dynamic", "paper-safe", False),
+        "timing-none": ("dynamic", "none", True),
+        "naive": ("dynamic", "none", False),
+    }
+
+
+def test_unknown_variant_is_refused(capsys):
+    assert bench.run(parse("--variants", "banks-off,lucky")) == 2
+    assert "lucky" in capsys.readouterr().err
+
+
+def test_one_command_flies_the_camera_asked_for_and_the_naive_variant(capsys):
+    # One real landing per row: the small camera must reach the runs (it used to be
+    # reported but left out of the tasks), and the naive station's wrong poses counted.
+    args = parse(
+        "--runs", "1", "--strategies", "static_whycon", "--variants", "naive",
+        "--camera", "320x240", "--no-range", "--jobs", "1", "--json", "--per-run",
+    )  # fmt: skip
+    assert bench.run(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["camera"] == "320x240"
+    assert out["per_run"]["static_whycon"][0]["camera"] == "320x240"
+    naive_run = out["per_run"]["dynamic/naive"][0]
+    assert naive_run["camera"] == "320x240"
+    assert (naive_run["timing"], naive_run["id_banks"]) == ("none", False)
+    naive = out["variants"]["naive"]
+    assert naive["wrong_model_poses"] > 0
+    assert naive["wrong_model_per_1000_paired"] == pytest.approx(
+        1000 * naive["wrong_model_poses"] / naive["poses_paired"], abs=1e-3
+    )
+    assert out["static_whycon"]["wrong_model_poses"] == 0
+    assert out["speedup_per_process"] > 0
+    assert out["speedup_total"] == out["speedup_vs_realtime"] > 0
