@@ -332,6 +332,7 @@ def simulate(
         "max_invalidated_in_one_change": max(invalid_changes),
         "wrong_model_poses": wrong,
         "poses_paired": paired,
+        "wrong_model_per_1000_paired": round(1000.0 * wrong / paired, 3) if paired else None,
         "frames": len(frames) - skipped - undetected,
         "frames_undetected": undetected,
     }
