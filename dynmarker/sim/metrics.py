@@ -17,7 +17,7 @@ import numpy as np
 @dataclass
 class FrameTruth:
     t_capture_s: float  # true capture instant, station time
-    t_capture_est_s: float  # what the station stamped (arrival - configured latency)
+    t_capture_est_s: float  # what the station stamped (arrival - its latency and backlog beliefs)
     t_ready_s: float  # pose ready (the paper's td for the first frame of a config)
     config_on_screen: int | None
     family_on_screen: str | None
@@ -35,6 +35,9 @@ class FrameTruth:
     #: A descent commanded on this frame's step although its pose was missing,
     #: ambiguous, of the wrong model or older than the bound (issue 8's "unsafe").
     unsafe_descent: bool = False
+    #: The video link's true base latency and the station's belief for this frame, s.
+    latency_true_s: float | None = None
+    latency_est_s: float | None = None
 
 
 @dataclass
@@ -114,6 +117,30 @@ def yaw_of_R_cam_marker_deg(R_cam_marker: np.ndarray) -> float:
     return math.degrees(math.atan2(R_cam_marker[1, 0], R_cam_marker[0, 0]))
 
 
+def _p95_ms(xs: list[float]) -> float | None:
+    return round(1000 * float(np.percentile(xs, 95)), 2) if xs else None
+
+
+def belief_errors_ms(frames: list[FrameTruth]) -> dict[str, float | None]:
+    """How far the station's timing beliefs were from the truth, ms (the scorer's view).
+
+    ``latency_est_error_ms_p95``: |latency belief − the link's true base latency|;
+    ``capture_time_error_ms_p95``/``_max``: |stamped − true capture time| per frame
+    (latency error, jitter, spikes and stalls the station did not see through).
+    """
+    lat = [
+        abs(f.latency_est_s - f.latency_true_s)
+        for f in frames
+        if f.latency_est_s is not None and f.latency_true_s is not None
+    ]
+    cap = [abs(f.t_capture_est_s - f.t_capture_s) for f in frames]
+    return {
+        "latency_est_error_ms_p95": _p95_ms(lat),
+        "capture_time_error_ms_p95": _p95_ms(cap),
+        "capture_time_error_ms_max": round(1000 * max(cap), 2) if cap else None,
+    }
+
+
 def summarize(
     metrics: Metrics,
     *,
@@ -147,6 +174,7 @@ def summarize(
             (round(f.p_world_m[2], 3) for f in frames if f.family_paired == "aruco_board"), None
         ),
         "delays_ms": metrics.delay_stats_ms(),
+        **belief_errors_ms(frames),
     }
     if extra:
         summary.update(extra)

@@ -7,10 +7,16 @@ switched on for the reliability benchmarks: loss, duplication, reordering
 (extra delay on some messages, in-order delivery off), a link that is down
 over an interval (the display disconnects), or one that drops everything of
 a kind (a display that never acks).
+
+The two directions of a connection get their own ``LinkParams``: real links
+are asymmetric (WiFi up and down differ), which biases a four-timestamp
+clock sync by half the difference, and their delays wander (``drift_s``: a
+slow sine between +0 and +drift_s over ``drift_period_s``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -29,6 +35,10 @@ class LinkParams:
     duplicate: float = 0.0  # probability a message is delivered twice
     reorder: float = 0.0  # probability a message is held back by reorder_extra_s
     reorder_extra_s: float = 0.05
+    #: The delay wanders by up to this much, s (a sine: 0 .. drift_s over drift_period_s).
+    drift_s: float = 0.0
+    drift_period_s: float = 20.0
+    drift_phase_rad: float = 0.0
     in_order: bool = True  # TCP-like: never overtake (off to let reordering happen)
     #: Intervals [t_start, t_end) during which the link drops everything.
     down_intervals_s: tuple[tuple[float, float], ...] = ()
@@ -36,8 +46,10 @@ class LinkParams:
     drop_containing: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.delay_s < 0 or self.jitter_s < 0 or self.reorder_extra_s < 0:
+        if self.delay_s < 0 or self.jitter_s < 0 or self.reorder_extra_s < 0 or self.drift_s < 0:
             raise ValueError("delays must be >= 0")
+        if not self.drift_period_s > 0:
+            raise ValueError(f"drift_period_s must be > 0, got {self.drift_period_s}")
         for name in ("loss", "duplicate", "reorder"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
@@ -89,6 +101,9 @@ class Link:
             self.stats.duplicated += 1
         for _ in range(copies):
             delay = p.delay_s + (abs(self.rng.normal(0.0, p.jitter_s)) if p.jitter_s else 0.0)
+            if p.drift_s:
+                w = 2.0 * math.pi * now / p.drift_period_s + p.drift_phase_rad
+                delay += p.drift_s * 0.5 * (1.0 + math.sin(w))
             if p.reorder and self.rng.random() < p.reorder:
                 delay += p.reorder_extra_s
                 self.stats.reordered += 1

@@ -8,7 +8,10 @@
   the optics and sensor, then the video link's JPEG compression.
 * ``VirtualDisplay`` — the fast mode's display: the real ``DisplaySession``
   fed over a ``virtual_net.Link``, presenting at its refresh ticks plus a
-  presentation delay, acking with its own (offset) clock.
+  presentation delay, acking with its own clock — offset, drifting (ppm) and
+  stepped once — and, on some frames, reporting the presentation one refresh
+  early or late as browsers' frame timestamps do. ``DisplayHistory`` keeps the
+  *true* presentation instants: it is the camera's view and the scorer's truth.
 * ``SessionTimer`` — drives a sans-I/O session's ``get_timer``/``handle_timer``
   on the virtual clock.
 
@@ -187,8 +190,9 @@ class CameraRig:
 class SessionTimer:
     """Keeps one event on the virtual clock at a session's ``get_timer()``.
 
-    ``clock_offset_s`` converts the session's clock to the virtual (station)
-    clock: session time = station time + offset.
+    ``clock_offset_s`` and ``clock_drift_ppm`` convert the session's clock to
+    the virtual (station) clock: session time = station time · (1 + ppm·1e-6)
+    + offset.
     """
 
     def __init__(
@@ -197,19 +201,27 @@ class SessionTimer:
         session,
         after_fire: Callable[[], None],
         clock_offset_s: float = 0.0,
+        clock_drift_ppm: float = 0.0,
     ) -> None:
         self.clock = clock
         self.session = session
         self.after_fire = after_fire
         self.offset_s = clock_offset_s
+        self.rate = 1.0 + clock_drift_ppm * 1e-6
         self._handle: EventHandle | None = None
         self._t_s: float | None = None
+
+    def to_session_s(self, t_station_s: float) -> float:
+        return t_station_s * self.rate + self.offset_s
+
+    def to_station_s(self, t_session_s: float) -> float:
+        return (t_session_s - self.offset_s) / self.rate
 
     def rearm(self) -> None:
         if self.session is None:
             return
         t = self.session.get_timer()
-        t_station = None if t is None else t - self.offset_s
+        t_station = None if t is None else self.to_station_s(t)
         if t_station == self._t_s and self._handle is not None:
             return
         if self._handle is not None:
@@ -230,7 +242,7 @@ class SessionTimer:
     def _fire(self) -> None:
         self._handle = None
         self._t_s = None
-        self.session.handle_timer(self.clock.now_s + self.offset_s)
+        self.session.handle_timer(self.to_session_s(self.clock.now_s))
         self.after_fire()
         self.rearm()
 
@@ -239,7 +251,10 @@ class VirtualDisplay:
     """A display in fast mode: real ``DisplaySession``, framebuffer, vsync, own clock.
 
     ``send`` puts a text on the link towards the station. The display's clock
-    is the station's plus ``clock_offset_s`` (and a jump, if injected).
+    is the station's · (1 + ``clock_drift_ppm``·1e-6) plus ``clock_offset_s``;
+    it steps by ``clock_step_s`` at ``clock_step_at_s`` (station time) and by
+    any injected jump. With probability ``timestamp_error_prob`` a presented
+    frame is reported one refresh early or late; the history keeps the truth.
     """
 
     def __init__(
@@ -255,6 +270,11 @@ class VirtualDisplay:
         clock_offset_s: float = 0.0,
         vsync_phase_s: float = 0.0,
         never_ack_displayed: bool = False,
+        clock_drift_ppm: float = 0.0,
+        clock_step_s: float = 0.0,
+        clock_step_at_s: float | None = None,
+        timestamp_error_prob: float = 0.0,
+        rng: np.random.Generator | None = None,
     ) -> None:
         self.clock = clock
         self.screen = screen
@@ -266,21 +286,33 @@ class VirtualDisplay:
         self.vsync_phase_s = vsync_phase_s
         self.never_ack_displayed = never_ack_displayed
         self.display_id = display_id
+        self.clock_drift_ppm = clock_drift_ppm
+        self.timestamp_error_prob = timestamp_error_prob
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.n_timestamp_errors = 0
         self.session = DisplaySession(display_id, screen, self.display_now_s, refresh_hz=refresh_hz)
-        self.timer = SessionTimer(clock, self.session, self.flush, clock_offset_s)
+        self.timer = self._new_timer()
+        if clock_step_at_s is not None and clock_step_s:
+            clock.call_at(clock_step_at_s, lambda: self.jump_clock(clock_step_s))
         self.n_connections = 1
         self._pending: dict[int, tuple[int, MarkerSpec]] = {}
         self.n_shows = 0
         self.flush()
 
+    def _new_timer(self) -> SessionTimer:
+        return SessionTimer(
+            self.clock, self.session, self.flush, self.clock_offset_s, self.clock_drift_ppm
+        )
+
     @property
     def display_now_s(self) -> float:
-        return self.clock.now_s + self.clock_offset_s
+        return self.clock.now_s * (1.0 + self.clock_drift_ppm * 1e-6) + self.clock_offset_s
 
     def jump_clock(self, delta_s: float) -> None:
         """The display's clock jumps (NTP step, suspend/resume)."""
         self.clock_offset_s += delta_s
         self.timer.offset_s = self.clock_offset_s
+        self.timer.rearm()
 
     def flush(self) -> None:
         for text in self.session.texts_to_send():
@@ -312,7 +344,7 @@ class VirtualDisplay:
         self.session = DisplaySession(
             self.display_id, self.screen, self.display_now_s, refresh_hz=self.refresh_hz
         )
-        self.timer = SessionTimer(self.clock, self.session, self.flush, self.clock_offset_s)
+        self.timer = self._new_timer()
         self.n_connections += 1
         self.flush()
 
@@ -327,6 +359,13 @@ class VirtualDisplay:
         # Shows reach here in seq order (the session drops stale ones), so the
         # newest request is always the last presented.
         self.history.add(self.clock.now_s, ev.config_id, ev.spec)
+        t_report = self.display_now_s
+        if self.timestamp_error_prob and self.refresh_hz > 0:
+            # Drawn for every frame, so the draws do not depend on the acks sent.
+            u, side = self._rng.random(), self._rng.random()
+            if u < self.timestamp_error_prob:
+                self.n_timestamp_errors += 1
+                t_report += (1.0 if side < 0.5 else -1.0) / self.refresh_hz
         if not self.never_ack_displayed and session is self.session:
-            session.presented(ev.seq, self.display_now_s)
+            session.presented(ev.seq, t_report)
         self.flush()

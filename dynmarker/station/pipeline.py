@@ -186,6 +186,20 @@ class StationPipeline:
         """
         self._parts.display_down_since_s = now_s
 
+    def set_timing_errors(self, capture_time_error_s: float, clock_sync_error_s: float) -> None:
+        """The host's measured capture-time and clock-sync errors, s: they replace the
+        configured ones in the timeline's margin from the next frame on."""
+        margin = timeline_margin_s(
+            capture_time_error_s, clock_sync_error_s, self.config.panel_response_s
+        )
+        self._parts._margin_s = margin
+        self.timeline.margin_s = margin
+
+    @property
+    def margin_s(self) -> float:
+        """The timeline's margin around each presented time, s."""
+        return self._parts._margin_s
+
     @property
     def display_link_down(self) -> bool:
         return self._parts.display_down_since_s is not None

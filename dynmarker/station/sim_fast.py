@@ -2,7 +2,8 @@
 
 Everything runs as events on one ``VirtualClock`` (station time): the vehicle
 integrates at ``physics_hz``; the camera captures at its frame rate, each
-frame reaching the station after the video latency (with jitter, in order);
+frame reaching the station through the world's ``VideoLink`` (latency,
+heavy-tailed jitter, stalls and bursts, drops; in order);
 the station's ``StationPipeline`` processes it (``pose_compute_s`` later) and
 its command reaches the vehicle after the command latency; its shows go
 through the real ``StationSession`` → link → real ``DisplaySession`` of a
@@ -12,6 +13,14 @@ pipeline and world against a real headless agent over WebSockets.
 
 Deterministic for a seed: every random draw comes from generators seeded
 from the scenario's seed, and events at one instant run in schedule order.
+
+The truth boundary (issue 12): the pipeline is built from operator
+configuration only (the nominal latency prior, the station's own calibrated
+camera model, the screen the display declared) and is given only
+observations (``sim.observations.CameraFrame``: image + arrival time, and
+the display's protocol messages). Capture times, latency and margins are the
+station's estimates (``station.video_timing``); the world's truth goes only
+to the ``LandingRecorder`` (the scorer).
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from dynmarker.protocol.events import (
     ShowRejected,
 )
 from dynmarker.protocol.station_session import StationSession, StationTimings
+from dynmarker.sim.calibration_error import station_camera
 from dynmarker.sim.faults import Faults
 from dynmarker.sim.metrics import (
     ChangeRecord,
@@ -42,8 +52,10 @@ from dynmarker.sim.metrics import (
     summarize,
     yaw_of_R_cam_marker_deg,
 )
+from dynmarker.sim.observations import CameraFrame
 from dynmarker.sim.scenarios import Scenario
 from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
+from dynmarker.sim.video_link import VideoLink
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.virtual_net import Link, LinkParams
 from dynmarker.sim.world import CameraRig, DisplayHistory, SessionTimer, VirtualDisplay
@@ -54,6 +66,7 @@ from dynmarker.station.pipeline import (
     levelled_T_cam_marker,
 )
 from dynmarker.station.runlog import RunLog
+from dynmarker.station.video_timing import NOMINAL_VIDEO_LATENCY_S, FrameStamp, VideoTiming
 
 
 @dataclass
@@ -74,6 +87,9 @@ class SimOptions:
     video: bool = False
     #: Called about once per simulated second with a status dict.
     progress: Callable[[dict], None] | None = None
+    #: The operator's nominal video latency, s: the station's belief until it has
+    #: measured the latency from marker changes (as ``run --video-latency-ms auto``).
+    video_latency_prior_s: float = NOMINAL_VIDEO_LATENCY_S
 
 
 @dataclass
@@ -82,15 +98,6 @@ class SimResult:
     metrics: Metrics
     log: RunLog
     wall_s: float
-
-
-#: The simulated video latency jitter is a half-normal clipped at this many sigmas.
-JITTER_BOUND = 4.0
-
-
-def video_jitter_s(rng: np.random.Generator, sigma_s: float) -> float:
-    """Extra video latency of one frame: |N(0, sigma)|, at most JITTER_BOUND sigma."""
-    return min(abs(float(rng.normal(0.0, sigma_s))), JITTER_BOUND * sigma_s)
 
 
 class LandingRecorder:
@@ -173,6 +180,8 @@ class LandingRecorder:
         image: np.ndarray | None,
         T_world_marker: np.ndarray,
         T_body_cam: np.ndarray,
+        latency_true_s: float | None = None,
+        latency_est_s: float | None = None,
     ) -> FrameTruth:
         off = self.t_offset_s
         t_ready_s, t_capture_est_s = res.t_s - off, res.t_capture_s - off
@@ -211,6 +220,8 @@ class LandingRecorder:
             family_paired=res.family,
             descending=res.descending,
             unsafe_descent=unsafe,
+            latency_true_s=latency_true_s,
+            latency_est_s=latency_est_s,
         )
         self.metrics.add_frame(f)
         if self.options.log_frames:
@@ -284,10 +295,15 @@ class LandingRecorder:
 def build_world(scenario: Scenario, options: SimOptions, screen=None):
     """The parts both modes share: camera, screen, vehicle, rig, pipeline.
 
-    ``screen``: the display's real screen geometry (a browser page says its own);
-    default the scenario's preset.
+    ``camera`` is the station's calibrated model of the lens (the rig renders
+    with the true one, ``rig.camera``). ``screen``: the display's real screen
+    geometry (a browser page says its own); default the scenario's preset.
+    Nothing of the scenario's video timing, calibration or display clock goes
+    into the pipeline: its capture-time error starts at the configured prior
+    and is replaced by what ``VideoTiming`` measures.
     """
-    camera = camera_preset(scenario.camera)
+    true_camera = camera_preset(scenario.camera)
+    camera = station_camera(true_camera, scenario.calibration_error, scenario.seed)
     if screen is None:
         screen = screen_preset(scenario.screen).geometry()
     T_world_marker = screen_pose()
@@ -298,16 +314,14 @@ def build_world(scenario: Scenario, options: SimOptions, screen=None):
         scenario.wind,
         seed=scenario.seed,
     )
-    rig = CameraRig(camera, screen, T_world_marker, scenario.image, seed=scenario.seed)
+    rig = CameraRig(true_camera, screen, T_world_marker, scenario.image, seed=scenario.seed)
     pcfg = options.pipeline
     landing = replace(pcfg.landing, hover_height_m=scenario.hover_height_m)
     pcfg = replace(
         pcfg,
         landing=landing,
+        # The camera's nominal frame rate: the operator configures it.
         frame_period_s=1.0 / scenario.camera_fps,
-        # The simulated video jitter is bounded at JITTER_BOUND sigmas; that bound is
-        # how wrong a capture time stamped "arrival - latency" can be.
-        capture_time_error_s=JITTER_BOUND * scenario.video_jitter_s + 0.002,
         max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
     )
     pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
@@ -326,6 +340,23 @@ class SimBase:
             self.rig,
             self.pipeline,
         ) = build_world(scenario, options, screen=screen)
+        cfg = self.pipeline.config
+        self.video_timing = VideoTiming(
+            cfg.frame_period_s,
+            prior_latency_s=options.video_latency_prior_s,
+            prior_capture_error_s=cfg.capture_time_error_s,
+        )
+
+    def _stamp_and_process(self, frame: CameraFrame, now_s: float) -> tuple[StepResult, FrameStamp]:
+        """The station's step for one observed frame: stamp it with the believed capture
+        time, run the pipeline, learn from the result, update the timeline's margin."""
+        vt = self.video_timing
+        stamp = vt.stamp(frame.t_arrive_s)
+        res = self.pipeline.process_frame(frame.image, stamp.t_capture_s, now_s)
+        if res.detection is not None:
+            vt.on_named_detection(stamp, res.detection.config_id)
+        self.pipeline.set_timing_errors(vt.capture_time_error_s(), vt.clock_sync_error_s())
+        return res, stamp
 
     def _start_records(self, scenario: Scenario, options: SimOptions) -> None:
         self.log = RunLog(options.run_dir)
@@ -347,6 +378,8 @@ class FastSim(SimBase):
         root = np.random.default_rng([sc.seed, 0x51])
         self._rng_video = np.random.default_rng(root.integers(2**63))
         rng_net = np.random.default_rng(root.integers(2**63))
+        self.video_link = VideoLink(sc.video_link, np.random.default_rng(root.integers(2**63)))
+        rng_display = np.random.default_rng(root.integers(2**63))
         f = opt.faults
         down = ()
         if f.disconnect_at_s is not None:
@@ -359,6 +392,15 @@ class FastSim(SimBase):
             reorder=f.reorder,
             in_order=f.reorder == 0.0,
             down_intervals_s=down,
+            drift_s=sc.net_drift_s,
+            drift_period_s=sc.net_drift_period_s,
+            drift_phase_rad=float(rng_display.uniform(0, 2 * math.pi)),
+        )
+        # The way back has its own delay and drift: clock sync is biased by the difference.
+        net_up = replace(
+            net,
+            delay_s=sc.net_delay_up_s + f.extra_delay_s,
+            drift_phase_rad=float(rng_display.uniform(0, 2 * math.pi)),
         )
         self.history = DisplayHistory(self.screen)
         self.session = StationSession(
@@ -367,7 +409,7 @@ class FastSim(SimBase):
             timings=StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
         )
         self.to_display = Link(self.clock, self._deliver_to_display, net, rng_net)
-        self.to_station = Link(self.clock, self._deliver_to_station, net, rng_net)
+        self.to_station = Link(self.clock, self._deliver_to_station, net_up, rng_net)
         offset = sc.display_clock_offset_s
         self.display = VirtualDisplay(
             self.clock,
@@ -379,13 +421,17 @@ class FastSim(SimBase):
             clock_offset_s=offset,
             vsync_phase_s=float(root.uniform(0, 1.0 / max(sc.display_refresh_hz, 1.0))),
             never_ack_displayed=f.never_ack,
+            clock_drift_ppm=sc.display_clock_drift_ppm,
+            clock_step_s=sc.display_clock_step_s,
+            clock_step_at_s=sc.display_clock_step_at_s,
+            timestamp_error_prob=sc.display_timestamp_error_prob,
+            rng=rng_display,
         )
         self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
         self._unsent: list = []
         self._disconnected = False
         self._last_sent = None
         self.n_disconnects = 0
-        self._last_arrival_s = -math.inf
         self._done = False
         self._acquired = False
         self.never_acquired = False
@@ -424,6 +470,7 @@ class FastSim(SimBase):
             elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
                 self.log.write("display_error", now, event=type(ev).__name__, **vars(ev))
             self.pipeline.on_display_event(ev)
+            self.video_timing.on_display_event(ev)
         if self.session.is_open:
             if not self.pipeline._started:
                 self._send_shows(self.pipeline.start(now))
@@ -481,6 +528,10 @@ class FastSim(SimBase):
         if frozen or (f.frame_drop and self._rng_video.random() < f.frame_drop):
             self.n_frames_dropped += 1
             return
+        t_arrive = self.video_link.arrival_s(t)
+        if t_arrive is None:
+            self.n_frames_dropped += 1  # lost on the video link
+            return
         T_world_cam = self.vehicle.T_world_cam
         T_cam_marker_true = self.rig.T_cam_marker(T_world_cam)
         shown = self.history.at(t)
@@ -495,23 +546,22 @@ class FastSim(SimBase):
             "p_world_m": self.vehicle.state.p_world_m - self.T_world_marker[:3, 3],
             "config_on_screen": shown.config_id,
             "family_on_screen": None if shown.config_id is None else shown.spec.kind,
+            "latency_true_s": sc.video_latency_s,
         }
-        jitter = video_jitter_s(self._rng_video, sc.video_jitter_s)
-        t_arrive = max(t + sc.video_latency_s + jitter, self._last_arrival_s)
-        self._last_arrival_s = t_arrive
+        frame = CameraFrame(image, t_arrive)
         t_ready = t_arrive + sc.pose_compute_s
-        self.clock.call_at(t_ready, lambda: self._process(image, t_arrive, truth))
+        self.clock.call_at(t_ready, lambda: self._process(frame, truth))
 
-    def _process(self, image: np.ndarray, t_arrive_s: float, truth: dict) -> None:
+    def _process(self, frame: CameraFrame, truth: dict) -> None:
         sc = self.scenario
         now = self.clock.now_s
-        # The station stamps the frame with its arrival minus the configured latency.
-        t_capture_est = t_arrive_s - sc.video_latency_s
-        res = self.pipeline.process_frame(image, t_capture_est, now)
+        # The station sees the observation only; the truth goes to the scorer.
+        res, stamp = self._stamp_and_process(frame, now)
         self._send_shows(res.shows)
         self.recorder.on_frame(
             res,
-            image=image if self.recorder.video is not None else None,
+            image=frame.image if self.recorder.video is not None else None,
+            latency_est_s=stamp.latency_s,
             T_world_marker=self.T_world_marker,
             T_body_cam=self.vehicle.params.T_body_cam,
             **truth,
@@ -584,6 +634,12 @@ class FastSim(SimBase):
             "screen": sc.screen,
             "switch_distance_m": round(self.pipeline.controller.switch_distance_m, 3),
             "frames_dropped": self.n_frames_dropped,
+            "video_stalls": len(self.video_link.stalls),
+            "video_spikes": self.video_link.n_spikes,
+            "display_timestamp_errors": self.display.n_timestamp_errors,
+            "calibration_error": sc.calibration_error,
+            "video_latency_est_ms": round(1000 * self.video_timing.latency_s, 2),
+            "timeline_margin_ms": round(1000 * self.pipeline.margin_s, 2),
             "descents_while_display_down": self.n_descents_display_down,
             "never_acquired": self.never_acquired,
             "retransmits": self.session.n_retransmits,

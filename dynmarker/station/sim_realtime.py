@@ -6,12 +6,18 @@ The station's aiohttp application (``transports.server.make_app``) listens on
 with ``display="web"``, the URL is printed and a browser page is awaited).
 Station time is ``time.monotonic()``.
 
-What the camera sees is what the display acknowledged as displayed, at the
-instant it said (its presented time mapped into station time): each
-``ShowDisplayed`` goes into the ``DisplayHistory``. A frame captured at t is
-rendered ``render_after_s`` later (the acks of what was on screen at t have
-arrived by then; the video latency is longer still), with the history's
-frame at t, and reaches the pipeline at t + video latency.
+What the camera sees is what the display really presented, when it did: the
+headless agent reports each presentation's true instant (host monotonic
+clock) on a sim-only truth channel (a local UDP socket beside the protocol,
+``--truth-udp``), and those go into the ``DisplayHistory`` — the camera's
+view and the scorer's truth for wrong-model poses and the change records.
+The station's protocol session never sees that channel; it pairs with its
+own acks through its own clock sync. (A browser display has no truth
+channel: then the history falls back to its acks and the summary says so.)
+A frame captured at t is rendered ``render_after_s`` later with the
+history's frame at t, and reaches the pipeline when the world's
+``VideoLink`` delivers it (latency, heavy-tailed jitter, stalls, drops); the
+station stamps it with its own latency estimate (``station.video_timing``).
 
 Blocking work never runs on the event loop: rendering runs in one worker
 thread, the pipeline (detection, control) in another, and every call into
@@ -54,15 +60,49 @@ from dynmarker.protocol.events import (
     ShowRejected,
 )
 from dynmarker.sim.faults import Faults
+from dynmarker.sim.observations import CameraFrame
 from dynmarker.sim.scenarios import Scenario
 from dynmarker.sim.vehicle import VelocityCommand
+from dynmarker.sim.video_link import VideoLink
 from dynmarker.sim.world import DisplayHistory
 from dynmarker.station.sim_fast import (
     SimBase,
     SimOptions,
     SimResult,
-    video_jitter_s,
 )
+
+
+class TruthChannel(asyncio.DatagramProtocol):
+    """The sim-only truth channel: the agent's true presentation instants over local UDP.
+
+    Each datagram is ``{"config_id", "seq", "t_presented_s"}``; ``on_presented``
+    is called with (config_id, t_presented_s) on the event loop.
+    """
+
+    def __init__(self, on_presented) -> None:
+        self.on_presented = on_presented
+        self.n_received = 0
+        self.n_bad = 0
+        self.transport = None
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        import json
+
+        try:
+            msg = json.loads(data)
+            config_id, t_s = int(msg["config_id"]), float(msg["t_presented_s"])
+        except (ValueError, KeyError, TypeError):
+            self.n_bad += 1
+            return
+        self.n_received += 1
+        self.on_presented(config_id, t_s)
+
+    @property
+    def port(self) -> int:
+        return self.transport.get_extra_info("sockname")[1]
 
 
 class RealtimeError(RuntimeError):
@@ -70,7 +110,11 @@ class RealtimeError(RuntimeError):
 
 
 def display_agent_command(
-    url: str, screen: ScreenGeometry, refresh_hz: float = 60.0, clock_offset_s: float = 0.0
+    url: str,
+    screen: ScreenGeometry,
+    refresh_hz: float = 60.0,
+    clock_offset_s: float = 0.0,
+    truth_port: int | None = None,
 ) -> list[str]:
     """How to start the headless agent for ``screen``: ``dynmarker-display`` when its
     CLI is installed, else the same agent class run by this Python."""
@@ -101,6 +145,7 @@ def display_agent_command(
             repr(refresh_hz),
             "--clock-offset-s",
             repr(clock_offset_s),
+            *(["--truth-udp", f"127.0.0.1:{truth_port}"] if truth_port is not None else []),
         ]
     code = (
         "import asyncio, sys\n"
@@ -231,6 +276,7 @@ class RealtimeSim(SimBase):
         self.host = host
         self.port = port
         self.connect_timeout_s = connect_timeout_s
+        # World side: the render must be done before the frame can arrive.
         self.render_after_s = min(render_after_s, 0.8 * scenario.video_latency_s)
         self._build_world(scenario, options)
         self._start_records(scenario, options)
@@ -257,6 +303,11 @@ class RealtimeSim(SimBase):
         self.n_display_connections = 0
         self.n_display_disconnects = 0
         self.n_frames_lost = 0  # frames the injected video faults never delivered
+        self.video_link = VideoLink(
+            scenario.video_link, np.random.default_rng([scenario.seed, 0x71DE0])
+        )
+        self._truth: TruthChannel | None = None
+        self._tb_true: dict[int, float] = {}  # config id -> true presentation (station time)
 
     # --- time ---------------------------------------------------------------
 
@@ -288,6 +339,10 @@ class RealtimeSim(SimBase):
             self._feed = None
         self.link = link
         self.url = link.display_url
+        if self.display_kind == "headless":
+            _, self._truth = await asyncio.get_running_loop().create_datagram_endpoint(
+                lambda: TruthChannel(self._on_true_presented), local_addr=("127.0.0.1", 0)
+            )
         if needs_relay(self.faults):
             drop = ('"stage":"displayed"',) if self.faults.never_ack else ()
             self._relay = FaultyRelay(
@@ -323,6 +378,8 @@ class RealtimeSim(SimBase):
         finally:
             if self._relay is not None:
                 await self._relay.stop()
+            if self._truth is not None:
+                self._truth.transport.close()
             await link.stop()
             self._stop_agent()
             self._render_pool.shutdown(wait=True)
@@ -347,6 +404,15 @@ class RealtimeSim(SimBase):
             "display_disconnects": self.n_display_disconnects,
             "agents_started": self.n_agents_started,
             "relay": None if self._relay is None else dict(self._relay.counts),
+            "ground_truth": (
+                "display acks (no truth channel)" if self._truth is None else "agent truth channel"
+            ),
+            "truth_records": None if self._truth is None else self._truth.n_received,
+            "frames_lost_on_video_link": self.video_link.n_dropped,
+            "video_stalls": len(self.video_link.stalls),
+            "calibration_error": self.scenario.calibration_error,
+            "video_latency_est_ms": round(1000 * self.video_timing.latency_s, 2),
+            "timeline_margin_ms": round(1000 * self.pipeline.margin_s, 2),
             "display_url": self.url,
             "wall_s": round(wall, 3),
         }
@@ -415,6 +481,7 @@ class RealtimeSim(SimBase):
             self.screen,
             self.scenario.display_refresh_hz,
             clock_offset_s=self._agent_clock_offset_s,
+            truth_port=None if self._truth is None else self._truth.port,
         )
         self._agent = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=dict(os.environ)
@@ -508,13 +575,16 @@ class RealtimeSim(SimBase):
         t_log = self.now() - self._t0
         for ev in events:
             self._log_event(ev, t_log)
+            self.video_timing.on_display_event(ev)
             if isinstance(ev, ShowDisplayed) and self.history is not None:
                 spec = self.link.spec_of_config(ev.config_id)
-                if spec is not None:
+                if spec is not None and self._truth is None:
+                    # No truth channel (a browser): its acks are the best record there is.
                     self.history.add(ev.tb_s, ev.config_id, spec)
-                    if self.now() - ev.tb_s > self.render_after_s:
-                        self.n_late_acks += 1
-                self.recorder.on_displayed(ev, ev.tb_s)
+                if self.now() - ev.tb_s > self.render_after_s:
+                    self.n_late_acks += 1
+                tb_true = self._tb_true.get(ev.config_id) if self._truth else ev.tb_s
+                self.recorder.on_displayed(ev, tb_true)
                 if self._feed is not None and spec is not None:
                     self._feed.publish_change(
                         {
@@ -539,6 +609,15 @@ class RealtimeSim(SimBase):
         if self.link.connected and self._unsent:
             pending, self._unsent = self._unsent, []
             self._send_shows(pending)
+
+    def _on_true_presented(self, config_id: int, t_presented_s: float) -> None:
+        """The truth channel: config ``config_id`` really lit up at ``t_presented_s``."""
+        self._tb_true[config_id] = t_presented_s
+        if len(self._tb_true) > 512:
+            del self._tb_true[next(iter(self._tb_true))]
+        spec = self.link.spec_of_config(config_id)
+        if spec is not None and self.history is not None:
+            self.history.add(t_presented_s, config_id, spec)
 
     def _log_event(self, ev, t_s: float) -> None:
         """Connections, disconnections and errors of the display go into the run log."""
@@ -662,46 +741,55 @@ class RealtimeSim(SimBase):
             snap["w_cam"],
         )
         sc = self.scenario
-        jitter = video_jitter_s(self._rng, sc.video_jitter_s)
-        t_arrive = snap["t"] + sc.video_latency_s + jitter
+        t_arrive = self.video_link.arrival_s(snap["t"])
+        if t_arrive is None:
+            fut.cancel()
+            self.n_frames_lost += 1
+            return
         truth = {
             "t_capture_true_s": snap["t"],
             "T_cam_marker_true": self.rig.T_cam_marker(snap["T_world_cam"]),
             "p_world_m": snap["p_world_m"],
             "config_on_screen": shown.config_id,
             "family_on_screen": None if shown.config_id is None else shown.spec.kind,
+            "latency_true_s": sc.video_latency_s,
         }
 
         def rendered(f: asyncio.Future) -> None:
             if f.cancelled() or f.exception() is not None or self._done.is_set():
                 return
             delay = max(0.0, t_arrive - self.now())
-            loop.call_later(delay, self._frame_arrived, f.result(), t_arrive, truth)
+            frame = CameraFrame(f.result(), t_arrive)
+            loop.call_later(delay, self._frame_arrived, frame, truth)
 
         fut.add_done_callback(rendered)
 
-    def _frame_arrived(self, image: np.ndarray, t_arrive: float, truth: dict) -> None:
+    def _frame_arrived(self, frame: CameraFrame, truth: dict) -> None:
         if self._done.is_set():
             return
+        # Every arrival is stamped (the backlog sees the whole stream), dropped or not.
+        stamp = self.video_timing.stamp(frame.t_arrive_s)
         if self._pipeline_busy:
             if self._waiting_frame is not None:
                 self.n_frames_dropped += 1
-            self._waiting_frame = (image, t_arrive, truth)
+            self._waiting_frame = (frame.image, stamp, truth)
             return
-        self._start_processing(image, t_arrive, truth)
+        self._start_processing(frame.image, stamp, truth)
 
-    def _start_processing(self, image, t_arrive, truth) -> None:
+    def _start_processing(self, image, stamp, truth) -> None:
         self._pipeline_busy = True
-        t_capture_est = t_arrive - self.scenario.video_latency_s
+        vt = self.video_timing
+        errors = (vt.capture_time_error_s(), vt.clock_sync_error_s())
         fut = asyncio.get_running_loop().run_in_executor(
-            self._pipe_pool, self._process, image, t_capture_est
+            self._pipe_pool, self._process, image, stamp.t_capture_s, errors
         )
-        fut.add_done_callback(lambda f: self._processed(f, image, truth))
+        fut.add_done_callback(lambda f: self._processed(f, image, truth, stamp))
 
-    def _process(self, image, t_capture_est):
+    def _process(self, image, t_capture_est, errors):
+        self.pipeline.set_timing_errors(*errors)
         return self.pipeline.process_frame(image, t_capture_est, self.now())
 
-    def _processed(self, fut: asyncio.Future, image, truth) -> None:
+    def _processed(self, fut: asyncio.Future, image, truth, stamp=None) -> None:
         self._pipeline_busy = False
         if fut.cancelled():
             return
@@ -710,9 +798,12 @@ class RealtimeSim(SimBase):
             self._done.set()
             raise exc
         res = fut.result()
+        if res.detection is not None and stamp is not None:
+            self.video_timing.on_named_detection(stamp, res.detection.config_id)
         self._send_shows(res.shows)
         frame = self.recorder.on_frame(
             res,
+            latency_est_s=None if stamp is None else stamp.latency_s,
             image=image if self.recorder.video is not None else None,
             T_world_marker=self.T_world_marker,
             T_body_cam=self.vehicle.params.T_body_cam,

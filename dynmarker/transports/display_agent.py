@@ -6,14 +6,22 @@ at the next tick of its refresh clock after the frame is ready (refresh 0:
 at once), answers pings, and reconnects with backoff when the station goes
 away. Its clock is ``time.monotonic() + clock_offset_s`` (tests give it an
 offset the station must find). Usable in-process: ``await agent.run()``.
+
+``truth_addr`` (simulator only): every presented frame is also reported as
+one UDP datagram to that local address — ``{"config_id", "seq",
+"t_presented_s"}`` with the *true* instant on the host's monotonic clock —
+so the real-time simulator can score against ground truth. It is a channel
+beside the protocol: the station's sessions never see it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
+import socket
 import ssl
 import time
 from collections import OrderedDict, deque
@@ -76,6 +84,7 @@ class DisplayAgent:
         log_max: int = 100_000,
         render_cache: int = 32,
         ssl_context: ssl.SSLContext | None = None,
+        truth_addr: tuple[str, int] | None = None,
     ) -> None:
         if refresh_hz < 0 or not math.isfinite(refresh_hz):
             raise ValueError(f"refresh_hz must be >= 0, got {refresh_hz}")
@@ -105,6 +114,11 @@ class DisplayAgent:
         self._pending_render: ShowRequested | None = None
         self._stopping = False
         self._dump_tasks: set[asyncio.Task] = set()
+        self.truth_addr = truth_addr
+        self._truth_sock: socket.socket | None = None
+        if truth_addr is not None:
+            self._truth_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._truth_sock.setblocking(False)
 
     def now(self) -> float:
         """The agent's clock, s: monotonic plus the configured offset."""
@@ -273,7 +287,9 @@ class DisplayAgent:
         event, image = self._ready
         self._ready = None
         np.copyto(self.framebuffer, image)
-        t = self.now()
+        t_true = time.monotonic()
+        t = t_true + self.clock_offset_s
+        self._report_truth(event, t_true)
         self.session.presented(event.seq, t)
         self.displayed_log.append(DisplayedFrame(event.seq, event.config_id, event.spec, t))
         log.debug("displayed seq %d config %d (%s)", event.seq, event.config_id, event.spec.kind)
@@ -285,6 +301,14 @@ class DisplayAgent:
             task = asyncio.create_task(asyncio.to_thread(self._dump, event, image))
             self._dump_tasks.add(task)
             task.add_done_callback(self._dump_tasks.discard)
+
+    def _report_truth(self, event: ShowRequested, t_true_s: float) -> None:
+        """The simulator's truth channel: the real presentation instant (host monotonic)."""
+        if self._truth_sock is None or self.truth_addr is None:
+            return
+        msg = {"config_id": event.config_id, "seq": event.seq, "t_presented_s": t_true_s}
+        with contextlib.suppress(OSError):  # a full socket buffer loses one record, not the run
+            self._truth_sock.sendto(json.dumps(msg).encode(), self.truth_addr)
 
     def _dump(self, event: ShowRequested, image: np.ndarray) -> None:
         import cv2

@@ -22,6 +22,15 @@ def _screen(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _truth_addr(text: str | None) -> tuple[str, int] | None:
+    if text is None:
+        return None
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--truth-udp: expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--url",
@@ -50,6 +59,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--ca-file", help="PEM certificate to trust for wss:// (e.g. the station's self-signed one)"
+    )
+    parser.add_argument(
+        "--truth-udp",
+        metavar="HOST:PORT",
+        help="simulator only: also send each true presentation instant to this local UDP port",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every displayed frame")
 
@@ -80,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
             reconnect=not args.no_reconnect,
             max_retries=args.max_retries,
             ssl_context=ssl_context,
+            truth_addr=_truth_addr(args.truth_udp),
         )
     except ValueError as exc:
         print(f"dynmarker-display: error: {exc}", file=sys.stderr)
