@@ -68,6 +68,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--quiet", action="store_true", help="no live progress")
+    parser.add_argument(
+        "--calibration-error",
+        choices=("careful", "bad", "none"),
+        default=None,
+        help="how far the station's camera calibration is from the simulated lens"
+        " (default: the scenario's, careful: fx/fy +-1.5 %%, principal point +-4 px,"
+        " distortion +-20 %%)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace):
@@ -83,6 +91,7 @@ def scenario_from_args(args: argparse.Namespace):
         ("start_offset_m", "start_offset_m"),
         ("start_yaw_deg", "start_yaw_deg"),
         ("hover_height_m", "hover_height_m"),
+        ("calibration_error", "calibration_error"),
     ):
         v = getattr(args, name, None)
         if v is not None:

@@ -49,3 +49,32 @@ def test_needs_samples_and_ignores_junk():
     assert est.estimate_s() is None  # one sample is not enough
     with pytest.raises(ValueError, match="min_samples"):
         VideoLatencyEstimator(window=2, min_samples=3)
+
+
+def test_one_low_outlier_is_trimmed():
+    # tb reported one refresh late once: that sample is 16.7 ms too small.
+    est = VideoLatencyEstimator(min_samples=3)
+    for k, sample in enumerate([0.112, 0.1033, 0.104, 0.105, 0.108, 0.106]):
+        est.on_displayed(k, 10.0 * k)
+        est.on_named_detection(k, 10.0 * k + sample)
+    assert est.estimate_s() == pytest.approx(0.104)  # not 0.1033
+
+
+def test_lower_bounds_from_the_frame_before_a_change():
+    period = 1 / 30
+    est = VideoLatencyEstimator(frame_period_s=period)
+    est.on_displayed(1, 5.0)
+    est.on_named_detection(0, 5.0 - 0.010 + 0.100)  # config 0 exposed 10 ms before tb
+    est.on_named_detection(1, 5.0 + 0.023 + 0.100)  # config 1 exposed 23 ms after tb
+    assert est.estimate_s() == pytest.approx(0.100 + (0.023 - 0.010) / 2)
+
+
+def test_upper_bound_only_is_corrected_by_the_expected_phase():
+    period = 1 / 30
+    est = VideoLatencyEstimator(frame_period_s=period)
+    est.on_displayed(3, 1.0)
+    est.on_named_detection(3, 1.0 + 0.120)
+    assert est.estimate_s() == pytest.approx(0.120 - period / 2)
+    assert VideoLatencyEstimator().n_samples == 0
+    with pytest.raises(ValueError, match="frame_period_s"):
+        VideoLatencyEstimator(frame_period_s=0.0)

@@ -26,6 +26,10 @@ def test_dynamic_marker_lands_switches_and_aligns_yaw(seed, tmp_path):
     assert s["final_error_m"] < 0.06
     assert s["yaw_error_deg"] < 3.0
     assert s["wrong_model_poses"] == 0
+    # The station estimated its latency (issue 12): a belief, close to but not the truth.
+    assert 0 < s["latency_est_error_ms_p95"] < 40
+    assert s["capture_time_error_ms_p95"] > 0
+    assert s["calibration_error"] == "careful"
     # WhyCon first, then the ArUco board (and its rescaling) as it came down.
     assert s["marker_changes"] >= 2
     fams = [f.family_paired for f in res.metrics.frames if f.family_paired]

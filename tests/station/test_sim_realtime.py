@@ -44,4 +44,11 @@ def test_realtime_landing_with_the_headless_agent(tmp_path):
     assert len(changes) == s["marker_changes"]
     for c in changes:
         assert c["t0_s"] <= c["tb_s"] + 0.002 and c["tb_s"] <= c["tc_s"] + 0.002
+    # Ground truth came from the agent's sim-only truth channel, not from its acks: the
+    # true presentation instants differ from the station's clock-synced tb (issue 12).
+    assert s["ground_truth"] == "agent truth channel"
+    assert s["truth_records"] >= s["marker_changes"]
+    diffs = [abs(c["tb_true_s"] - c["tb_s"]) for c in changes]
+    assert all(d < 0.03 for d in diffs)
+    assert max(diffs) > 1e-6
     assert (out / "landing.png").stat().st_size > 10_000
