@@ -307,6 +307,9 @@ class RealtimeSim(SimBase):
             scenario.video_link, np.random.default_rng([scenario.seed, 0x71DE0])
         )
         self._truth: TruthChannel | None = None
+        #: Renders submitted and not finished; frames the world could not render in time.
+        self._renders_pending = 0
+        self.n_frames_unrendered = 0
         self._tb_true: dict[int, float] = {}  # config id -> true presentation (station time)
 
     # --- time ---------------------------------------------------------------
@@ -409,6 +412,7 @@ class RealtimeSim(SimBase):
             ),
             "truth_records": None if self._truth is None else self._truth.n_received,
             "frames_lost_on_video_link": self.video_link.n_dropped,
+            "frames_not_rendered_in_time": self.n_frames_unrendered,
             "video_stalls": len(self.video_link.stalls),
             "calibration_error": self.scenario.calibration_error,
             "video_latency_est_ms": round(1000 * self.video_timing.latency_s, 2),
@@ -679,7 +683,12 @@ class RealtimeSim(SimBase):
             t_capture = self.now()
             if not self.vehicle.landed and self._frame_lost(t_capture - self._t0):
                 self.n_frames_lost += 1
+            elif not self.vehicle.landed and self._renders_pending >= 2:
+                # The simulator's renderer is behind real time (a loaded machine): this
+                # frame is never made, rather than every later frame arriving ever later.
+                self.n_frames_unrendered += 1
             elif not self.vehicle.landed:
+                self._renders_pending += 1
                 snap = self._snapshot(t_capture)
                 loop.call_later(self.render_after_s, self._render_frame, snap)
             t_next += period
@@ -731,6 +740,7 @@ class RealtimeSim(SimBase):
     def _render_frame(self, snap: dict) -> None:
         assert self.history is not None
         if self._done.is_set():
+            self._renders_pending -= 1
             return  # the run ended (or timed out) while this frame waited: the pools are closing
         shown = self.history.at(snap["t"])
         loop = asyncio.get_running_loop()
@@ -745,7 +755,9 @@ class RealtimeSim(SimBase):
         sc = self.scenario
         t_arrive = self.video_link.arrival_s(snap["t"])
         if t_arrive is None:
-            fut.cancel()
+            fut.add_done_callback(
+                lambda f: setattr(self, "_renders_pending", self._renders_pending - 1)
+            )
             self.n_frames_lost += 1
             return
         truth = {
@@ -758,6 +770,7 @@ class RealtimeSim(SimBase):
         }
 
         def rendered(f: asyncio.Future) -> None:
+            self._renders_pending -= 1
             if f.cancelled() or f.exception() is not None or self._done.is_set():
                 return
             delay = max(0.0, t_arrive - self.now())

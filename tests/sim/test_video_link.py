@@ -41,7 +41,7 @@ def test_stall_holds_frames_then_delivers_a_burst():
     assert link.stalls, "a 30 s run at 0.5 stalls/s has stalls"
     a, b = link.stalls[0]
     assert 0.100 <= b - a <= 0.300
-    held = [x for x, t in zip(arr, t_cap) if a <= t + p.latency_s < b]
+    held = [x for x, t in zip(arr, t_cap, strict=True) if a <= t + p.latency_s < b]
     assert len(held) >= 3
     # All released when the stall ends, one millisecond apart, in order.
     assert held[0] == pytest.approx(b)
