@@ -53,6 +53,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the timing mode keeps a frame from being measured with the wrong config",
     )
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
+    parser.add_argument(
+        "--vehicle-link",
+        choices=("sim", "mavlink"),
+        default="sim",
+        help="mavlink: the vehicle is a separate process speaking MAVLink like --autopilot"
+        " and streaming its camera over HTTP, flown by the unmodified `run` path",
+    )
+    parser.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="--vehicle-link mavlink: whose precision landing the vehicle mimics",
+    )
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
     parser.add_argument(
@@ -206,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"dynmarker-station sim: {exc}", file=sys.stderr)
         return 2
     run_dir = args.out if args.out is not None else default_run_dir()
+    if getattr(args, "vehicle_link", "sim") == "mavlink":
+        return _run_hil(args, sc, Path(run_dir))
     progress = None if (args.quiet or args.json) else Progress()
     options = SimOptions(
         pipeline=PipelineConfig(strategy=args.strategy, timing=args.timing, id_banks=args.id_banks),
@@ -250,6 +265,52 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, allow_nan=False, default=_nan_free))
     else:
         print(format_summary(summary))
+    return 0 if summary["landed"] else 1
+
+
+def _run_hil(args: argparse.Namespace, sc, run_dir: Path) -> int:
+    """--vehicle-link mavlink: the vehicle process and the `run` path (``sim_hil``)."""
+    from dynmarker.station.sim_hil import run_hil
+
+    unsupported = [
+        f"--{name.replace('_', '-')} {getattr(args, name)}"
+        for name, default in (
+            ("mode", "realtime"),
+            ("display", "headless"),
+            ("strategy", "dynamic"),
+            ("timing", "timeline"),
+        )
+        if getattr(args, name) != default
+    ]
+    if not args.id_banks:
+        unsupported.append("--no-id-banks")
+    if unsupported:
+        print(
+            "dynmarker-station sim: --vehicle-link mavlink flies the `run` path as it is;"
+            f" not with {', '.join(unsupported)}",
+            file=sys.stderr,
+        )
+        return 2
+    summary = run_hil(
+        sc,
+        args.autopilot,
+        run_dir,
+        scenario_name=args.scenario,
+        seed=args.seed,
+        max_time_s=args.max_time_s if args.max_time_s is not None else 90.0,
+    )
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary, allow_nan=False, default=_nan_free))
+    else:
+        mv = summary["mavlink"]
+        print(
+            f"{'LANDED' if summary['landed'] else 'NOT LANDED'} ({args.autopilot} over MAVLink,"
+            f" through `run`): final error {summary['final_error_cm']} cm\n"
+            f"  vehicle received {mv['vehicle_received']}\n  vehicle sent {mv['vehicle_sent']}"
+        )
+        for p in summary["problems"]:
+            print(f"  problem: {p}")
     return 0 if summary["landed"] else 1
 
 

@@ -1,0 +1,130 @@
+"""The simulated vehicle's MAVLink side: it talks like ArduPilot or PX4.
+
+Sends HEARTBEAT (1 Hz, a quadrotor in its precision-land mode, armed),
+ATTITUDE and LOCAL_POSITION_NED (``telemetry_hz``), and TIMESYNC requests
+(1 Hz; it counts the answers and their round trip). Hands LANDING_TARGET to
+the precision lander and acknowledges SET_MESSAGE_INTERVAL. It never reads
+the station's state any other way: what it knows of the station is what
+came over this link. Single-threaded: the world loop calls ``poll`` and
+``send_due``; ``now_s`` is the process's monotonic clock.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+
+os.environ["MAVLINK20"] = "1"  # LANDING_TARGET's x, y, z, position_valid are MAVLink 2 fields
+
+from pymavlink import mavutil  # noqa: E402
+
+DIALECTS = {"ardupilot": "ardupilotmega", "px4": "common"}
+
+
+class AutopilotLink:
+    def __init__(
+        self, connection: str, autopilot: str, *, t_boot_s: float, telemetry_hz: float = 30.0
+    ) -> None:
+        if autopilot not in DIALECTS:
+            raise ValueError(f"autopilot must be ardupilot or px4, got {autopilot!r}")
+        self.autopilot = autopilot
+        self.conn = mavutil.mavlink_connection(
+            connection, source_system=1, source_component=1, dialect=DIALECTS[autopilot]
+        )
+        self.t_boot_s = t_boot_s
+        self.telemetry_period_s = 1.0 / telemetry_hz
+        self.received: Counter[str] = Counter()
+        self.sent: Counter[str] = Counter()
+        self.send_errors = 0
+        self.timesync_rtt_ms: list[float] = []
+        self._next = {"HEARTBEAT": 0.0, "TELEMETRY": 0.0, "TIMESYNC": 0.5}
+        m = mavutil.mavlink
+        self._mav_autopilot = (
+            m.MAV_AUTOPILOT_ARDUPILOTMEGA if autopilot == "ardupilot" else m.MAV_AUTOPILOT_PX4
+        )
+
+    def _boot_ms(self, now_s: float) -> int:
+        return int((now_s - self.t_boot_s) * 1000) & 0xFFFFFFFF
+
+    def _send(self, kind: str, fn, *a, **kw) -> None:
+        try:
+            fn(*a, **kw)
+            self.sent[kind] += 1
+        except OSError:
+            # udpout before the station listens: ECONNREFUSED; an autopilot keeps talking.
+            self.send_errors += 1
+
+    def poll(self, now_s: float) -> list:
+        """Messages from the station since the last call (also counted, and answered)."""
+        out = []
+        while True:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except OSError:
+                self.send_errors += 1
+                break
+            if msg is None:
+                break
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                continue
+            self.received[kind] += 1
+            if kind == "TIMESYNC" and msg.tc1 != 0:
+                # The station's answer to our request: ts1 is our request time, ns.
+                self.timesync_rtt_ms.append((now_s * 1e9 - msg.ts1) / 1e6)
+            elif kind == "COMMAND_LONG":
+                m = mavutil.mavlink
+                self._send(
+                    "COMMAND_ACK",
+                    self.conn.mav.command_ack_send,
+                    msg.command,
+                    m.MAV_RESULT_ACCEPTED,
+                )
+            out.append(msg)
+        return out
+
+    def send_due(
+        self, now_s: float, *, roll_pitch_yaw_ned, p_ned_m, v_ned_mps, armed: bool
+    ) -> None:
+        m = mavutil.mavlink
+        mav = self.conn.mav
+        if now_s >= self._next["HEARTBEAT"]:
+            self._next["HEARTBEAT"] = now_s + 1.0
+            base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                m.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+            )
+            state = m.MAV_STATE_ACTIVE if armed else m.MAV_STATE_STANDBY
+            self._send(
+                "HEARTBEAT",
+                mav.heartbeat_send,
+                m.MAV_TYPE_QUADROTOR,
+                self._mav_autopilot,
+                base,
+                0,
+                state,
+            )
+        if now_s >= self._next["TELEMETRY"]:
+            self._next["TELEMETRY"] = now_s + self.telemetry_period_s
+            t_ms = self._boot_ms(now_s)
+            r, p, y = roll_pitch_yaw_ned
+            self._send("ATTITUDE", mav.attitude_send, t_ms, r, p, y, 0.0, 0.0, 0.0)
+            self._send(
+                "LOCAL_POSITION_NED",
+                mav.local_position_ned_send,
+                t_ms,
+                float(p_ned_m[0]),
+                float(p_ned_m[1]),
+                float(p_ned_m[2]),
+                float(v_ned_mps[0]),
+                float(v_ned_mps[1]),
+                float(v_ned_mps[2]),
+            )
+        if now_s >= self._next["TIMESYNC"]:
+            self._next["TIMESYNC"] = now_s + 1.0
+            self._send("TIMESYNC", mav.timesync_send, 0, int(now_s * 1e9))
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
