@@ -35,7 +35,6 @@ class AutopilotLink:
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.received: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
-        self.send_errors = 0
         self.timesync_rtt_ms: list[float] = []
         self._next = {"HEARTBEAT": 0.0, "TELEMETRY": 0.0, "TIMESYNC": 0.5}
         m = mavutil.mavlink
@@ -51,8 +50,9 @@ class AutopilotLink:
             fn(*a, **kw)
             self.sent[kind] += 1
         except OSError:
-            # udpout before the station listens: ECONNREFUSED; an autopilot keeps talking.
-            self.send_errors += 1
+            # pymavlink's UDP write swallows socket errors itself; a TCP or serial link
+            # to a station not there yet raises: an autopilot keeps talking regardless.
+            pass
 
     def poll(self, now_s: float) -> list:
         """Messages from the station since the last call (also counted, and answered)."""
@@ -60,8 +60,7 @@ class AutopilotLink:
         while True:
             try:
                 msg = self.conn.recv_match(blocking=False)
-            except OSError:
-                self.send_errors += 1
+            except OSError:  # as above: a link whose peer is not there yet
                 break
             if msg is None:
                 break

@@ -245,7 +245,6 @@ class VehicleWorld:
             },
             "mavlink_received": dict(self.link.received),
             "mavlink_sent": dict(self.link.sent),
-            "mavlink_send_errors": self.link.send_errors,
             "timesync_rtt_ms_median": (
                 round(float(np.median(self.link.timesync_rtt_ms)), 2)
                 if self.link.timesync_rtt_ms

@@ -1,0 +1,70 @@
+"""The hardware path in the loop, end to end on 127.0.0.1: ``dynmarker-station sim
+--vehicle-link mavlink`` runs the simulated vehicle as its own process (MAVLink like
+PX4, MJPEG camera, the headless display agent) and the unmodified ``run`` as another,
+over real sockets; the vehicle's own truth says where it touched down."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dynmarker.hil.autopilot_link import AutopilotLink
+
+STATION = [
+    sys.executable,
+    "-c",
+    "import sys; from dynmarker.station.cli import station_main; sys.exit(station_main())",
+]
+
+
+def test_px4_precision_landing_through_the_run_path(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [*STATION, "sim", "--vehicle-link", "mavlink", "--autopilot", "px4", "--json"]
+        + ["--out", str(out), "--max-time-s", "60"],
+        capture_output=True,
+        text=True,
+        timeout=150,
+    )
+    s = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0, (s, (out / "station.stderr.txt").read_text()[-2000:])
+    assert s["landed"] and s["problems"] == []
+    assert s["final_error_cm"] < 5.0
+    mv = s["mavlink"]
+    # The vehicle heard the station: LANDING_TARGET (PX4: LOCAL_NED, all used),
+    # its heartbeats, its answers to our TIMESYNC, SET_MESSAGE_INTERVAL for telemetry.
+    got, sent = mv["vehicle_received"], mv["vehicle_sent"]
+    assert got["LANDING_TARGET"] > 0 and got["HEARTBEAT"] > 0 and got["TIMESYNC"] > 0
+    assert got.get("COMMAND_LONG", 0) >= 2
+    assert got["LANDING_TARGET"] == mv["station_landing_targets_sent"]
+    assert s["world"]["precland"]["targets_used"] == got["LANDING_TARGET"]
+    assert s["world"]["precland"]["targets_rejected"] == 0
+    assert sent["ATTITUDE"] > 0 and sent["LOCAL_POSITION_NED"] > 0 and sent["HEARTBEAT"] > 0
+    assert mv["station_autopilot_heartbeats_heard"] > 0
+    assert mv["timesync_rtt_ms_median"] is not None and mv["timesync_rtt_ms_median"] > 0
+    # The station's run: live frames over HTTP, paired with the presented marker,
+    # ended by the vehicle's camera going dark after touchdown.
+    st = s["station"]
+    assert st["paired"] > 50 and st["marker_changes"] >= 2
+    assert s["world"]["display_presented"] == st["marker_changes"]
+    assert s["station_exit_code"] == 3 and st["safe_state"] == "camera stopped"
+    assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
+
+
+def test_unsupported_combinations_exit_2():
+    proc = subprocess.run(
+        [*STATION, "sim", "--vehicle-link", "mavlink", "--mode", "fast"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "--mode fast" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_autopilot_link_refuses_unknown_autopilot():
+    with pytest.raises(ValueError, match="ardupilot or px4"):
+        AutopilotLink("udpout:127.0.0.1:9", "inav", t_boot_s=0.0)
