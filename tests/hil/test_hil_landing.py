@@ -49,7 +49,8 @@ def test_px4_precision_landing_through_the_run_path(tmp_path):
     # ended by the vehicle's camera going dark after touchdown.
     st = s["station"]
     assert st["paired"] > 50 and st["marker_changes"] >= 2
-    assert s["world"]["display_presented"] == st["marker_changes"]
+    # A show superseded before it was drawn is never presented: at most one per change.
+    assert 2 <= s["world"]["display_presented"] <= st["marker_changes"]
     assert s["station_exit_code"] == 3 and st["safe_state"] == "camera stopped"
     assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
 
