@@ -55,6 +55,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
     )
     parser.add_argument("--no-id-banks", dest="id_banks", action="store_false", default=True)
+    parser.add_argument(
+        "--no-attitude",
+        action="store_true",
+        help="do not level poses with the autopilot's attitude (take the camera as level)",
+    )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--per-run", action="store_true", help="include every run in the JSON")
     parser.add_argument("--plot", default=None, help="write a PNG of every run's final errors")
@@ -67,6 +72,7 @@ def one_landing(
     timing: str = "timeline",
     id_banks: bool = True,
     camera: str | None = None,
+    attitude: str = "telemetry",
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs."""
     from dynmarker.sim.scenarios import scenario
@@ -77,7 +83,9 @@ def one_landing(
     if camera is not None:
         sc = sc.with_overrides(camera=camera)
     opt = SimOptions(
-        pipeline=PipelineConfig(strategy=strategy, timing=timing, id_banks=id_banks),
+        pipeline=PipelineConfig(
+            strategy=strategy, timing=timing, id_banks=id_banks, attitude=attitude
+        ),
         log_frames=False,
     )
     t0 = time.perf_counter()
@@ -95,6 +103,8 @@ def one_landing(
         "never_acquired",
         "first_aruco_pose_height_m",
         "switch_distance_m",
+        "max_tilt_deg",
+        "attitude_fallback_frames",
     )
     out = {k: s.get(k) for k in keys}
     out.update(seed=seed, strategy=strategy, wall_s=time.perf_counter() - t0)
@@ -137,6 +147,7 @@ def aggregate(runs: list[dict], success_radius_m: float) -> dict:
         "marker_changes_mean": _mean([r["marker_changes"] for r in runs]),
         "wrong_model_poses": int(sum(r["wrong_model_poses"] for r in runs)),
         "invalidated_frames_mean": _mean([r["invalidated_frames"] for r in runs]),
+        "max_tilt_deg_mean": _mean([r["max_tilt_deg"] for r in runs if r.get("max_tilt_deg")]),
         "first_aruco_pose_height_m_mean": _mean(
             [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
         ),
@@ -154,8 +165,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     jobs = args.jobs or os.cpu_count() or 1
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
+    attitude = "none" if getattr(args, "no_attitude", False) else "telemetry"
     tasks = [
-        (args.scenario, seed, st, args.timing, args.id_banks) for st in strategies for seed in seeds
+        (args.scenario, seed, st, args.timing, args.id_banks, None, attitude)
+        for st in strategies
+        for seed in seeds
     ]
     results: dict[str, list[dict]] = {st: [] for st in strategies}
     t0 = time.perf_counter()
@@ -189,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
         camera=sc.camera,
         screen=sc.screen,
         runs_per_strategy=args.runs,
+        attitude=attitude,
         success_radius_m=args.success_radius_m,
         jobs=jobs,
         wall_s=round(wall, 2),

@@ -199,7 +199,7 @@ class Vehicle:
         )
         self._cmd = VelocityCommand.hover()
         self._hover = self._cmd
-        self._vel_int = [0.0, 0.0, 0.0]  # the velocity loop's integrator state, m
+        self._vel_int = (0.0, 0.0, 0.0)  # the velocity loop's integrator state, m
         self._land_hold_xy: tuple[float, float] | None = None
         self._land_err = [0.0, 0.0]  # the landing mode's position estimate error, m
         self._t_last_command_s = 0.0
@@ -281,16 +281,17 @@ class Vehicle:
     def _velocity_loop(self, dt_s: float, cx: float, cy: float, cz: float):
         """PI on the ground velocity: the world acceleration setpoint, m/s^2."""
         p, b = self.params, self.body
-        kp = 1.0 / p.tau_s
-        e = (cx - b.vx, cy - b.vy, cz - b.vz)
-        acc = []
-        for i in range(3):
-            self._vel_int[i] += e[i] * dt_s
-            if p.vel_i_gain_per_s2 > 0:
-                lim = p.vel_i_max_mps2 / p.vel_i_gain_per_s2
-                self._vel_int[i] = min(max(self._vel_int[i], -lim), lim)
-            acc.append(kp * e[i] + p.vel_i_gain_per_s2 * self._vel_int[i])
-        ax, ay, az = acc
+        kp, ki = 1.0 / p.tau_s, p.vel_i_gain_per_s2
+        ex, ey, ez = cx - b.vx, cy - b.vy, cz - b.vz
+        ix, iy, iz = self._vel_int
+        ix, iy, iz = ix + ex * dt_s, iy + ey * dt_s, iz + ez * dt_s
+        if ki > 0:  # anti-windup: the integrator's output stays within vel_i_max_mps2
+            lim = p.vel_i_max_mps2 / ki
+            ix = min(max(ix, -lim), lim)
+            iy = min(max(iy, -lim), lim)
+            iz = min(max(iz, -lim), lim)
+        self._vel_int = (ix, iy, iz)
+        ax, ay, az = kp * ex + ki * ix, kp * ey + ki * iy, kp * ez + ki * iz
         a_xy = math.hypot(ax, ay)
         if a_xy > p.max_acc_xy_mps2:
             k = p.max_acc_xy_mps2 / a_xy
@@ -334,7 +335,7 @@ class Vehicle:
             b.vx = b.vy = b.vz = 0.0
             b.roll = b.pitch = b.roll_rate = b.pitch_rate = b.yaw_rate = 0.0
             b.thrust_mps2 = G_MPS2
-            self._vel_int = [0.0, 0.0, 0.0]
+            self._vel_int = (0.0, 0.0, 0.0)
             s.on_ground = True
             if self.touchdown_t_s is None:
                 self.touchdown_t_s = self.t_s

@@ -53,46 +53,6 @@ class WindParams:
             raise ValueError(f"mean_mps must be 3 finite numbers, got {self.mean_mps!r}")
 
 
-class _FirstOrder:
-    """Exact discretisation of an Ornstein-Uhlenbeck process with std ``std``."""
-
-    __slots__ = ("std", "T", "x")
-
-    def __init__(self, std: float, T_s: float, n0: float) -> None:
-        self.std, self.T = std, T_s
-        self.x = std * n0  # start in the stationary distribution
-
-    def step(self, dt_s: float, n: float) -> float:
-        phi = math.exp(-dt_s / self.T)
-        self.x = phi * self.x + self.std * math.sqrt(1.0 - phi * phi) * n
-        return self.x
-
-
-class _Transverse:
-    """Dryden's second-order form, two first-order stages; output std ``std``."""
-
-    __slots__ = ("s1", "z2", "T")
-
-    def __init__(self, std: float, T_s: float, n0: float) -> None:
-        # Output variance = q / T; z1's variance = q / (2T): z1 std = std / sqrt(2).
-        self.T = T_s
-        self.s1 = _FirstOrder(std / math.sqrt(2.0), T_s, n0)
-        # z2 (z1 low-passed again) starts at z1: not its stationary distribution,
-        # a transient that dies out within a few T.
-        self.z2 = self.s1.x
-
-    def output(self) -> float:
-        return SQRT3 * self.s1.x + (1.0 - SQRT3) * self.z2
-
-    def step(self, dt_s: float, n: float) -> float:
-        z1_old = self.s1.x
-        z1 = self.s1.step(dt_s, n)
-        # z2 follows z1 through 1/(1+Ts); z1 taken as its mid-step value.
-        a = 1.0 - math.exp(-dt_s / self.T)
-        self.z2 += a * (0.5 * (z1 + z1_old) - self.z2)
-        return self.output()
-
-
 class DrydenWind:
     """Mean + Dryden gusts; ``step(dt_s)`` advances, ``xyz`` is the wind now (world, m/s).
 
@@ -108,25 +68,49 @@ class DrydenWind:
         h = math.hypot(mx, my)
         self._c, self._s = (mx / h, my / h) if h > 1e-9 else (1.0, 0.0)
         self.on = params.gust_std_mps != 0 or params.gust_std_z_mps != 0
+        # Stage-1 standard deviations: the longitudinal output is its stage 1; a
+        # transverse output has variance q / T, twice its stage 1's q / (2T).
+        s_h, s_z = params.gust_std_mps, params.gust_std_z_mps
+        self._std1 = (s_h, s_h / math.sqrt(2.0), s_z / math.sqrt(2.0))
+        self._T = (params.correlation_s, params.correlation_s, params.correlation_z_s)
+        self._dt_s: float | None = None
         n = rng.standard_normal(3).tolist()
-        self._lon = _FirstOrder(params.gust_std_mps, params.correlation_s, n[0])
-        self._lat = _Transverse(params.gust_std_mps, params.correlation_s, n[1])
-        self._ver = _Transverse(params.gust_std_z_mps, params.correlation_z_s, n[2])
+        # Stage 1 starts in its stationary distribution; stage 2 starts at stage 1
+        # (a transient that dies out within a few T).
+        self._z1 = [self._std1[i] * n[i] for i in range(3)]
+        self._z2 = list(self._z1)
         self.xyz = self._compose()
 
+    def _coefficients(self, dt_s: float) -> None:
+        # Exact OU update for stage 1 (phi, noise gain); exact first-order lag for stage 2.
+        self._dt_s = dt_s
+        phis = [math.exp(-dt_s / T) for T in self._T]
+        self._phi = phis
+        self._k = [s * math.sqrt(1.0 - f * f) for s, f in zip(self._std1, phis, strict=True)]
+        self._a2 = [1.0 - f for f in phis]
+
     def _compose(self) -> tuple[float, float, float]:
-        u, v, w = self._lon.x, self._lat.output(), self._ver.output()
+        z1, z2 = self._z1, self._z2
+        u = z1[0]
+        v = SQRT3 * z1[1] + (1.0 - SQRT3) * z2[1]
+        w = SQRT3 * z1[2] + (1.0 - SQRT3) * z2[2]
         c, s = self._c, self._s
         m = self._mean
         return (m[0] + c * u - s * v, m[1] + s * u + c * v, m[2] + w)
 
     def step(self, dt_s: float) -> tuple[float, float, float]:
-        if self.on:
-            n = self._rng.standard_normal(3).tolist()
-            self._lon.step(dt_s, n[0])
-            self._lat.step(dt_s, n[1])
-            self._ver.step(dt_s, n[2])
-            self.xyz = self._compose()
+        if not self.on:
+            return self.xyz
+        if dt_s != self._dt_s:
+            self._coefficients(dt_s)
+        n = self._rng.standard_normal(3).tolist()
+        z1, z2, phi, k, a2 = self._z1, self._z2, self._phi, self._k, self._a2
+        for i in (0, 1, 2):
+            old = z1[i]
+            z1[i] = phi[i] * old + k[i] * n[i]
+            # Stage 2 follows stage 1 (taken at its mid-step value) through 1 / (1 + T s).
+            z2[i] += a2[i] * (0.5 * (z1[i] + old) - z2[i])
+        self.xyz = self._compose()
         return self.xyz
 
     @property

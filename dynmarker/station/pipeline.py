@@ -12,10 +12,23 @@ One frame, ``process_frame(image, t_capture_s, now_s)``:
    own config — id banks — may be paired; the frame is otherwise
    *invalidated*, never paired with a guess);
 2. the detectors for those configs' families run on the image;
-3. the pose (marker in camera frame) goes to the predictor, the marker
-   controller (distance → family and size; a new config is returned in
-   ``StepResult.shows`` for the host to send) and the landing logic + PBVS,
-   which give the camera velocity and the same in the body frame.
+3. the pose (marker in camera frame) is levelled with the vehicle's attitude
+   at the capture time (autopilot telemetry, ``dynmarker.control.attitude``),
+   then goes to the predictor, the marker controller (distance → family and
+   size; a new config is returned in ``StepResult.shows`` for the host to
+   send) and the landing logic + PBVS, which give the camera velocity and the
+   same in the body frame.
+
+Attitude (``PipelineConfig.attitude``): with ``"telemetry"`` (the default)
+the host feeds ``pipeline.attitude`` (an ``AttitudeTracker``) the autopilot's
+ATTITUDE samples with their arrival times and its TIMESYNC answers; each
+frame is levelled with the attitude interpolated at its capture time. When
+that attitude is missing or stale (``StepResult.attitude_status``) the
+station falls back: a 6-DoF ArUco pose levels with its own normal (the
+screen lies level); a WhyCon pose (its normal is two-fold ambiguous) is taken
+as level and the descent is held until telemetry is back, so a stale
+attitude never lowers the vehicle on a tilted estimate. ``"none"``: the
+camera is taken as level (a gimbal, or no autopilot telemetry at all).
 
 The host loop::
 
@@ -40,6 +53,13 @@ from typing import Literal
 
 import numpy as np
 
+from dynmarker.control.attitude import (
+    AttitudeConfig,
+    AttitudeLookup,
+    AttitudeTracker,
+    R_level_body_from_marker,
+    level_T_cam_marker,
+)
 from dynmarker.control.delays import timeline_margin_s
 from dynmarker.control.landing import LandingConfig, LandingController, LandingState, PoseInput
 from dynmarker.control.marker_controller import (
@@ -60,6 +80,7 @@ from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
 TimingMode = Literal["paper-safe", "paper-optimised", "timeline"]
+AttitudeMode = Literal["telemetry", "none"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +123,14 @@ class PipelineConfig:
     capture_time_error_s: float = 0.030
     clock_sync_error_s: float = 0.002
     panel_response_s: float = 0.005
+    #: Level each pose with the autopilot's attitude ("telemetry") or take the camera
+    #: as level ("none": a gimbal, or the --no-attitude comparison).
+    attitude: AttitudeMode = "telemetry"
+    attitude_tracking: AttitudeConfig = field(default_factory=AttitudeConfig)
+
+    def __post_init__(self) -> None:
+        if self.attitude not in ("telemetry", "none"):
+            raise ValueError(f"attitude must be 'telemetry' or 'none', got {self.attitude!r}")
 
 
 @dataclass
@@ -129,6 +158,15 @@ class StepResult:
     by_bank: bool = False
     land: bool = False  # the landing logic hands over to the vehicle's landing mode
     control_reason: str = ""
+    #: The attitude at the capture time: ok / held / stale / missing, or off (mode none).
+    attitude_status: str = "off"
+    #: How the pose was levelled: telemetry, marker (its own normal), assumed (level camera).
+    levelled_by: str | None = None
+    tilt_est_deg: float | None = None
+    #: The levelled pose the controller used (before the virtual-camera shift), (4, 4).
+    T_levelled_cam_marker: np.ndarray | None = None
+    #: The descent was held because the attitude was missing or stale.
+    attitude_hold: bool = False
 
 
 class StationPipeline:
@@ -155,6 +193,13 @@ class StationPipeline:
         self._started = False
         self.n_frames = 0
         self.n_invalidated = 0
+        #: The autopilot's attitude stream (the host feeds it; see the module docstring).
+        self.attitude = self._parts.attitude
+
+    @property
+    def n_attitude_fallbacks(self) -> int:
+        """Paired frames levelled without telemetry although it was asked for."""
+        return self._parts.n_attitude_fallbacks
 
     # --- host API -----------------------------------------------------------
 
@@ -246,16 +291,27 @@ def desired_T_cam_marker(T_body_cam: np.ndarray, height_m: float) -> np.ndarray:
     return make_T(np.eye(3), p_cam_body + np.array([0.0, 0.0, height_m]))
 
 
-def levelled_T_cam_marker(det: Detection) -> np.ndarray:
-    """The pose with the camera taken as level: keep the translation and only the
+def levelled_T_cam_marker(
+    det: Detection,
+    R_level_body: np.ndarray | None = None,
+    T_body_cam: np.ndarray | None = None,
+) -> np.ndarray:
+    """The pose seen from the levelled camera: keep the translation and only the
     yaw of the rotation (none for WhyCon). (4, 4)
 
-    A multirotor's downward camera looks straight down to within a few degrees
-    (its attitude is known from the autopilot), while a marker's own normal
-    estimate is noisy at range: at 2.5 m a 3° normal error would move the
-    estimated position by 13 cm, so the normal is not trusted for position.
+    ``R_level_body`` (3, 3, FLU) is the body's tilt at the capture time (from
+    the autopilot's attitude) and ``T_body_cam`` the mount: the pose is first
+    rotated into the gravity-aligned frame (``control.attitude.level_T_cam_marker``).
+    Without them the camera is taken as level. Either way the marker's own
+    normal is not trusted for position: at 2.5 m a 3 deg normal error would
+    move the estimated position by 13 cm, while the autopilot's attitude is
+    good to a fraction of a degree.
     """
     T = det.T_cam_marker
+    if R_level_body is not None:
+        if T_body_cam is None:
+            raise ValueError("levelling with an attitude needs the mount T_body_cam")
+        T = level_T_cam_marker(T, R_level_body, T_body_cam)
     yaw = math.atan2(T[1, 0], T[0, 0]) if det.yaw_observable else 0.0
     return make_T(rot_z(yaw), T[:3, 3])
 
@@ -313,6 +369,8 @@ class _Parts:
         self._whycon = None
         self._aruco = None
         self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
+        self.attitude = AttitudeTracker(config.attitude_tracking)
+        self.n_attitude_fallbacks = 0
 
     def initial_command(self, now_s: float) -> MarkerCommand | None:
         return self._strategy_filter(self.controller.update(None, now_s))
@@ -450,15 +508,41 @@ class _Parts:
             self._aruco = ArucoBoardDetector(self.camera)
         return self._aruco.detect(image, models, t_capture_s)
 
+    def level(self, res: StepResult, det: Detection) -> tuple[np.ndarray, bool]:
+        """The levelled pose of a paired detection, and whether the descent must hold.
+
+        Fills ``res.attitude_status``, ``levelled_by``, ``tilt_est_deg``.
+        """
+        if self.config.attitude == "none":
+            res.levelled_by = "assumed"
+            return levelled_T_cam_marker(det), False
+        att: AttitudeLookup = self.attitude.lookup(res.t_capture_s)
+        res.attitude_status = att.status
+        if att.usable:
+            res.levelled_by = "telemetry"
+            res.tilt_est_deg = att.tilt_deg
+            return levelled_T_cam_marker(det, att.R_level_body_flu, self.T_body_cam), False
+        self.n_attitude_fallbacks += 1
+        if det.yaw_observable:
+            # A 6-DoF board: the screen lies level, so its normal gives the tilt.
+            R = R_level_body_from_marker(det.T_cam_marker[:3, :3], self.T_body_cam[:3, :3])
+            res.levelled_by = "marker"
+            res.tilt_est_deg = math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
+            return levelled_T_cam_marker(det, R, self.T_body_cam), False
+        res.levelled_by = "assumed"
+        return levelled_T_cam_marker(det), True
+
     def control(self, res: StepResult, det: Detection | None, now_s: float) -> None:
         """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose."""
         lo = self.config.landing
         pose = None
+        hold = False
         if det is not None:
-            # = T_vcam_cam @ levelled_T_cam_marker(det): T_vcam_cam is a pure translation.
-            T = det.T_cam_marker
-            yaw = math.atan2(T[1, 0], T[0, 0]) if det.yaw_observable else 0.0
-            T_vcam = make_T(rot_z(yaw), T[:3, 3] - self._d_cam_vcam)
+            T_level, hold = self.level(res, det)
+            res.T_levelled_cam_marker = T_level
+            # = T_vcam_cam @ T_level: T_vcam_cam is a pure translation.
+            T_vcam = T_level.copy()
+            T_vcam[:3, 3] -= self._d_cam_vcam
             T_use = T_vcam
             if self.predictor is not None:
                 self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
@@ -466,7 +550,9 @@ class _Parts:
                 if not det.yaw_observable:
                     T_use = make_T(np.eye(3), T_use[:3, 3])
             pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
-        out = self.landing.step(now_s, pose, descent_allowed=self.display_down_since_s is None)
+        res.attitude_hold = hold
+        allowed = self.display_down_since_s is None and not hold
+        out = self.landing.step(now_s, pose, descent_allowed=allowed)
         # The operator's landing signal, once tracking is stable.
         if (
             lo.land_after_centred_s is not None

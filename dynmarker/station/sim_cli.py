@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     banks = parser.add_mutually_exclusive_group()
     banks.add_argument("--id-banks", dest="id_banks", action="store_true", default=True)
     banks.add_argument("--no-id-banks", dest="id_banks", action="store_false")
+    parser.add_argument(
+        "--no-attitude",
+        action="store_true",
+        help="do not level poses with the autopilot's attitude telemetry (take the camera"
+        " as level): the comparison that shows what the levelling buys",
+    )
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
@@ -148,6 +154,11 @@ def format_summary(s: dict) -> str:
         f"  delays (median, ms)   d_ms {ms('d_ms_p50')}  d_mu {ms('d_mu_p50')}  "
         f"d_cp {ms('d_cp_p50')}  d_cl {ms('d_cl_p50')}  d_diff {ms('d_diff_p50')}",
     ]
+    if s.get("max_tilt_deg") is not None:
+        lines.append(
+            f"  vehicle tilt (max)    {s['max_tilt_deg']:.1f} deg; attitude {s.get('attitude')}"
+            f" ({s.get('attitude_fallback_frames', 0)} frames levelled without telemetry)"
+        )
     if s.get("run_dir"):
         lines.append(f"  run folder            {s['run_dir']}")
     return "\n".join(lines)
@@ -189,7 +200,12 @@ def run(args: argparse.Namespace) -> int:
     run_dir = args.out if args.out is not None else default_run_dir()
     progress = None if (args.quiet or args.json) else Progress()
     options = SimOptions(
-        pipeline=PipelineConfig(strategy=args.strategy, timing=args.timing, id_banks=args.id_banks),
+        pipeline=PipelineConfig(
+            strategy=args.strategy,
+            timing=args.timing,
+            id_banks=args.id_banks,
+            attitude="none" if args.no_attitude else "telemetry",
+        ),
         run_dir=run_dir,
         video=args.video,
         progress=progress,

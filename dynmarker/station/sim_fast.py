@@ -43,6 +43,7 @@ from dynmarker.sim.metrics import (
     yaw_of_R_cam_marker_deg,
 )
 from dynmarker.sim.scenarios import Scenario
+from dynmarker.sim.telemetry import AutopilotTelemetry, TelemetryParams
 from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.virtual_net import Link, LinkParams
@@ -54,6 +55,7 @@ from dynmarker.station.pipeline import (
     levelled_T_cam_marker,
 )
 from dynmarker.station.runlog import RunLog
+from dynmarker.station.sim_telemetry import deliver as deliver_telemetry
 
 
 @dataclass
@@ -74,6 +76,8 @@ class SimOptions:
     video: bool = False
     #: Called about once per simulated second with a status dict.
     progress: Callable[[dict], None] | None = None
+    #: The autopilot's ATTITUDE/TIMESYNC stream (used when the pipeline levels with it).
+    telemetry: TelemetryParams = field(default_factory=TelemetryParams)
 
 
 @dataclass
@@ -183,7 +187,9 @@ class LandingRecorder:
         if res.T_cam_marker is not None and res.detection is not None:
             # Body origin in the world as the controller saw it (the levelled pose;
             # the screen's pose is known).
-            T_level = levelled_T_cam_marker(res.detection)
+            T_level = res.T_levelled_cam_marker
+            if T_level is None:
+                T_level = levelled_T_cam_marker(res.detection)
             T_world_body_est = T_world_marker @ np.linalg.inv(T_level) @ self._inv(T_body_cam)
             est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
             if res.detection is not None and res.detection.yaw_observable:
@@ -309,6 +315,8 @@ def build_world(scenario: Scenario, options: SimOptions, screen=None):
         # how wrong a capture time stamped "arrival - latency" can be.
         capture_time_error_s=JITTER_BOUND * scenario.video_jitter_s + 0.002,
         max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
+        # A gimballed camera is level: nothing to level with.
+        attitude="none" if scenario.vehicle.gimbal else pcfg.attitude,
     )
     pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
     return camera, screen, T_world_marker, vehicle, rig, pipeline
@@ -395,6 +403,9 @@ class FastSim(SimBase):
         #: Descent steps while the display was disconnected (on its last confirmed config).
         self.n_descents_display_down = 0
         self._cam_phase_s = float(root.uniform(0, 1.0 / sc.camera_fps))
+        self.telemetry = None
+        if self.pipeline.config.attitude == "telemetry":
+            self.telemetry = AutopilotTelemetry(opt.telemetry, seed=sc.seed)
 
     # --- network plumbing -------------------------------------------------
 
@@ -459,6 +470,8 @@ class FastSim(SimBase):
     def _physics(self) -> None:
         dt = 1.0 / self.options.physics_hz
         self.vehicle.step(dt)
+        if self.telemetry is not None:
+            self._telemetry_tick()
         v = self.vehicle
         if v.touchdown_t_s is not None and self._t_touchdown_end is None:
             self._t_touchdown_end = v.touchdown_t_s + self.options.after_touchdown_s
@@ -467,6 +480,18 @@ class FastSim(SimBase):
             self._done = True
             return
         self.clock.call_later(dt, self._physics)
+
+    def _telemetry_tick(self) -> None:
+        """The autopilot's messages of this step, and the station's TIMESYNC requests."""
+        now = self.clock.now_s
+        msgs = self.telemetry.on_physics(now, self.vehicle)
+        if self.pipeline.attitude.clock.timesync_due(now):
+            msgs += self.telemetry.timesync_request(now, now)
+        for m in msgs:
+            self.clock.call_at(
+                m.t_arrival_s,
+                lambda m=m: deliver_telemetry(self.pipeline.attitude, m, self.clock.now_s),
+            )
 
     def _capture(self) -> None:
         sc, f = self.scenario, self.options.faults
@@ -485,9 +510,7 @@ class FastSim(SimBase):
         T_cam_marker_true = self.rig.T_cam_marker(T_world_cam)
         shown = self.history.at(t)
         v_cam = self.vehicle.velocity_cam_mps()
-        w_cam = self.vehicle.params.R_body_cam.T @ np.array(
-            [0.0, 0.0, self.vehicle.state.yaw_rate_radps]
-        )
+        w_cam = self.vehicle.angular_velocity_cam_radps()
         image = self.rig.capture(T_world_cam, shown.framebuffer, v_cam, w_cam)
         truth = {
             "t_capture_true_s": t,
@@ -589,6 +612,9 @@ class FastSim(SimBase):
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
             "display_connections": self.display.n_connections,
+            "max_tilt_deg": round(self.vehicle.max_tilt_deg, 2),
+            "attitude": self.pipeline.config.attitude,
+            "attitude_fallback_frames": self.pipeline.n_attitude_fallbacks,
             "wall_s": round(wall, 3),
             "speedup_vs_realtime": round(t_end / wall, 2) if wall > 0 else None,
         }
