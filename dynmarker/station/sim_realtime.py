@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import shutil
 import subprocess
@@ -55,6 +56,7 @@ from dynmarker.protocol.events import (
 )
 from dynmarker.sim.faults import Faults
 from dynmarker.sim.scenarios import Scenario
+from dynmarker.sim.telemetry import AutopilotTelemetry
 from dynmarker.sim.vehicle import VelocityCommand
 from dynmarker.sim.world import DisplayHistory
 from dynmarker.station.sim_fast import (
@@ -63,6 +65,7 @@ from dynmarker.station.sim_fast import (
     SimResult,
     video_jitter_s,
 )
+from dynmarker.station.sim_telemetry import deliver as deliver_telemetry
 
 
 class RealtimeError(RuntimeError):
@@ -257,6 +260,10 @@ class RealtimeSim(SimBase):
         self.n_display_connections = 0
         self.n_display_disconnects = 0
         self.n_frames_lost = 0  # frames the injected video faults never delivered
+        self.telemetry = None
+        if self.pipeline.config.attitude == "telemetry":
+            self.telemetry = AutopilotTelemetry(options.telemetry, seed=scenario.seed)
+        self._next_timesync_poll_s = -math.inf
 
     # --- time ---------------------------------------------------------------
 
@@ -348,6 +355,9 @@ class RealtimeSim(SimBase):
             "agents_started": self.n_agents_started,
             "relay": None if self._relay is None else dict(self._relay.counts),
             "display_url": self.url,
+            "max_tilt_deg": round(self.vehicle.max_tilt_deg, 2),
+            "attitude": self.pipeline.config.attitude,
+            "attitude_fallback_frames": self.pipeline.n_attitude_fallbacks,
             "wall_s": round(wall, 3),
         }
         T_final = self.rig.T_cam_marker(self.vehicle.T_world_cam)
@@ -583,6 +593,10 @@ class RealtimeSim(SimBase):
             while t_sim + dt <= now:
                 self.vehicle.step(dt)
                 t_sim += dt
+                if self.telemetry is not None:
+                    self._telemetry_sent(self.telemetry.on_physics(self._t0 + t_sim, self.vehicle))
+            if self.telemetry is not None:
+                self._timesync_poll()
             v = self.vehicle
             if v.touchdown_t_s is not None:
                 v.disarm()
@@ -591,6 +605,36 @@ class RealtimeSim(SimBase):
                     return
             t_next += dt
             await asyncio.sleep(max(0.0, t_next - self.now()))
+
+    # --- the autopilot's telemetry (same messages as fast mode, real clock) -------
+
+    def _telemetry_sent(self, msgs) -> None:
+        loop = asyncio.get_running_loop()
+        for m in msgs:
+            loop.call_later(max(0.0, m.t_arrival_s - self.now()), self._telemetry_arrived, m)
+
+    def _telemetry_arrived(self, msg) -> None:
+        # Stamped on arrival here (as a MAVLink reader thread would), handed to the
+        # pipeline's thread: the tracker is only ever touched from there.
+        t = self.now()
+        loop = asyncio.get_running_loop()
+        loop.run_in_executor(self._pipe_pool, deliver_telemetry, self.pipeline.attitude, msg, t)
+
+    def _timesync_poll(self) -> None:
+        now = self.now()
+        if now < self._next_timesync_poll_s:
+            return
+        self._next_timesync_poll_s = now + 0.05
+        loop = asyncio.get_running_loop()
+        fut = loop.run_in_executor(self._pipe_pool, self.pipeline.attitude.clock.timesync_due, now)
+
+        def asked(f: asyncio.Future) -> None:
+            if f.cancelled() or f.exception() is not None or not f.result():
+                return
+            if not self._done.is_set():
+                self._telemetry_sent(self.telemetry.timesync_request(now, self.now()))
+
+        fut.add_done_callback(asked)
 
     async def _camera(self) -> None:
         loop = asyncio.get_running_loop()
@@ -640,7 +684,7 @@ class RealtimeSim(SimBase):
     def _snapshot(self, t_capture: float) -> dict:
         v = self.vehicle
         T_world_cam = v.T_world_cam
-        w_cam = v.params.R_body_cam.T @ np.array([0.0, 0.0, v.state.yaw_rate_radps])
+        w_cam = v.angular_velocity_cam_radps()
         return {
             "t": t_capture,
             "T_world_cam": T_world_cam,
