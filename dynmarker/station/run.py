@@ -475,6 +475,8 @@ def _frame_record(index: int, frame, now_s: float, res, vehicle) -> dict:
             None if msg is None else {"message": type(msg).__name__, **jsonable(msg)}
         ),
         "vehicle_attitude": jsonable(getattr(vehicle, "last_attitude", None)),
+        "attitude_status": res.attitude_status,
+        "levelled_by": res.levelled_by,
     }
 
 
@@ -587,6 +589,18 @@ def _resolve_vehicle_args(args, replay_run: RecordedRun | None) -> None:
         args.control = meta.get("control", "none") if args.vehicle != "none" else "none"
 
 
+def _warn_attitude(res, frame_index: int) -> None:
+    """A pose levelled without telemetry: say so (at most once a second of frames)."""
+    if frame_index % 30 == 0:
+        log.warning(
+            "frame %d: attitude %s at capture time: levelled by %s%s",
+            frame_index,
+            res.attitude_status,
+            res.levelled_by,
+            ", descent held" if res.attitude_hold else "",
+        )
+
+
 def run_station(args) -> RunSummary:
     """The run loop. Raises RunError for problems the user must fix."""
     from dynmarker.station.pipeline import PipelineConfig, StationPipeline
@@ -611,8 +625,14 @@ def run_station(args) -> RunSummary:
         strategy = "dynamic"
     recorder = None
     try:  # the web display is already listening: close it on any error
+        # A MAVLink autopilot streams its attitude: level every pose with it. Without
+        # one (no vehicle, the dry run, a replay) the camera is taken as level.
+        feeds_attitude = hasattr(vehicle, "feed_attitude") and replay_run is None
         pipeline = StationPipeline(
-            camera, screen, pipeline_T_body_cam(mount), PipelineConfig(strategy=strategy)
+            camera,
+            screen,
+            pipeline_T_body_cam(mount),
+            PipelineConfig(strategy=strategy, attitude="telemetry" if feeds_attitude else "none"),
         )
         if args.record:
             record_dir = record_path(args.record)
@@ -719,7 +739,11 @@ def run_station(args) -> RunSummary:
                     latency.on_displayed(event.config_id, event.tb_s)
                 if recorder:
                     recorder.display_event(_event_to_record(event, frame.index))
+            if feeds_attitude:
+                vehicle.feed_attitude(pipeline.attitude, now_s)
             res = pipeline.process_frame(frame.image, frame.t_capture_s, now_s)
+            if feeds_attitude and res.T_cam_marker is not None and res.levelled_by != "telemetry":
+                _warn_attitude(res, frame.index)
             det = res.detection
             if latency is not None and det is not None:
                 if latency.on_named_detection(det.config_id, frame.t_arrival_s) is not None:

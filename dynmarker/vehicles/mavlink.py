@@ -15,6 +15,17 @@ What it sends (and nothing else — it never arms, never changes the mode):
 - TIMESYNC answers, so PX4 can map our ``time_usec`` onto its clock, and
   (PX4 + landing-target) a SET_MESSAGE_INTERVAL request for ATTITUDE and
   LOCAL_POSITION_NED, which the LOCAL_NED conversion needs.
+- TIMESYNC requests of its own (``feed_attitude``), so the station can map
+  the autopilot's ``time_boot_ms`` onto station time.
+
+What it takes for the station's pipeline: every ATTITUDE (stamped in the
+autopilot's clock) and every answer to our TIMESYNC, each with the station
+time it arrived; ``feed_attitude(tracker, now_s)``, called by the run loop,
+hands them to the pipeline's ``AttitudeTracker`` (``dynmarker.control.attitude``)
+and sends a TIMESYNC request when the tracker's clock asks for one. The
+autopilot streams ATTITUDE on its own (ArduPilot's SR*_EXTRA1, PX4's
+default MAVLink streams); with ``request_attitude_hz`` it is also asked for
+it at that rate.
 
 One background thread reads telemetry and keeps the heartbeat and setpoint
 streams going, so a slow perception step never starves the autopilot.
@@ -39,6 +50,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # noqa: E402
 
+from dynmarker.control.attitude import AttitudeSample, AttitudeTracker  # noqa: E402
 from dynmarker.vehicles import landing_target as lt  # noqa: E402
 from dynmarker.vehicles.base import (  # noqa: E402
     CONTROL_MODES,
@@ -136,6 +148,7 @@ class MavlinkVehicle:
         command_timeout_s: float = 0.5,
         max_speed_mps: float | None = 1.0,
         telemetry_max_age_s: float = 0.5,
+        request_attitude_hz: float | None = 50.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if autopilot not in lt.AUTOPILOTS:
@@ -178,6 +191,12 @@ class MavlinkVehicle:
         self._autopilot_heartbeat: dict | None = None
         self._warned_no_telemetry = False
         self._telemetry_requested = False
+        self.request_attitude_hz = request_attitude_hz
+        self._attitude_requested = request_attitude_hz is None
+        #: ATTITUDE samples and TIMESYNC answers for the station, with arrival times.
+        self._for_station: deque[tuple[str, object, float]] = deque(maxlen=2000)
+        self.n_attitude_received = 0
+        self.n_timesync_requests = 0
         self._safe_state_critical = True
         #: What was sent for the last frame (for the run log and replay), and the
         #: telemetry attitude its conversion used.
@@ -288,6 +307,29 @@ class MavlinkVehicle:
     def latest_attitude(self) -> lt.VehicleAttitude | None:
         return self._attitudes.nearest(self._clock(), self.telemetry_max_age_s)
 
+    def feed_attitude(self, tracker: AttitudeTracker, now_s: float) -> int:
+        """Hand the ATTITUDE samples and TIMESYNC answers received since the last call
+        to ``tracker``; send a TIMESYNC request if its clock wants one. Returns how
+        many messages were handed over."""
+        n = 0
+        while True:
+            try:
+                kind, payload, t_arrival = self._for_station.popleft()
+            except IndexError:
+                break
+            n += 1
+            if kind == "attitude":
+                tracker.on_sample(payload, t_arrival)
+            else:
+                ts1_s, tc1_s = payload
+                tracker.clock.on_timesync(ts1_s, tc1_s, t_arrival)
+        if self._conn is not None and tracker.clock.timesync_due(now_s):
+            with self._lock:
+                # tc1 = 0 marks a request; ts1 is our time, echoed back in the answer.
+                self._conn.mav.timesync_send(0, int(round(now_s * 1e9)))
+            self.n_timesync_requests += 1
+        return n
+
     # ------------------------------------------------------------------ internals
     def _event(self, text: str) -> None:
         self.stats.events.append(text)
@@ -389,7 +431,10 @@ class MavlinkVehicle:
     def _request_telemetry_locked(self) -> None:
         # SET_MESSAGE_INTERVAL changes only what the autopilot streams to us.
         m = mavutil.mavlink
-        for msg_id in (m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        ids = [m.MAVLINK_MSG_ID_LOCAL_POSITION_NED]
+        if self.request_attitude_hz is None:  # else already asked for, at its own rate
+            ids.insert(0, m.MAVLINK_MSG_ID_ATTITUDE)
+        for msg_id in ids:
             self._conn.mav.command_long_send(
                 self.target_system,
                 self.target_component,
@@ -404,6 +449,23 @@ class MavlinkVehicle:
                 0,
             )
         self._telemetry_requested = True
+
+    def _request_attitude_locked(self) -> None:
+        m = mavutil.mavlink
+        self._conn.mav.command_long_send(
+            self.target_system,
+            self.target_component,
+            m.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            m.MAVLINK_MSG_ID_ATTITUDE,
+            int(1e6 / self.request_attitude_hz),  # µs
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+        self._attitude_requested = True
 
     def _handle(self, msg, now_s: float) -> None:
         kind = msg.get_type()
@@ -424,6 +486,12 @@ class MavlinkVehicle:
         elif kind == "ATTITUDE":
             self._last_attitude = (msg.roll, msg.pitch, msg.yaw)
             self._roll_pitch = (msg.roll, msg.pitch)
+            try:
+                sample = AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw)
+            except ValueError:
+                return  # NaN or out of range: an autopilot without an attitude estimate yet
+            self.n_attitude_received += 1
+            self._for_station.append(("attitude", sample, now_s))
         elif kind == "LOCAL_POSITION_NED" and self._last_attitude is not None:
             roll, pitch, yaw = self._last_attitude
             self._attitudes.add(
@@ -432,6 +500,9 @@ class MavlinkVehicle:
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             with self._lock:
                 self._conn.mav.timesync_send(int(now_s * 1e9), msg.ts1)
+        elif kind == "TIMESYNC":
+            # An answer (to ours, if ts1 is one of our stamps: the tracker checks).
+            self._for_station.append(("timesync", (msg.ts1 / 1e9, msg.tc1 / 1e9), now_s))
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -446,6 +517,8 @@ class MavlinkVehicle:
                 with self._lock:
                     if now - self._last_heartbeat_s >= self.heartbeat_period_s:
                         self._send_heartbeat_locked()
+                    if not self._attitude_requested and self._autopilot_heartbeat is not None:
+                        self._request_attitude_locked()
                     if (
                         self.autopilot == "px4"
                         and self.control == "landing-target"
