@@ -578,6 +578,8 @@ class _Parts:
         res.land = bool(out.land)
         res.height_est_m = out.height_m
         res.control_reason = out.reason
+        if hold and out.reason.startswith("descent held"):
+            res.control_reason = f"descent held: attitude {res.attitude_status}"
         res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.
