@@ -243,6 +243,9 @@ class LandingRecorder:
                 phase=res.phase,
                 v_body_mps=res.v_body_mps,
                 yaw_rate_radps=res.yaw_rate_radps,
+                attitude=res.attitude_status,
+                levelled_by=res.levelled_by,
+                tilt_est_deg=res.tilt_est_deg,
             )
         if self.video is not None and image is not None:
             dets = [res.detection] if res.detection is not None else []
