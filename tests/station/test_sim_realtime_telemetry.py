@@ -1,0 +1,35 @@
+"""The real-time driver's telemetry hook on the real clock (no display needed): the
+autopilot's stream reaches the pipeline's tracker, whose clock is mapped by TIMESYNC."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from dynmarker.sim.scenarios import scenario
+from dynmarker.station.sim_fast import SimOptions
+from dynmarker.station.sim_realtime import RealtimeSim
+
+
+async def test_realtime_physics_feeds_attitude_and_timesync():
+    sim = RealtimeSim(scenario("default"), SimOptions(log_frames=False))
+    try:
+        sim._t0 = sim.now()
+        task = asyncio.create_task(sim._physics())
+        await asyncio.sleep(1.2)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        # Let the pipeline's thread take what was handed to it.
+        await asyncio.get_running_loop().run_in_executor(sim._pipe_pool, lambda: None)
+        att = sim.pipeline.attitude
+        assert 30 <= att.n_samples <= 62  # 50 Hz over ~1 s (a loaded machine may lag)
+        assert att.clock.source == "timesync" and att.clock.n_timesync_answers >= 3
+        true_offset = sim.telemetry.autopilot_time_s(sim.now()) - sim.now()
+        assert abs(att.clock.offset_s - true_offset) < 0.02
+        got = att.lookup(sim._t0 + 0.5)
+        assert got.status == "ok"
+    finally:
+        sim._render_pool.shutdown(wait=True)
+        sim._pipe_pool.shutdown(wait=True)
+        sim.log.close()
