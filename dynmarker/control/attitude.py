@@ -251,7 +251,8 @@ class AttitudeConfig:
     max_gap_s: float = 0.1
     #: Past the newest sample, hold it for at most this long; later: stale.
     max_hold_s: float = 0.05
-    keep_s: float = 3.0
+    #: Samples kept this long (a frame processed late still finds its attitude).
+    keep_s: float = 10.0
 
     def __post_init__(self) -> None:
         for name in ("max_gap_s", "max_hold_s", "keep_s"):
