@@ -615,14 +615,17 @@ class RealtimeSim(SimBase):
 
     def _telemetry_arrived(self, msg) -> None:
         # Stamped on arrival here (as a MAVLink reader thread would), handed to the
-        # pipeline's thread: the tracker is only ever touched from there.
+        # pipeline's thread: the tracker is only ever touched from there. After the
+        # run (its pools are shut down) a late message is dropped quietly.
+        if self._done.is_set():
+            return
         t = self.now()
         loop = asyncio.get_running_loop()
         loop.run_in_executor(self._pipe_pool, deliver_telemetry, self.pipeline.attitude, msg, t)
 
     def _timesync_poll(self) -> None:
         now = self.now()
-        if now < self._next_timesync_poll_s:
+        if now < self._next_timesync_poll_s or self._done.is_set():
             return
         self._next_timesync_poll_s = now + 0.05
         loop = asyncio.get_running_loop()
