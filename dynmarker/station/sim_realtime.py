@@ -698,6 +698,8 @@ class RealtimeSim(SimBase):
 
     def _render_frame(self, snap: dict) -> None:
         assert self.history is not None
+        if self._done.is_set():
+            return  # the run is over (its pools may be shut down): drop the frame quietly
         shown = self.history.at(snap["t"])
         loop = asyncio.get_running_loop()
         fut = loop.run_in_executor(
