@@ -33,7 +33,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +202,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="static display: which family the fixed marker is",
     )
     p.add_argument(
+        "--dictionary",
+        default=None,
+        metavar="NAME|FILE",
+        help="ArUco dictionary of the boards: any OpenCV predefined one (DICT_4X4_100,"
+        " the default; DICT_ARUCO_ORIGINAL; DICT_APRILTAG_16h5, _25h9, _36h10, _36h11; ...)"
+        " or a custom dictionary file as OpenCV's Dictionary.writeDictionary writes it"
+        " (static display only)",
+    )
+    p.add_argument(
         "--video-latency-ms",
         type=_latency_arg,
         default=0.0,
@@ -229,6 +238,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=(0.0, 0.0, 0.0),
         metavar="X,Y,Z",
         help="camera position in the body frame (FRD), metres",
+    )
+    p.add_argument(
+        "--autopilot-timeout-s",
+        type=float,
+        default=5.0,
+        help="MAVLink: wait this long for the autopilot's heartbeat (and PX4's ATTITUDE +"
+        " LOCAL_POSITION_NED) before the first frame; silence this long mid-run is a lost link."
+        " Either ends the run in the safe state with exit code 4",
     )
     p.add_argument("--setpoint-rate-hz", type=float, default=20.0)
     p.add_argument(
@@ -421,7 +438,31 @@ def make_vehicle(args, mount: lt.CameraMount):
         mount=mount,
         setpoint_rate_hz=args.setpoint_rate_hz,
         max_speed_mps=args.max_speed_mps,
+        autopilot_timeout_s=getattr(args, "autopilot_timeout_s", 5.0),
     )
+
+
+def _wait_for_autopilot(vehicle, args) -> None:
+    """A MAVLink link waits for the autopilot before the first frame: no command goes
+    into the void. Silence is a loud error, the safe state, and exit code 4."""
+    wait = getattr(vehicle, "wait_until_ready", None)
+    if wait is None:
+        return
+    print(
+        f"waiting up to {vehicle.autopilot_timeout_s:g} s for the {args.autopilot} autopilot"
+        f" on {vehicle.connection} ...",
+        file=sys.stderr,
+    )
+    try:
+        waited_s = wait()
+    except Exception as exc:  # MavlinkLinkError: what is missing, and where
+        print(f"{PROG}: warning: {exc}", file=sys.stderr)
+        vehicle.enter_safe_state("autopilot not heard", time.monotonic())
+        raise RunError(
+            f"vehicle {args.vehicle}: {exc}; no command was sent (heartbeats and hover only)",
+            EXIT_VEHICLE,
+        ) from None
+    print(f"autopilot heard after {waited_s:.2f} s", file=sys.stderr)
 
 
 def pipeline_T_body_cam(mount: lt.CameraMount) -> np.ndarray:
@@ -444,6 +485,10 @@ class RunSummary:
     marker_changes: int = 0
     frames_dropped: int = 0
     camera_error: str | None = None
+    vehicle_error: str | None = None
+    #: Capture time to command sent (LANDING_TARGET or setpoint from a pose), ms:
+    #: median, p90 and count; what ArduPilot's PLND_LAG should be set to.
+    command_latency_ms: dict | None = None
     safe_state: str | None = None
     vehicle: dict = field(default_factory=dict)
     replay_compared: int = 0
@@ -528,12 +573,14 @@ def _event_to_record(event, frame_index: int) -> dict:
 
 def _load_camera_model(args, replay_run: RecordedRun | None) -> CameraModel:
     if args.calibration:
-        from dynmarker.cameras.calibration import load_camera
+        from dynmarker.cameras.calibration import load_calibration
 
-        path = Path(args.calibration)
-        if not path.is_file():
-            raise RunError(f"calibration file {path} does not exist")
-        return load_camera(path)  # CalibrationError (a ValueError) names file and field
+        # CalibrationError (a ValueError) names the file and the problem: exit 2.
+        loaded = load_calibration(Path(args.calibration))
+        print(f"calibration {args.calibration}: {loaded.describe()}", file=sys.stderr)
+        for text in loaded.warnings:
+            print(f"{PROG}: warning: calibration {args.calibration}: {text}", file=sys.stderr)
+        return loaded.camera
     if replay_run is not None:
         return replay_run.camera
     raise RunError("--calibration FILE is required (OpenCV or ROS camera_info YAML)")
@@ -567,6 +614,56 @@ def _screen_for(args, replay_run: RecordedRun | None) -> ScreenGeometry:
         return screen_preset(args.screen).geometry()
     except ValueError as exc:
         raise RunError(str(exc)) from None
+
+
+def resolve_dictionary(args, replay_run: RecordedRun | None) -> str | None:
+    """The --dictionary as a registered name (a file is read and registered), or None."""
+    from dynmarker.markers.dictionaries import canonical_name
+    from dynmarker.vision.dictionary_file import load_dictionary_file, looks_like_file
+
+    text = getattr(args, "dictionary", None)
+    if text is None and replay_run is not None:
+        text = replay_run.meta.get("dictionary")
+    if text is None:
+        return None
+    if looks_like_file(text):
+        name = load_dictionary_file(text).name  # DictionaryFileError (ValueError): exit 2
+        if replay_run is None and args.display == "web":
+            raise RunError(
+                f"--dictionary {text}: a custom dictionary needs --display static (the web"
+                " display page draws OpenCV's predefined dictionaries only)"
+            )
+        return name
+    try:
+        return canonical_name(text)
+    except ValueError as exc:
+        raise RunError(f"--dictionary: {exc}") from None
+
+
+def describe_spec(spec) -> str:
+    """What a marker is, in words a user can check against a print (sizes in mm)."""
+    if spec.kind == "whycon":
+        return (
+            f"a WhyCon ring, outer diameter {spec.outer_diameter_mm:.1f} mm, inner"
+            f" {spec.inner_diameter_mm:.1f} mm (ratio {spec.diameter_ratio:.3f})"
+        )
+    if spec.kind == "aruco_board":
+        ids = list(spec.ids)
+        shown = ", ".join(map(str, ids[:12])) + (" ..." if len(ids) > 12 else "")
+        gap = f" (gap {spec.separation_mm:.1f} mm)" if len(ids) > 1 else ""
+        return (
+            f"an ArUco board, {spec.dictionary}, {spec.cols}x{spec.rows} markers of"
+            f" {spec.marker_length_mm:.1f} mm{gap}, ids {shown}"
+        )
+    return spec.kind
+
+
+def static_print_args(args) -> str:
+    """The print-marker options that print the marker this static run looks for."""
+    out = f"--screen {args.screen} --marker {args.marker}"
+    if args.dictionary:
+        out += f" --dictionary {args.dictionary}"
+    return out
 
 
 def record_path(template: str) -> Path:
@@ -611,6 +708,7 @@ def run_station(args) -> RunSummary:
     _resolve_vehicle_args(args, replay_run)
     camera = _load_camera_model(args, replay_run)
     mount = lt.CameraMount.downward(args.camera_yaw_deg, args.camera_offset_m)
+    dictionary = resolve_dictionary(args, replay_run)
     vehicle = make_vehicle(args, mount)  # validates --control before any server starts
     if replay_run is not None:
         display = ReplayDisplay(replay_run)
@@ -628,12 +726,12 @@ def run_station(args) -> RunSummary:
         # A MAVLink autopilot streams its attitude: level every pose with it. Without
         # one (no vehicle, the dry run, a replay) the camera is taken as level.
         feeds_attitude = hasattr(vehicle, "feed_attitude") and replay_run is None
-        pipeline = StationPipeline(
-            camera,
-            screen,
-            pipeline_T_body_cam(mount),
-            PipelineConfig(strategy=strategy, attitude="telemetry" if feeds_attitude else "none"),
+        config = PipelineConfig(
+            strategy=strategy, attitude="telemetry" if feeds_attitude else "none"
         )
+        if dictionary is not None:
+            config = replace(config, marker=replace(config.marker, aruco_dictionary=dictionary))
+        pipeline = StationPipeline(camera, screen, pipeline_T_body_cam(mount), config)
         if args.record:
             record_dir = record_path(args.record)
             recorder = RunRecorder(
@@ -654,6 +752,7 @@ def run_station(args) -> RunSummary:
                     "control": args.control,
                     "camera_yaw_deg": args.camera_yaw_deg,
                     "camera_offset_m": list(args.camera_offset_m),
+                    "dictionary": args.dictionary,
                 },
             )
             summary.record_dir = str(record_dir)
@@ -670,6 +769,13 @@ def run_station(args) -> RunSummary:
 
     def send_shows(cmds, frame_index: int, now_s: float) -> None:
         for cmd in cmds:
+            if display.kind == "static" and summary.marker_changes == 0:
+                # A printed marker must match this exactly: say what we look for.
+                print(
+                    f"static display: looking for {describe_spec(cmd.model_spec)}"
+                    f" (print it: dynmarker-station print-marker {static_print_args(args)})",
+                    file=sys.stderr,
+                )
             rec = display.show(cmd, now_s)
             pipeline.on_show_sent(cmd, rec.seq, rec.t0_s)
             summary.marker_changes += 1
@@ -696,6 +802,7 @@ def run_station(args) -> RunSummary:
             vehicle.start(time.monotonic())
         except Exception as exc:
             raise RunError(f"vehicle {args.vehicle}: {exc}", EXIT_VEHICLE) from None
+        _wait_for_autopilot(vehicle, args)
         t_start_s = time.monotonic()
         if replay_run is not None:
             starts = [e for e in replay_run.timeline if e.get("kind") == "start"]
@@ -705,6 +812,7 @@ def run_station(args) -> RunSummary:
             recorder.display_event({"kind": "start", "t_s": t_start_s})
         send_shows(pipeline.start(t_start_s), -1, t_start_s)
         index = 0
+        command_latency_s: list[float] = []
         while True:
             if args.max_frames is not None and summary.frames >= args.max_frames:
                 break
@@ -761,6 +869,12 @@ def run_station(args) -> RunSummary:
             if res.T_cam_marker is not None:
                 command = VelocityCommand(res.v_cam_mps, res.omega_cam_radps)
             vehicle.on_frame(obs, command, now_s)
+            if res.T_cam_marker is not None and getattr(vehicle, "last_message", None):
+                command_latency_s.append(time.monotonic() - frame.t_capture_s)
+            problem = vehicle.link_problem(now_s) if hasattr(vehicle, "link_problem") else None
+            if problem is not None:
+                summary.vehicle_error = problem
+                break
             send_shows(res.shows, frame.index, now_s)
             if hasattr(display, "publish"):
                 display.publish(frame, res, getattr(cam, "latency_s", None))
@@ -778,9 +892,10 @@ def run_station(args) -> RunSummary:
             index += 1
             if args.verbose and res.shows:
                 log.info("frame %d: marker -> %s", frame.index, [c.config_id for c in res.shows])
-        if summary.camera_error is not None:
+        if summary.camera_error is not None or summary.vehicle_error is not None:
             # Commands stop now; the link holds its safe state, then we exit.
-            vehicle.enter_safe_state("camera stopped", time.monotonic())
+            reason = "camera stopped" if summary.camera_error else summary.vehicle_error
+            vehicle.enter_safe_state(reason, time.monotonic())
             time.sleep(max(0.0, args.safe_hold_s))
         elif replay_run is None:
             # Any end of a live run leaves the vehicle hovering, not on its last command;
@@ -797,6 +912,13 @@ def run_station(args) -> RunSummary:
                 time.sleep(max(0.0, min(args.safe_hold_s, 2.0)))
         raise
     finally:
+        if "command_latency_s" in locals() and command_latency_s:
+            lat_ms = 1000.0 * np.asarray(command_latency_s)
+            summary.command_latency_ms = {
+                "median": float(np.median(lat_ms)),
+                "p90": float(np.percentile(lat_ms, 90)),
+                "n": int(lat_ms.size),
+            }
         summary.frames_dropped = int(getattr(cam, "frames_dropped", 0))
         stats = vehicle.stats
         summary.safe_state = stats.safe_state_reason
@@ -807,6 +929,7 @@ def run_station(args) -> RunSummary:
             "setpoints_sent": stats.setpoints_sent,
             "hover_setpoints_sent": stats.hover_setpoints_sent,
             "heartbeats_sent": stats.heartbeats_sent,
+            "autopilot_heartbeats_heard": getattr(vehicle, "autopilot_heartbeats_heard", None),
             "events": list(stats.events),
         }
         vehicle.close()
@@ -818,6 +941,34 @@ def run_station(args) -> RunSummary:
             summary.replay_mismatches.extend(display.mismatches)
         summary.wall_s = time.monotonic() - t_wall0
     return summary
+
+
+def plnd_lag_s(command_latency_ms: dict) -> float:
+    """ArduPilot's PLND_LAG for this latency: the p90, in its 0.02 s minimum and 0.01 s steps."""
+    return max(0.02, round(command_latency_ms["p90"] / 1000.0, 2))
+
+
+def _print_latency(summary: RunSummary, args) -> None:
+    lat = summary.command_latency_ms
+    if lat is None:
+        return
+    video = summary.video_latency_ms
+    where = "measured" if args.video_latency_ms == "auto" else "configured"
+    print(
+        f"latency capture -> command: median {lat['median']:.0f} ms, p90 {lat['p90']:.0f} ms"
+        f" over {lat['n']} commands (video latency {where}:"
+        f" {0.0 if video is None else video:.0f} ms)",
+        file=sys.stderr,
+    )
+    if args.autopilot == "ardupilot" and args.control == "landing-target":
+        note = ""
+        if where == "configured" and not video:
+            note = " plus your camera's latency (--video-latency-ms is 0)"
+        print(
+            f"ArduPilot ignores LANDING_TARGET time_usec: set PLND_LAG to about"
+            f" {plnd_lag_s(lat):.2f} s{note} (README: 'ArduPilot and PLND_LAG')",
+            file=sys.stderr,
+        )
 
 
 def run(args) -> int:
@@ -852,9 +1003,17 @@ def run(args) -> int:
             )
             for m in summary.replay_mismatches[:20]:
                 print(f"  {m}")
+    _print_latency(summary, args)
     if summary.camera_error:
         print(f"{PROG}: error: {summary.camera_error}; vehicle link in safe state", file=sys.stderr)
         return EXIT_CAMERA
+    if summary.vehicle_error:
+        print(
+            f"{PROG}: error: vehicle {args.vehicle}: {summary.vehicle_error};"
+            " vehicle link in safe state",
+            file=sys.stderr,
+        )
+        return EXIT_VEHICLE
     if summary.replay_mismatches:
         return EXIT_REPLAY_MISMATCH
     return 0
