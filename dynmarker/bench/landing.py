@@ -87,6 +87,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated, dynamic marker only: banks-off (no id banks), timing-none "
         "(newest config for every frame), naive (both); e.g. banks-off,timing-none",
     )
+    parser.add_argument(
+        "--no-attitude",
+        action="store_true",
+        help="do not level poses with the autopilot's attitude (take the camera as level)",
+    )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--per-run", action="store_true", help="include every run in the JSON")
     parser.add_argument("--plot", default=None, help="write a PNG of every run's final errors")
@@ -100,6 +105,7 @@ def one_landing(
     id_banks: bool = True,
     camera: str | None = None,
     variant: str = "main",
+    attitude: str = "telemetry",
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs. ``camera``: a camera
     preset in place of the scenario's."""
@@ -111,7 +117,9 @@ def one_landing(
     if camera is not None:
         sc = sc.with_overrides(camera=camera)
     opt = SimOptions(
-        pipeline=PipelineConfig(strategy=strategy, timing=timing, id_banks=id_banks),
+        pipeline=PipelineConfig(
+            strategy=strategy, timing=timing, id_banks=id_banks, attitude=attitude
+        ),
         log_frames=False,
     )
     t0 = time.perf_counter()
@@ -132,6 +140,8 @@ def one_landing(
         "camera",
         "timing",
         "id_banks",
+        "max_tilt_deg",
+        "attitude_fallback_frames",
     )
     out = {k: s.get(k) for k in keys}
     out.update(seed=seed, strategy=strategy, variant=variant, wall_s=time.perf_counter() - t0)
@@ -179,6 +189,7 @@ def aggregate(runs: list[dict], success_radius_m: float) -> dict:
             sum(r.get("frames_with_pose") or 0 for r in runs),
         ),
         "invalidated_frames_mean": _mean([r["invalidated_frames"] for r in runs]),
+        "max_tilt_deg_mean": _mean([r["max_tilt_deg"] for r in runs if r.get("max_tilt_deg")]),
         "first_aruco_pose_height_m_mean": _mean(
             [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
         ),
@@ -190,10 +201,12 @@ def _per_1000(n: int, of: int) -> float | None:
 
 
 def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[str]) -> list:
-    """The landings to fly: (scenario, seed, strategy, timing, id_banks, camera, variant)."""
+    """The landings to fly: (scenario, seed, strategy, timing, id_banks, camera, variant,
+    attitude)."""
     seeds = range(args.first_seed, args.first_seed + args.runs)
+    att = "none" if getattr(args, "no_attitude", False) else "telemetry"
     tasks = [
-        (args.scenario, seed, st, args.timing, args.id_banks, args.camera, "main")
+        (args.scenario, seed, st, args.timing, args.id_banks, args.camera, "main", att)
         for st in strategies
         for seed in seeds
     ]
@@ -201,7 +214,9 @@ def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[s
         timing, banks = VARIANTS[v]
         timing = args.timing if timing is None else timing
         banks = args.id_banks if banks is None else banks
-        tasks += [(args.scenario, seed, "dynamic", timing, banks, args.camera, v) for seed in seeds]
+        tasks += [
+            (args.scenario, seed, "dynamic", timing, banks, args.camera, v, att) for seed in seeds
+        ]
     return tasks
 
 
@@ -275,6 +290,7 @@ def run(args: argparse.Namespace) -> int:
         timing=args.timing,
         id_banks=args.id_banks,
         runs_per_strategy=args.runs,
+        attitude="none" if args.no_attitude else "telemetry",
         success_radius_m=args.success_radius_m,
         jobs=jobs,
         wall_s=round(wall, 2),

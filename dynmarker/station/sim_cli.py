@@ -52,6 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="configs of one family reuse the same ArUco ids and WhyCon ratio, so only "
         "the timing mode keeps a frame from being measured with the wrong config",
     )
+    parser.add_argument(
+        "--no-attitude",
+        action="store_true",
+        help="do not level poses with the autopilot's attitude telemetry (take the camera"
+        " as level): the comparison that shows what the levelling buys",
+    )
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
     parser.add_argument(
         "--vehicle-link",
@@ -180,6 +186,11 @@ def format_summary(s: dict) -> str:
         f"  delays (median, ms)   d_ms {ms('d_ms_p50')}  d_mu {ms('d_mu_p50')}  "
         f"d_cp {ms('d_cp_p50')}  d_cl {ms('d_cl_p50')}  d_diff {ms('d_diff_p50')}",
     ]
+    if s.get("max_tilt_deg") is not None:
+        lines.append(
+            f"  vehicle tilt (max)    {s['max_tilt_deg']:.1f} deg; attitude {s.get('attitude')}"
+            f" ({s.get('attitude_fallback_frames', 0)} frames levelled without telemetry)"
+        )
     if s.get("run_dir"):
         lines.append(f"  run folder            {s['run_dir']}")
     return "\n".join(lines)
@@ -223,7 +234,12 @@ def run(args: argparse.Namespace) -> int:
         return _run_hil(args, sc, Path(run_dir))
     progress = None if (args.quiet or args.json) else Progress()
     options = SimOptions(
-        pipeline=PipelineConfig(strategy=args.strategy, timing=args.timing, id_banks=args.id_banks),
+        pipeline=PipelineConfig(
+            strategy=args.strategy,
+            timing=args.timing,
+            id_banks=args.id_banks,
+            attitude="none" if args.no_attitude else "telemetry",
+        ),
         run_dir=run_dir,
         video=args.video,
         progress=progress,

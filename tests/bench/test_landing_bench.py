@@ -72,6 +72,12 @@ def test_every_task_carries_the_camera_and_its_variant_settings():
     }
 
 
+def test_no_attitude_reaches_every_task():
+    assert {t[7] for t in bench.make_tasks(parse("--runs", "2"), ["dynamic"], [])} == {"telemetry"}
+    tasks = bench.make_tasks(parse("--runs", "2", "--no-attitude"), ["dynamic"], ["naive"])
+    assert len(tasks) == 4 and {t[7] for t in tasks} == {"none"}
+
+
 def test_unknown_variant_is_refused(capsys):
     assert bench.run(parse("--variants", "banks-off,lucky")) == 2
     assert "lucky" in capsys.readouterr().err
