@@ -1,9 +1,12 @@
 """The simulated vehicle's MAVLink side: it talks like ArduPilot or PX4.
 
 Sends HEARTBEAT (1 Hz, a quadrotor in its precision-land mode, armed),
-ATTITUDE and LOCAL_POSITION_NED (``telemetry_hz``), and TIMESYNC requests
-(1 Hz; it counts the answers and their round trip). Hands LANDING_TARGET to
-the precision lander and acknowledges SET_MESSAGE_INTERVAL. It never reads
+ATTITUDE and LOCAL_POSITION_NED (``telemetry_hz``, or the rate the station
+asks for with SET_MESSAGE_INTERVAL, acknowledged), and TIMESYNC requests
+(1 Hz; it counts the answers and their round trip). It answers the station's
+TIMESYNC requests with its boot clock, the clock ATTITUDE's ``time_boot_ms``
+is on (the station maps attitude samples onto its own clock with them).
+LANDING_TARGET goes to the precision lander. It never reads
 the station's state any other way: what it knows of the station is what
 came over this link. Single-threaded: the world loop calls ``poll`` and
 ``send_due``; ``now_s`` is the process's monotonic clock.
@@ -32,12 +35,16 @@ class AutopilotLink:
             connection, source_system=1, source_component=1, dialect=DIALECTS[autopilot]
         )
         self.t_boot_s = t_boot_s
-        self.telemetry_period_s = 1.0 / telemetry_hz
+        m = mavutil.mavlink
+        self.period_s = {
+            m.MAVLINK_MSG_ID_ATTITUDE: 1.0 / telemetry_hz,
+            m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0 / telemetry_hz,
+        }
         self.received: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
         self.timesync_rtt_ms: list[float] = []
-        self._next = {"HEARTBEAT": 0.0, "TELEMETRY": 0.0, "TIMESYNC": 0.5}
-        m = mavutil.mavlink
+        self._next = {"HEARTBEAT": 0.0, "ATTITUDE": 0.0, "LOCAL_POSITION_NED": 0.0}
+        self._next["TIMESYNC"] = 0.5
         self._mav_autopilot = (
             m.MAV_AUTOPILOT_ARDUPILOTMEGA if autopilot == "ardupilot" else m.MAV_AUTOPILOT_PX4
         )
@@ -68,17 +75,22 @@ class AutopilotLink:
             if kind == "BAD_DATA":
                 continue
             self.received[kind] += 1
-            if kind == "TIMESYNC" and msg.tc1 != 0:
+            m = mavutil.mavlink
+            if kind == "TIMESYNC" and msg.tc1 == 0:
+                # The station's request: answer with our boot clock, ns.
+                tc1 = int((now_s - self.t_boot_s) * 1e9)
+                self._send("TIMESYNC answer", self.conn.mav.timesync_send, tc1, msg.ts1)
+            elif kind == "TIMESYNC":
                 # The station's answer to our request: ts1 is our request time, ns.
                 self.timesync_rtt_ms.append((now_s * 1e9 - msg.ts1) / 1e6)
             elif kind == "COMMAND_LONG":
-                m = mavutil.mavlink
-                self._send(
-                    "COMMAND_ACK",
-                    self.conn.mav.command_ack_send,
-                    msg.command,
-                    m.MAV_RESULT_ACCEPTED,
-                )
+                result = m.MAV_RESULT_UNSUPPORTED
+                if msg.command == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    msg_id, interval_us = int(msg.param1), float(msg.param2)
+                    if msg_id in self.period_s and interval_us > 0:
+                        self.period_s[msg_id] = interval_us / 1e6
+                        result = m.MAV_RESULT_ACCEPTED
+                self._send("COMMAND_ACK", self.conn.mav.command_ack_send, msg.command, result)
             out.append(msg)
         return out
 
@@ -102,11 +114,14 @@ class AutopilotLink:
                 0,
                 state,
             )
-        if now_s >= self._next["TELEMETRY"]:
-            self._next["TELEMETRY"] = now_s + self.telemetry_period_s
-            t_ms = self._boot_ms(now_s)
+        t_ms = self._boot_ms(now_s)
+        if now_s >= self._next["ATTITUDE"]:
+            self._next["ATTITUDE"] = now_s + self.period_s[m.MAVLINK_MSG_ID_ATTITUDE]
             r, p, y = roll_pitch_yaw_ned
             self._send("ATTITUDE", mav.attitude_send, t_ms, r, p, y, 0.0, 0.0, 0.0)
+        if now_s >= self._next["LOCAL_POSITION_NED"]:
+            period = self.period_s[m.MAVLINK_MSG_ID_LOCAL_POSITION_NED]
+            self._next["LOCAL_POSITION_NED"] = now_s + period
             self._send(
                 "LOCAL_POSITION_NED",
                 mav.local_position_ned_send,

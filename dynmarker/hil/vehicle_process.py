@@ -61,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--display-url", required=True)
     p.add_argument("--scenario", choices=tuple(SCENARIOS), default="default")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--fps", type=float, default=20.0)
+    p.add_argument("--fps", type=float, default=15.0)
     p.add_argument("--max-time-s", type=float, default=90.0)
     p.add_argument("--after-touchdown-s", type=float, default=1.0)
     p.add_argument("--lag-s", type=float, default=0.10, help="ArduPilot PLND_LAG")
@@ -145,8 +145,8 @@ class VehicleWorld:
             self.history.add(f.t_display_s, f.config_id, f.spec)
 
     # --- the flight -----------------------------------------------------------
-    def _render(self, T_world_cam: np.ndarray, fb: np.ndarray, v_cam: np.ndarray) -> None:
-        img = self.rig.capture(T_world_cam, fb, v_cam)
+    def _render(self, T_world_cam, fb: np.ndarray, v_cam, omega_cam) -> None:
+        img = self.rig.capture(T_world_cam, fb, v_cam, omega_cam)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
         if ok:
             self.camera.publish(buf.tobytes())
@@ -180,7 +180,7 @@ class VehicleWorld:
                 dt = min(PHYSICS_DT_S, now - t_prev)
                 t_prev += dt
                 s = veh.state
-                self.lander.record_pose(t_prev, s.p_world_m, s.yaw_rad)
+                self.lander.record_pose(t_prev, s.p_world_m, veh.R_world_body)
                 v_w = self.lander.velocity_world_mps(t_prev, s.p_world_m)
                 c, sn = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
                 v_b = (c * v_w[0] + sn * v_w[1], -sn * v_w[0] + c * v_w[1], float(v_w[2]))
@@ -192,7 +192,8 @@ class VehicleWorld:
             s = veh.state
             self.link.send_due(
                 now,
-                roll_pitch_yaw_ned=(0.0, 0.0, -s.yaw_rad),
+                # Body FLU in the z-up world -> FRD in NED: roll, -pitch, -yaw.
+                roll_pitch_yaw_ned=(s.roll_rad, -s.pitch_rad, -s.yaw_rad),
                 p_ned_m=R_NED_WORLD @ s.p_world_m,
                 v_ned_mps=R_NED_WORLD @ s.v_world_mps,
                 armed=t_touchdown_wall is None,
@@ -209,7 +210,13 @@ class VehicleWorld:
                     if pending is not None:
                         pending.result()  # a render error surfaces here
                     fb = self.history.at(now).framebuffer
-                    pending = pool.submit(self._render, veh.T_world_cam, fb, veh.velocity_cam_mps())
+                    pending = pool.submit(
+                        self._render,
+                        veh.T_world_cam,
+                        fb,
+                        veh.velocity_cam_mps(),
+                        veh.angular_velocity_cam_radps(),
+                    )
             time.sleep(0.002)
         pool.shutdown(wait=True)
         return self._result(end_reason)
@@ -237,6 +244,7 @@ class VehicleWorld:
             "camera_frames_skipped": self.frames_skipped,
             "camera_frames_streamed": self.camera.n_frames_sent,
             "display_presented": self.history.n_presented,
+            "max_tilt_deg": round(veh.max_tilt_deg, 2),
             "precland": {
                 "targets_used": st.targets_used,
                 "targets_rejected": st.targets_rejected,

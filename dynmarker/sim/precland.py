@@ -7,9 +7,14 @@ precision-land mode (the station never arms it or changes its mode):
 - Each target is turned into a target position in the world frame:
   ArduPilot gets the line of sight from the *camera* in body FRD
   (``MAV_FRAME_BODY_FRD``) and adds its own camera offset (``PLND_CAM_POS``);
-  it ignores ``time_usec`` and places the sight at the vehicle's pose
+  it ignores ``time_usec`` and rotates the sight into the world with the
+  vehicle's attitude (roll, pitch and yaw: the body tilts) and position
   ``lag_s`` ago (``PLND_LAG``). PX4 gets the target's absolute position in its
   local NED frame (``MAV_FRAME_LOCAL_NED``) and uses it as is.
+- The target position is smoothed (a first-order filter, ``target_tau_s``),
+  standing in for the autopilots' target estimators (ArduPilot's and PX4's
+  Kalman filters): one noisy or badly timed measurement does not jerk the
+  vehicle into a steep tilt.
 - Landing: horizontal velocity towards the target (gain ``gain_per_s``,
   limited to ``max_speed_xy_mps``) and, while the horizontal error is within
   ``descend_radius_m`` (plus ``descend_radius_per_m`` per metre of height),
@@ -42,8 +47,9 @@ R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
 @dataclass(frozen=True)
 class PrecLandParams:
-    gain_per_s: float = 1.0
-    max_speed_xy_mps: float = 0.6
+    gain_per_s: float = 0.6
+    max_speed_xy_mps: float = 0.5
+    target_tau_s: float = 0.3
     descent_mps: float = 0.25
     descend_radius_m: float = 0.10
     descend_radius_per_m: float = 0.08
@@ -59,6 +65,8 @@ class PrecLandParams:
         for name in ("gain_per_s", "max_speed_xy_mps", "descent_mps", "target_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.target_tau_s < 0:
+            raise ValueError(f"target_tau_s must be >= 0, got {self.target_tau_s}")
         if self.lag_s < 0:
             raise ValueError(f"lag_s must be >= 0, got {self.lag_s}")
 
@@ -88,19 +96,21 @@ class PrecisionLander:
         self.stats = PrecLandStats()
         self.target_world_m: np.ndarray | None = None  # (2,) where it believes the target is
         self._t_target_s = -math.inf
-        self._poses: deque[tuple[float, np.ndarray, float]] = deque(maxlen=400)
+        self._poses: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=400)
         self._final = False
         self.was_lost = False
 
-    def record_pose(self, now_s: float, p_world_m: np.ndarray, yaw_rad: float) -> None:
-        """The vehicle's own estimate over time (ArduPilot's lag compensation reads it)."""
-        self._poses.append((now_s, np.asarray(p_world_m, dtype=np.float64).copy(), yaw_rad))
+    def record_pose(self, now_s: float, p_world_m: np.ndarray, R_world_body: np.ndarray) -> None:
+        """The vehicle's own estimate over time (ArduPilot's lag compensation reads it);
+        ``R_world_body`` (3, 3) is its attitude, body FLU to world."""
+        p = np.asarray(p_world_m, dtype=np.float64).copy()
+        self._poses.append((now_s, p, np.asarray(R_world_body, dtype=np.float64).copy()))
 
-    def _pose_at(self, t_s: float) -> tuple[np.ndarray, float] | None:
+    def _pose_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
         best = None
-        for t, p, yaw in self._poses:
+        for t, p, R in self._poses:
             if t <= t_s or best is None:
-                best = (p, yaw)
+                best = (p, R)
             if t > t_s:
                 break
         return best
@@ -117,14 +127,17 @@ class PrecisionLander:
             if pose is None:
                 self.stats.targets_rejected += 1
                 return False
-            p, yaw = pose
+            p, R_world_body = pose
             sight_frd = xyz + self.t_body_cam_frd_m  # PLND_CAM_POS: from the body origin
-            c, s = math.cos(yaw), math.sin(yaw)
-            v_flu = R_FRD_FLU @ sight_frd
-            target = p[:2] + np.array([c * v_flu[0] - s * v_flu[1], s * v_flu[0] + c * v_flu[1]])
+            target = p[:2] + (R_world_body @ (R_FRD_FLU @ sight_frd))[:2]
         else:
             target = (R_NED_WORLD @ xyz)[:2]
-        self.target_world_m = target
+        if self.target_world_m is None or self.params.target_tau_s == 0:
+            self.target_world_m = target
+        else:
+            dt = max(0.0, now_s - self._t_target_s)
+            a = 1.0 - math.exp(-dt / self.params.target_tau_s)
+            self.target_world_m = self.target_world_m + a * (target - self.target_world_m)
         self._t_target_s = now_s
         self.stats.targets_used += 1
         self.was_lost = False

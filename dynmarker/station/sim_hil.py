@@ -10,7 +10,9 @@ Three things run, as they would in a field test, on 127.0.0.1:
   ``--camera http://...`` ``--vehicle mavlink:udpin:...`` ``--display web``
   ``--control landing-target``, its calibration a file as an operator would
   write it (the scenario's careful-calibration error included);
-- this driver, which only starts both, waits, and merges their summaries.
+- this driver, which only starts both, waits, and merges their summaries (and
+  counts, from the station's own ``--record`` results, how each pose was
+  levelled: ``telemetry`` is the autopilot's ATTITUDE mapped by TIMESYNC).
 
 The station never arms the vehicle or changes its mode: the vehicle starts in
 the air in precision-land mode (``dynmarker.sim.precland``). At touchdown the
@@ -69,6 +71,24 @@ def _last_json_line(text: str) -> dict | None:
     return None
 
 
+def levelled_by_counts(record_dir: Path) -> dict[str, int] | None:
+    """How the station levelled each pose, from its own recording (``results.jsonl``):
+    ``telemetry`` means the autopilot's ATTITUDE, mapped by TIMESYNC, at capture time."""
+    path = record_dir / "results.jsonl"
+    if not path.exists():
+        return None
+    counts: dict[str, int] = {}
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except ValueError:
+            continue
+        if r.get("T_cam_marker") is not None:
+            key = str(r.get("levelled_by"))
+            counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
 def run_hil(
     scenario: Scenario,
     autopilot: str,
@@ -77,7 +97,7 @@ def run_hil(
     scenario_name: str,
     seed: int | None,
     max_time_s: float = 90.0,
-    fps: float = 20.0,
+    fps: float = 15.0,
     quiet: bool = True,
 ) -> dict:
     """Fly one landing through ``run``; returns the merged summary."""
@@ -145,6 +165,8 @@ def run_hil(
         "auto",
         "--safe-hold-s",
         "0.3",
+        "--record",
+        str(run_dir / "station-run"),
         "--json",
     ]
     t0 = time.monotonic()
@@ -173,7 +195,10 @@ def run_hil(
     world = json.loads(vehicle_json.read_text()) if vehicle_json.exists() else None
     problems = []
     if world is None:
-        problems.append(f"vehicle process wrote no result (exit {vehicle_rc})")
+        tail = (run_dir / "vehicle.stderr.txt").read_text().strip().splitlines()[-1:]
+        problems.append(
+            f"vehicle process wrote no result (exit {vehicle_rc}): {tail[0] if tail else ''}"
+        )
     if station_summary is None:
         problems.append(f"station run printed no summary (exit {station_rc})")
     st_vehicle = (station_summary or {}).get("vehicle") or {}
@@ -210,6 +235,7 @@ def run_hil(
                 "safe_state",
             )
         },
+        "station_poses_levelled_by": levelled_by_counts(run_dir / "station-run"),
         "station_exit_code": station_rc,
         "vehicle_exit_code": vehicle_rc,
         "world": {
@@ -222,6 +248,7 @@ def run_hil(
                 "camera_frames_skipped",
                 "camera_frames_streamed",
                 "display_presented",
+                "max_tilt_deg",
                 "precland",
             )
         },

@@ -52,6 +52,11 @@ def test_px4_precision_landing_through_the_run_path(tmp_path):
     # A show superseded before it was drawn is never presented: at most one per change.
     assert 2 <= s["world"]["display_presented"] <= st["marker_changes"]
     assert s["station_exit_code"] == 3 and st["safe_state"] == "camera stopped"
+    # The station levelled its poses with the vehicle's ATTITUDE, mapped onto its
+    # clock by TIMESYNC (answered by the vehicle with its boot clock): most of them.
+    lev = s["station_poses_levelled_by"]
+    assert lev.get("telemetry", 0) > 0.8 * st["paired"], lev
+    assert got["TIMESYNC"] > 0 and sent["TIMESYNC answer"] > 0
     assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
 
 
