@@ -40,6 +40,16 @@ from collections.abc import Callable
 
 import numpy as np
 
+from dynmarker.bench.perception_eval import (
+    DEGRADATIONS,
+    MIN_SIZE_DEGRADATIONS,
+    REL_TOL,
+    MarkerBench,
+    Stats,
+    judge,
+    min_size,
+    sample_view,
+)
 from dynmarker.geometry.camera import CameraModel, preset
 from dynmarker.geometry.pose import normal_angle_rad, viewing_T_cam_marker
 from dynmarker.markers.render import render
@@ -52,6 +62,13 @@ SCREEN = ScreenGeometry(width_px=1920, height_px=1080, px_per_mm=5.0)
 MARKER_M = 0.150
 WHYCON_15 = WhyCon(outer_diameter_mm=150.0, inner_diameter_mm=75.0)
 ARUCO_15 = ArucoBoard(ids=(0,), marker_length_mm=150.0)
+# Distractors: another config of the family, searched for too ("the right config").
+WHYCON_15_OTHER = WhyCon(outer_diameter_mm=150.0, inner_diameter_mm=105.0)
+ARUCO_15_OTHER = ArucoBoard(ids=(7,), marker_length_mm=150.0)
+CLEAN = DEGRADATIONS["clean"]
+#: The degradation table's sizes, px, and its tilt (the viewing-angle loss at 45 deg).
+TABLE_SIZES_PX = (20, 40)
+TABLE_TILT_DEG = {"viewing_angle": 45.0}
 BOARD_TIMING = ArucoBoard(
     ids=(0, 1, 2, 3, 4, 5), cols=3, rows=2, marker_length_mm=50.0, separation_mm=12.0
 )
@@ -162,106 +179,36 @@ def timing(camera: CameraModel, frames: int, seed: int = 0) -> dict:
     return out
 
 
-def _random_view(rng: np.random.Generator, distance_m: float, tilt_deg: float) -> np.ndarray:
-    """A view at the distance and tilt; random tilt direction, yaw and a small offset."""
-    off = rng.uniform(-0.08, 0.08, 2) * distance_m  # keep the marker well inside the image
-    return viewing_T_cam_marker(
-        distance_m,
-        tilt_rad=math.radians(tilt_deg),
-        tilt_azimuth_rad=rng.uniform(0, 2 * math.pi),
-        yaw_rad=rng.uniform(-math.pi, math.pi),
-        target_marker_m=np.array([0.0, 0.0, 0.0]),
-    ) @ _shift(off)
+def _bench(family: str, camera: CameraModel) -> MarkerBench:
+    """The harness for one family, 15 cm markers, with a distractor config of its family."""
+    if family == "whycon":
+        if _whycon_detector_cls() is None:
+            raise RuntimeError("dynmarker.vision.whycon is not available")
+        return MarkerBench(
+            "whycon", camera, SCREEN, WHYCON_15, WHYCON_15_OTHER, marker_size_m=MARKER_M
+        )
+    return MarkerBench(
+        "aruco_board", camera, SCREEN, ARUCO_15, ARUCO_15_OTHER, marker_size_m=MARKER_M
+    )
 
 
-def _shift(off_m: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:2, 3] = off_m  # the marker frame moved in its own plane: off-centre in the image
-    return T
+def errors_at(
+    bench: MarkerBench, distance_m: float, frames: int, seed: int, tilt_deg: float = 5.0
+) -> Stats:
+    """The harness's stats at a distance (converted to the apparent size)."""
+    size_px = bench.camera.fx * MARKER_M / distance_m
+    return bench.at_size(size_px, CLEAN, frames, seed, tilt_deg)
 
 
-class _Family:
-    """Render + detect for one family with a 15 cm marker; returns (detection, T_true)."""
-
-    def __init__(self, family: str, camera: CameraModel) -> None:
-        self.family = family
-        self.camera = camera
-        self.sc = SyntheticCamera(camera, SCREEN)
-        if family == "whycon":
-            cls = _whycon_detector_cls()
-            if cls is None:
-                raise RuntimeError("dynmarker.vision.whycon is not available")
-            self.det = cls(camera)
-            self.fb = render(WHYCON_15, SCREEN)
-            self.models = {1: WHYCON_15.model_3d()}
-        else:
-            self.det = ArucoBoardDetector(camera)
-            self.fb = render(ARUCO_15, SCREEN)
-            self.models = {1: ARUCO_15.model_3d()}
-
-    def detect(self, T: np.ndarray, rng: np.random.Generator):
-        img = self.sc.capture(self.fb, T, rng=rng)
-        self.det.reset()
-        if self.family == "whycon":
-            return _whycon_detect(self.det, img, self.models, 0.0, track=False)
-        return self.det.detect(img, self.models, 0.0)
-
-
-def _error_m(d, T: np.ndarray) -> float:
-    # Both models are centred on the screen: the marker origin is the circle / board centre.
-    return float(np.linalg.norm(d.T_cam_marker[:3, 3] - T[:3, 3]))
-
-
-def rate_by_size(
-    fam: _Family, sizes_px: tuple[int, ...], tilt_deg: float, frames: int, seed: int
-) -> dict[int, float]:
-    rng = np.random.default_rng(seed)
-    rates = {}
-    for size in sizes_px:
-        distance = fam.camera.fx * MARKER_M / size
-        hits = 0
-        for _ in range(frames):
-            T = _random_view(rng, distance, tilt_deg)
-            hits += fam.detect(T, rng) is not None
-        rates[size] = hits / frames
-    return rates
-
-
-def min_size(rates: dict[int, float], min_rate: float = MIN_RATE) -> int | None:
-    """Smallest size from which every larger size tested detects in >= min_rate of frames."""
-    best = None
-    for size in sorted(rates, reverse=True):
-        if rates[size] < min_rate:
-            break
-        best = size
-    return best
-
-
-def errors_at(fam: _Family, distance_m: float, frames: int, seed: int, tilt_max_deg: float = 10.0):
-    """Detection rate and median / p95 position error (m) at a distance, small random tilts."""
-    rng = np.random.default_rng(seed)
-    errs, hits = [], 0
-    for _ in range(frames):
-        T = _random_view(rng, distance_m, rng.uniform(0, tilt_max_deg))
-        d = fam.detect(T, rng)
-        if d is not None:
-            hits += 1
-            errs.append(_error_m(d, T))
-    if not errs:
-        return hits / frames, None, None
-    errs.sort()
-    return hits / frames, float(np.median(errs)), errs[min(len(errs) - 1, int(0.95 * len(errs)))]
-
-
-def whycon_tilt40(fam: _Family, frames: int, seed: int, diameter_px: float = 50.0) -> dict:
+def whycon_tilt40(bench: MarkerBench, frames: int, seed: int, diameter_px: float = 50.0) -> dict:
     """Normal and perspective-corrected centre errors at 40 degrees tilt and 50 px."""
     rng = np.random.default_rng(seed)
-    distance = fam.camera.fx * MARKER_M / diameter_px
     n_err, n_err_best, c_err, c_err_ellipse, hits = [], [], [], [], 0
+    cam = bench.camera
     for _ in range(frames):
-        T = _random_view(rng, distance, 40.0)
-        d = fam.detect(T, rng)
-        if d is None:
+        T = sample_view(rng, cam, MARKER_M, diameter_px, 40.0)
+        d = bench.detect_cold(bench.render(bench.framebuffer, T, rng, CLEAN))
+        if not judge(d, T, bench.TRUE_ID).correct:
             continue
         hits += 1
         n_err.append(math.degrees(normal_angle_rad(T[:3, :3], d.T_cam_marker[:3, :3])))
@@ -270,10 +217,10 @@ def whycon_tilt40(fam: _Family, frames: int, seed: int, diameter_px: float = 50.
         if alt is not None:
             best = min(best, math.degrees(normal_angle_rad(T[:3, :3], alt[:3, :3])))
         n_err_best.append(best)
-        truth_px = fam.camera.project_points(T[:3, 3][None])[0]
+        truth_px = cam.project_points(T[:3, 3][None])[0]
         centre = d.extra.get("center_px")
         if centre is None:
-            centre = fam.camera.project_points(d.T_cam_marker[:3, 3][None])[0]
+            centre = cam.project_points(d.T_cam_marker[:3, 3][None])[0]
         c_err.append(float(np.linalg.norm(np.asarray(centre, float) - truth_px)))
         if d.extra.get("ellipse_center_px") is not None:
             e = np.asarray(d.extra["ellipse_center_px"], float)
@@ -291,17 +238,49 @@ def whycon_tilt40(fam: _Family, frames: int, seed: int, diameter_px: float = 50.
     }
 
 
+def sizes_by_degradation(cam: CameraModel, frames: int, seed: int, families: list[str]) -> dict:
+    """Issue 12's honest minimum sizes: correct detections only, per degradation."""
+    out: dict = {}
+    for i, name in enumerate(MIN_SIZE_DEGRADATIONS):
+        deg = DEGRADATIONS[name]
+        row: dict = {"description": deg.description}
+        for fam in families:
+            bench = _bench(fam, cam)
+            sizes = WHYCON_SIZES_PX if fam == "whycon" else ARUCO_SIZES_PX
+            stats, best = bench.rates_by_size(sizes, deg, frames, seed + 1000 * i)
+            key = "whycon_min_diameter_px" if fam == "whycon" else "aruco_min_side_px"
+            row[key] = best
+            row[f"{key}_rates"] = {k: round(v.rate, 3) for k, v in sorted(stats.items())}
+        out[name] = row
+    return out
+
+
+def degradation_table(cam: CameraModel, frames: int, seed: int, families: list[str]) -> dict:
+    """Rates and errors of both families at 20 and 40 px under every named degradation."""
+    out: dict = {}
+    for i, (name, deg) in enumerate(DEGRADATIONS.items()):
+        tilt = TABLE_TILT_DEG.get(name, 15.0)
+        row: dict = {"description": deg.description, "tilt_deg": tilt}
+        for fam in families:
+            bench = _bench(fam, cam)
+            for size in TABLE_SIZES_PX:
+                st = bench.at_size(size, deg, frames, seed + 100 * i + size, tilt)
+                row[f"{fam}_{size}px"] = st.as_dict()
+        out[name] = row
+    return out
+
+
 def range_curves(camera: CameraModel, frames: int, seed: int) -> dict:
     """Detection rate and median position error against distance, both families."""
     out: dict = {"distances_m": list(PLOT_DISTANCES_M), "fx_px": camera.fx}
     families = ["aruco_board"] + (["whycon"] if _whycon_detector_cls() else [])
     for name in families:
-        fam = _Family(name, camera)
+        bench = _bench(name, camera)
         rates, errs = [], []
         for i, dist in enumerate(PLOT_DISTANCES_M):
-            r, e, _ = errors_at(fam, dist, frames, seed + 100 * i)
-            rates.append(r)
-            errs.append(e)
+            st = errors_at(bench, dist, frames, seed + 100 * i)
+            rates.append(st.rate)
+            errs.append(None if st.rel_err_median is None else st.rel_err_median * dist)
         out[name] = {"rate": rates, "median_err_m": errs}
     return out
 
@@ -400,18 +379,22 @@ def run_all(
         return result
 
     cam = preset("640x480")
-    aruco = _Family("aruco_board", cam)
-    rates = rate_by_size(aruco, ARUCO_SIZES_PX, 0.0, frames, seed + 1)
-    result["aruco_rate_by_side_px"] = rates
-    result["aruco_min_side_px"] = min_size(rates)
-    rates40 = rate_by_size(aruco, ARUCO_SIZES_PX, 40.0, frames, seed + 2)
-    result["aruco_rate_by_side_px_tilt40"] = rates40
-    result["aruco_min_side_px_tilt40"] = min_size(rates40)
+    families = ["aruco_board"] + (["whycon"] if whycon_ok else [])
+    aruco = _bench("aruco_board", cam)
+    for tilt, suffix in ((0.0, ""), (40.0, "_tilt40")):
+        stats, best = aruco.rates_by_size(ARUCO_SIZES_PX, CLEAN, frames, seed + 1 + int(tilt))
+        result[f"aruco_rate_by_side_px{suffix}"] = {k: v.rate for k, v in sorted(stats.items())}
+        result[f"aruco_min_side_px{suffix}"] = best
+        # The old rule (any detection, right or wrong), beside it for comparison.
+        result[f"aruco_min_side_px{suffix}_any_detection"] = min_size(
+            {k: v.any_rate for k, v in stats.items()}, MIN_RATE
+        )
     for dist in (1.0, 3.0):
-        r, med, p95 = errors_at(aruco, dist, frames, seed + 3 + int(dist))
-        result[f"aruco_err_m_at_{dist:g}m"] = None if med is None else round(med, 5)
-        result[f"aruco_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95, 5)
-        result[f"aruco_rate_at_{dist:g}m"] = r
+        st = errors_at(aruco, dist, frames, seed + 3 + int(dist))
+        med, p95 = st.rel_err_median, st.rel_err_p95
+        result[f"aruco_err_m_at_{dist:g}m"] = None if med is None else round(med * dist, 5)
+        result[f"aruco_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95 * dist, 5)
+        result[f"aruco_rate_at_{dist:g}m"] = st.rate
 
     keys = (
         "whycon_min_diameter_px",
@@ -423,22 +406,34 @@ def run_all(
     for k in keys:
         result[k] = None
     if whycon_ok:
-        wc = _Family("whycon", cam)
-        rates = rate_by_size(wc, WHYCON_SIZES_PX, 0.0, frames, seed + 11)
-        result["whycon_rate_by_diameter_px"] = rates
-        result["whycon_min_diameter_px"] = min_size(rates)
-        rates40 = rate_by_size(wc, WHYCON_SIZES_PX, 40.0, frames, seed + 12)
-        result["whycon_rate_by_diameter_px_tilt40"] = rates40
-        result["whycon_min_diameter_px_tilt40"] = min_size(rates40)
+        wc = _bench("whycon", cam)
+        for tilt, suffix in ((0.0, ""), (40.0, "_tilt40")):
+            stats, best = wc.rates_by_size(WHYCON_SIZES_PX, CLEAN, frames, seed + 11 + int(tilt))
+            result[f"whycon_rate_by_diameter_px{suffix}"] = {
+                k: v.rate for k, v in sorted(stats.items())
+            }
+            result[f"whycon_min_diameter_px{suffix}"] = best
+            result[f"whycon_min_diameter_px{suffix}_any_detection"] = min_size(
+                {k: v.any_rate for k, v in stats.items()}, MIN_RATE
+            )
         for dist in (1.0, 3.0):
-            r, med, p95 = errors_at(wc, dist, frames, seed + 13 + int(dist))
-            result[f"whycon_err_m_at_{dist:g}m"] = None if med is None else round(med, 5)
-            result[f"whycon_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95, 5)
-            result[f"whycon_rate_at_{dist:g}m"] = r
-        d20 = cam.fx * MARKER_M / 20.0
-        r, med, _ = errors_at(wc, d20, frames, seed + 17)
-        result["whycon_rel_err_at_20px"] = None if med is None else round(med / d20, 5)
+            st = errors_at(wc, dist, frames, seed + 13 + int(dist))
+            med, p95 = st.rel_err_median, st.rel_err_p95
+            result[f"whycon_err_m_at_{dist:g}m"] = None if med is None else round(med * dist, 5)
+            result[f"whycon_err_m_p95_at_{dist:g}m"] = None if p95 is None else round(p95 * dist, 5)
+            result[f"whycon_rate_at_{dist:g}m"] = st.rate
+        st = wc.at_size(20.0, CLEAN, frames, seed + 17, 5.0)
+        result["whycon_rel_err_at_20px"] = (
+            None if st.rel_err_median is None else round(st.rel_err_median, 5)
+        )
         result.update(whycon_tilt40(wc, frames, seed + 18))
+    if only in ("all", "degradations"):
+        result["success_rule"] = (
+            f"right config (a distractor config of the family is searched too) and position "
+            f"within {100 * REL_TOL:g} % of the distance; cold detection"
+        )
+        result["min_sizes_by_degradation"] = sizes_by_degradation(cam, frames, seed + 20, families)
+        result["degradations"] = degradation_table(cam, max(10, frames // 2), seed + 40, families)
     if plot:
         curves = range_curves(cam, max(10, frames * 3 // 4), seed + 50)
         plot_range(curves, plot)
@@ -455,9 +450,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--only",
-        choices=("all", "timing"),
+        choices=("all", "timing", "accuracy"),
         default="all",
-        help="'timing': only the per-frame times (quick, for re-measuring)",
+        help="'timing': only the per-frame times (quick, for re-measuring); "
+        "'accuracy': no timing, no degradation tables",
     )
     parser.add_argument(
         "--plot",

@@ -9,6 +9,11 @@ low-cost 320×240 downward camera whose video reaches the station over WiFi
 (blur, JPEG compression, ~100 ms latency with jitter), a 13.1" OLED laptop
 screen whose largest marker is 15 cm, tracking at 2.5 m.
 
+``clean``: the default rig with the idealised camera of earlier versions
+(global shutter, fixed exposure, no JPEG, glare, cloud or viewing-angle
+loss); ``default`` and ``paper`` have the realistic one (see
+``dynmarker.sim.camera_settings``).
+
 ``sample(seed)`` draws one Monte Carlo instance: start offset and yaw, wind,
 latencies and noise seeds vary; the rig stays.
 """
@@ -20,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dynmarker.sim.camera_settings import SensorSettings
 from dynmarker.sim.vehicle import VehicleParams, WindParams
 
 
@@ -30,8 +36,10 @@ class ImageLink:
     blur_sigma_px: float = 0.6  # optics + defocus
     read_noise: float = 0.006  # linear radiance sigma (see SyntheticCamera)
     shot_noise: float = 0.03
-    jpeg_quality: int | None = None  # None: no compression
-    exposure_s: float = 0.008
+    jpeg_quality: int | None = 80  # None: no compression (a USB camera's MJPEG at 80)
+    exposure_s: float = 0.008  # nominal: auto-exposure starts here
+    #: Rolling shutter, auto-exposure, light, glare, viewing angle (camera_settings).
+    sensor: SensorSettings = field(default_factory=SensorSettings)
 
 
 @dataclass(frozen=True)
@@ -121,7 +129,13 @@ SCENARIOS: dict[str, Scenario] = {
         camera_fps=30.0,
         # A cheap analogue-ish WiFi camera: soft optics, visible noise, strong JPEG.
         image=ImageLink(
-            blur_sigma_px=0.7, read_noise=0.010, shot_noise=0.045, jpeg_quality=50, exposure_s=0.012
+            blur_sigma_px=0.7,
+            read_noise=0.010,
+            shot_noise=0.045,
+            jpeg_quality=50,
+            exposure_s=0.012,
+            # A cheap sensor reads out slowly and exposes long.
+            sensor=SensorSettings(readout_s=0.028, exposure_max_s=0.020),
         ),
         video_latency_s=0.120,
         video_jitter_s=0.020,
@@ -133,6 +147,11 @@ SCENARIOS: dict[str, Scenario] = {
         start_yaw_deg=30.0,
         wind=WindParams(gust_std_mps=0.05),
         max_time_s=80.0,
+    ),
+    # The idealised camera of earlier versions (global shutter, fixed exposure,
+    # no JPEG, glare, cloud or viewing-angle loss), for comparisons.
+    "clean": Scenario(
+        name="clean", image=ImageLink(jpeg_quality=None, sensor=SensorSettings.clean())
     ),
 }
 

@@ -34,6 +34,7 @@ black ``screen_black`` (backlight leak and reflections), the bezel
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -50,6 +51,20 @@ _LUT_TAKES_16_BIT = int(cv2.__version__.split(".")[0]) >= 5
 #: near-horizon band, where the ground texture would be compressed without
 #: limit, out of the image).
 _FAR_M = 200.0
+
+#: Spacing of the coarse grid on which each pixel's motion is computed, px:
+#: the motion field of a plane is smooth, and upsampling it costs far less
+#: than a projective map per pixel.
+_MOTION_STEP_PX = 16
+
+#: Most sub-exposure samples a motion blur is integrated with, and their
+#: largest spacing, px (bilinear samples closer than a pixel blend smoothly).
+_MAX_BLUR_SAMPLES = 16
+_BLUR_SAMPLE_PX = 1.0
+
+#: Largest per-pixel displacement followed, px (rays near the horizon can
+#: move without bound; they see uniform sky).
+_MAX_SHIFT_PX = 96.0
 
 
 @dataclass(frozen=True)
@@ -102,6 +117,32 @@ class _CanvasMaps:
         # 1.05 ms at 640×480), and without the pair's 1/32 px quantisation.
         self.map1 = np.ascontiguousarray((uu - ox).reshape(h, w), dtype=np.float32)
         self.map2 = np.ascontiguousarray((vu - oy).reshape(h, w), dtype=np.float32)
+
+    def motion_grid(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """The coarse grid the per-pixel motion is computed on.
+
+        Returns (canvas_xy (hc, wc, 2) float64: the canvas point each coarse sensor
+        sample sees; row_px (hc,): the samples' sensor rows; coarse size (wc, hc)).
+        The samples sit where ``cv2.resize(INTER_LINEAR)`` puts a coarse pixel's
+        centre, so an upsampled coarse field is aligned with the sensor pixels.
+        """
+        if getattr(self, "_grid", None) is not None:
+            return self._grid
+        w, h = camera.width_px, camera.height_px
+        wc, hc = max(2, math.ceil(w / _MOTION_STEP_PX)), max(2, math.ceil(h / _MOTION_STEP_PX))
+        gu = (np.arange(wc) + 0.5) * (w / wc) - 0.5
+        gv = (np.arange(hc) + 0.5) * (h / hc) - 0.5
+        u, v = np.meshgrid(gu, gv)
+        ox, oy = self.offset
+        if self.map1 is None:
+            xy = np.stack([u, v], axis=-1)
+        else:
+            n = camera.undistort_pixels(np.column_stack([u.ravel(), v.ravel()]))
+            uu = camera.fx * n[:, 0] + camera.K[0, 1] * n[:, 1] + camera.cx - ox
+            vu = camera.fy * n[:, 1] + camera.cy - oy
+            xy = np.stack([uu.reshape(hc, wc), vu.reshape(hc, wc)], axis=-1)
+        self._grid = (xy, gv, (wc, hc))
+        return self._grid
 
 
 _CANVAS_CACHE: dict[tuple, _CanvasMaps] = {}
@@ -438,17 +479,22 @@ class SyntheticCamera:
 
     def capture(
         self,
-        framebuffer: np.ndarray,
+        framebuffer: np.ndarray | None,
         T_cam_screen: np.ndarray,
         *,
         rng: np.random.Generator | int | None = None,
         velocity_cam_mps: np.ndarray | None = None,
         angular_velocity_cam_radps: np.ndarray | None = None,
         exposure_time_s: float = 0.004,
+        readout_s: float = 0.0,
+        screen_frames: Sequence[tuple[float, float, np.ndarray]] | None = None,
         motion_blur_px: tuple[float, float] | None = None,
         exposure: float = 1.0,
         gamma: float = 2.2,
         glare: Glare | None = None,
+        illumination: float = 1.0,
+        screen_reflectance: float = 0.0,
+        viewing_angle_falloff: float = 0.0,
         jpeg_quality: int | None = None,
         blur_sigma_px: float | None = None,
         noise: bool = True,
@@ -456,17 +502,36 @@ class SyntheticCamera:
         """The camera image, uint8 shape (height_px, width_px).
 
         ``framebuffer``: the display's uint8 (H, W) image; ``T_cam_screen``
-        (4, 4): the marker (screen) frame in the camera frame, metres. The
-        camera must be in front of the screen (on its viewing side).
+        (4, 4): the marker (screen) frame in the camera frame, metres, at the
+        middle of the frame's sensing window (time 0 below). The camera must
+        be in front of the screen (on its viewing side).
+
+        Time and motion. Sensor row r (of h) is exposed for ``exposure_time_s``
+        centred at ``readout_s · ((r + 0.5) / h − 0.5)``: a rolling shutter
+        (``readout_s`` 0: a global shutter). ``velocity_cam_mps`` /
+        ``angular_velocity_cam_radps`` (3,): the camera's motion relative to
+        the ground, in the camera frame; every pixel is sampled at its own
+        row's time and pose, and integrated over the exposure along its own
+        image motion (a per-row projective map on a coarse grid, upsampled;
+        a remap per sub-exposure sample). ``motion_blur_px`` (dx, dy) instead
+        smears the whole image by one fixed line kernel.
+
+        ``screen_frames``: what the display showed over the window, as
+        ``(t_from_s, t_to_s, framebuffer)`` in the same time (``framebuffer``
+        is then ignored): a row whose exposure straddles a refresh
+        integrates both frames, so one image can mix two configs.
+
+        Light. ``illumination`` scales the ambient light on the ground and
+        sky (the screen emits its own); ``screen_reflectance`` adds the
+        ambient light the glass reflects over the display area;
+        ``viewing_angle_falloff`` k scales the display's contrast by
+        cos(viewing angle)^k per pixel; ``glare`` adds the sun's specular
+        spot. ``exposure`` scales radiance; ``gamma`` is the sensor's
+        encoding gamma; ``jpeg_quality`` (1..100) adds compression artefacts.
 
         ``rng``: a Generator or an int seed for this frame's noise; None uses
         the camera's own generator (seeded at construction, so a sequence of
-        captures is reproducible). ``velocity_cam_mps`` / ``angular_velocity_cam_radps``
-        (3,): the camera's motion relative to the ground, in the camera
-        frame; the screen centre's image motion over ``exposure_time_s`` is
-        the motion blur (``motion_blur_px`` (dx, dy) sets it directly).
-        ``exposure`` scales radiance; ``gamma`` is the sensor's encoding
-        gamma; ``jpeg_quality`` (1..100) adds compression artefacts.
+        captures is reproducible).
         """
         T = _check_T(T_cam_screen)
         eye_marker = -T[:3, :3].T @ T[:3, 3]
@@ -476,8 +541,12 @@ class SyntheticCamera:
                 f"{eye_marker[2]:.4g} m; it must be negative: the marker z axis points into "
                 f"the screen)"
             )
-        if exposure < 0 or gamma <= 0 or exposure_time_s < 0:
-            raise ValueError("exposure and exposure_time_s must be >= 0, gamma > 0")
+        if exposure < 0 or gamma <= 0 or exposure_time_s < 0 or readout_s < 0:
+            raise ValueError("exposure, exposure_time_s and readout_s must be >= 0, gamma > 0")
+        if illumination <= 0 or screen_reflectance < 0 or viewing_angle_falloff < 0:
+            raise ValueError(
+                "illumination must be > 0, screen_reflectance and viewing_angle_falloff >= 0"
+            )
         if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
         if rng is None:
@@ -486,8 +555,14 @@ class SyntheticCamera:
             gen = rng
         else:
             gen = np.random.default_rng(rng)
+        if screen_frames is None:
+            if framebuffer is None:
+                raise ValueError("give a framebuffer or screen_frames")
+            screen_frames = ((-math.inf, math.inf, framebuffer),)
+        elif len(screen_frames) == 0:
+            raise ValueError("screen_frames is empty: something must be on screen")
+        shown = [(float(a), float(b), self._screen_levels(fb)) for a, b, fb in screen_frames]
 
-        levels = self._screen_levels(framebuffer)
         cam = self.camera
         ox, oy = self._maps.offset
         cw, ch = self._maps.size
@@ -529,23 +604,37 @@ class SyntheticCamera:
             canvas = cv2.warpPerspective(
                 src, M, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=border
             )
+        if illumination != 1.0:
+            canvas *= np.float32(illumination)
+        self._apply_horizon(canvas, Ginv, self.sky_radiance * illumination)
 
-        self._draw_screen(canvas, levels, G)
-        self._apply_horizon(canvas, Ginv)
-        if glare is not None and glare.strength > 0:
-            self._apply_glare(canvas, G, Ginv, glare)
+        light = _ScreenLight(T, screen_reflectance * illumination, viewing_angle_falloff)
+        canvases = []
+        for i, (_, _, levels) in enumerate(shown):
+            c = canvas if i == len(shown) - 1 else canvas.copy()
+            self._draw_screen(c, levels, G, light)
+            if glare is not None and glare.strength > 0:
+                self._apply_glare(c, G, Ginv, glare)
+            canvases.append(c)
 
-        img = canvas
-        if self._maps.map1 is not None:
-            img = cv2.remap(canvas, self._maps.map1, self._maps.map2, cv2.INTER_LINEAR)
+        maps, residual_px = None, 0.0
+        if motion_blur_px is None:
+            maps, residual_px = self._motion_maps(
+                G, T, velocity_cam_mps, angular_velocity_cam_radps, exposure_time_s, readout_s
+            )
+        if maps is None and self._maps.map1 is not None:
+            maps = [(self._maps.map1, self._maps.map2)]
+        imgs = [_integrate(c, maps) for c in canvases]
+        img = imgs[0] if len(imgs) == 1 else self._mix_rows(imgs, shown, exposure_time_s, readout_s)
         sigma = self.blur_sigma_px if blur_sigma_px is None else blur_sigma_px
+        if residual_px > 0:
+            # The smear within one sample (a box of that length, variance L²/12) joins
+            # the optical blur: isotropic, but below a pixel the direction hardly shows.
+            sigma = math.sqrt(sigma * sigma + residual_px * residual_px / 12.0)
         if sigma > 0:
             img = cv2.GaussianBlur(img, (_blur_ksize(sigma),) * 2, sigma)
-        d_px = self._motion_px(
-            T, velocity_cam_mps, angular_velocity_cam_radps, exposure_time_s, motion_blur_px
-        )
-        if d_px is not None:
-            k = _motion_kernel(d_px)
+        if motion_blur_px is not None:
+            k = _motion_kernel(np.asarray(motion_blur_px, dtype=np.float64).reshape(2))
             if k is not None:
                 img = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE)
         if exposure != 1.0:
@@ -560,8 +649,105 @@ class SyntheticCamera:
             out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
         return out
 
-    def _draw_screen(self, canvas: np.ndarray, levels: list[np.ndarray], G: np.ndarray) -> None:
-        """Warp the screen (with bezel) onto the canvas, trilinear between two mip levels."""
+    # ----------------------------------------------------------------- motion
+
+    def _motion_maps(
+        self,
+        G: np.ndarray,
+        T: np.ndarray,
+        v_cam: np.ndarray | None,
+        w_cam: np.ndarray | None,
+        t_exp: float,
+        readout: float,
+    ) -> tuple[list[tuple[np.ndarray, np.ndarray]] | None, float]:
+        """Remap tables (one per sub-exposure sample) from sensor pixels to the canvas,
+        and the largest smear within one sample, px.
+
+        The canvas is rendered at the pose ``T`` (time 0). A sensor pixel in
+        row r at time τ sees the plane point ``G(τ)⁻¹ p``, which the canvas
+        shows at ``G G(τ)⁻¹ p``: one 3×3 map per coarse row and sample time.
+        None: the camera does not move relative to the ground.
+        """
+        v = np.zeros(3) if v_cam is None else np.asarray(v_cam, dtype=np.float64).reshape(3)
+        w = np.zeros(3) if w_cam is None else np.asarray(w_cam, dtype=np.float64).reshape(3)
+        if not (np.any(v) or np.any(w)) or (t_exp <= 0 and readout <= 0):
+            return None, 0.0
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+            raise ValueError("velocity_cam_mps / angular_velocity_cam_radps must be finite")
+        xy, row_px, (wc, hc) = self._maps.motion_grid(self.camera)
+        h, wd = self.camera.height_px, self.camera.width_px
+        tau_rows = readout * ((row_px + 0.5) / h - 0.5)  # (hc,)
+        C = G @ np.linalg.inv(np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]))
+        p = np.concatenate([xy, np.ones((hc, wc, 1))], axis=-1)  # (hc, wc, 3)
+
+        def source(offset_s: float) -> np.ndarray:
+            tau = tau_rows + offset_s
+            R_t, t_t = moved_pose(T, v, w, tau)  # (hc, 3, 3), (hc, 3)
+            G_t = C @ np.stack([R_t[:, :, 0], R_t[:, :, 1], t_t], axis=-1)
+            M = G @ np.linalg.inv(G_t)  # (hc, 3, 3)
+            q = p @ M.transpose(0, 2, 1)  # (hc, wc, 3): each row's map on its points
+            with np.errstate(divide="ignore", invalid="ignore"):
+                d = q[..., :2] / q[..., 2:3] - xy
+            d[~np.isfinite(d)] = 0.0
+            d[q[..., 2] <= 0] = 0.0
+            return np.clip(d, -_MAX_SHIFT_PX, _MAX_SHIFT_PX)
+
+        # Over one exposure (<= 20 ms) each pixel's image motion is a straight line
+        # to well under 0.01 px: the two ends give every sub-exposure sample.
+        if t_exp > 0:
+            q0, q1 = xy + source(-t_exp / 2), xy + source(t_exp / 2)
+            length = float(np.hypot(*(q1 - q0).transpose(2, 0, 1)).max())
+        else:
+            q0 = q1 = xy + source(0.0)
+            length = 0.0
+        # n samples, each standing for 1/n of the exposure (at most _BLUR_SAMPLE_PX of
+        # smear); the smear within one sample is left to residual_blur_px.
+        n = min(_MAX_BLUR_SAMPLES, max(1, math.ceil(length / _BLUR_SAMPLE_PX)))
+        maps = []
+        for j in range(n):
+            f = 0.5 if n == 1 else (j + 0.5) / n
+            # The whole map (lens distortion included) is smooth: upsampling it from
+            # the coarse grid is within 0.02 px of the exact one (16 px grid).
+            q = (q0 + f * (q1 - q0)).astype(np.float32)
+            mx = cv2.resize(np.ascontiguousarray(q[..., 0]), (wd, h))  # bilinear
+            my = cv2.resize(np.ascontiguousarray(q[..., 1]), (wd, h))
+            maps.append((mx, my))
+        return maps, length / n
+
+    def _mix_rows(
+        self,
+        imgs: list[np.ndarray],
+        shown: list[tuple[float, float, list]],
+        t_exp: float,
+        readout: float,
+    ) -> np.ndarray:
+        """Each row integrates every screen frame over the part of its exposure it was lit."""
+        h = self.camera.height_px
+        tau = readout * ((np.arange(h) + 0.5) / h - 0.5)
+        lo, hi = tau - t_exp / 2, tau + t_exp / 2
+        out = np.zeros_like(imgs[0])
+        total = np.zeros(h)
+        for img, (a, b, _) in zip(imgs, shown, strict=True):
+            if t_exp > 0:
+                wgt = np.clip(np.minimum(hi, b) - np.maximum(lo, a), 0.0, None) / t_exp
+            else:
+                wgt = ((tau >= a) & (tau < b)).astype(np.float64)
+            total += wgt
+            if np.any(wgt > 0):
+                out += img * wgt.astype(np.float32)[:, None]
+        # A row lit by no frame (gaps in the history) keeps the newest frame.
+        gap = total < 1e-9
+        if np.any(gap):
+            out[gap] = imgs[-1][gap]
+        elif np.any(np.abs(total - 1.0) > 1e-6):
+            out /= total.astype(np.float32)[:, None]
+        return out
+
+    def _draw_screen(
+        self, canvas: np.ndarray, levels: list[np.ndarray], G: np.ndarray, light: _ScreenLight
+    ) -> None:
+        """Warp the screen (with bezel) onto the canvas at the nearest half-octave mip level,
+        then the light on the display area (reflection, viewing-angle contrast)."""
         ch, cw = canvas.shape
         b_m = self._bezel_px / (1000.0 * self.screen.px_per_mm)
         w = self.screen.width_mm / 2000.0 + b_m
@@ -612,9 +798,49 @@ class SyntheticCamera:
         level = l0 + 1 if frac >= 0.5 and l0 + 1 < n else l0
         base = roi.copy()
         warp(level, base)
+        if light.active:
+            self._light_display_area(base, G, (x0, y0), light)
         roi[...] = base
 
-    def _apply_horizon(self, canvas: np.ndarray, Ginv: np.ndarray) -> None:
+    def _light_display_area(
+        self, roi: np.ndarray, G: np.ndarray, origin: tuple[int, int], light: _ScreenLight
+    ) -> None:
+        """Reflected ambient light and viewing-angle contrast loss on the display area.
+
+        The contrast factor cos(θ)^k (θ between the pixel's ray and the screen
+        normal) is smooth over the screen: computed on a grid of every 4th
+        pixel and upsampled. The display area is the projected quad (not the bezel).
+        """
+        h, w = roi.shape
+        x0, y0 = origin
+        sw, sh = self.screen.width_mm / 2000.0, self.screen.height_mm / 2000.0
+        quad = np.array([[-sw, -sh, 1.0], [sw, -sh, 1.0], [sw, sh, 1.0], [-sw, sh, 1.0]]) @ G.T
+        if np.any(quad[:, 2] <= 1e-9):
+            return
+        pts = quad[:, :2] / quad[:, 2:3] - np.array([x0, y0])
+        mask = np.zeros((h, w), np.uint8)
+        cv2.fillConvexPoly(mask, np.round(pts * 16).astype(np.int32), 1, cv2.LINE_AA, 4)
+        m = mask.astype(np.float32)
+        if light.falloff > 0:
+            cam = self.camera
+            ox, oy = self._maps.offset
+            step = 4
+            xs = ((x0 + np.arange(0, w + step, step) + ox) - cam.cx) / cam.fx
+            ys = ((y0 + np.arange(0, h + step, step) + oy) - cam.cy) / cam.fy
+            n = light.normal_cam
+            dot = np.abs(n[0] * xs[None, :] + (n[1] * ys + n[2])[:, None])
+            norm = np.sqrt(xs[None, :] ** 2 + (ys**2 + 1.0)[:, None])
+            loss = (1.0 - np.clip(dot / norm, 0.0, 1.0) ** light.falloff).astype(np.float32)
+            # Grid point i sits at pixel i * step, resize puts it at (i + 0.5) * step - 0.5:
+            # a 1.5 px shift of a field that changes by far less than 1 % over it.
+            full = cv2.resize(loss, (loss.shape[1] * step, loss.shape[0] * step))
+            k = full[:h, :w] * m
+            mid = np.float32(0.5 * (self.screen_black + self.screen_white))
+            roi -= k * (roi - mid)
+        if light.reflected > 0:
+            roi += np.float32(light.reflected) * m
+
+    def _apply_horizon(self, canvas: np.ndarray, Ginv: np.ndarray, sky: float) -> None:
         """Sky where the ray misses the plane or meets it beyond _FAR_M."""
         ch, cw = canvas.shape
         # The third row of G^-1 gives 1/depth of the plane point, linear in (u, v).
@@ -625,7 +851,7 @@ class SyntheticCamera:
             return
         row = (r[0] * np.arange(cw, dtype=np.float32))[None, :]
         col = (r[1] * np.arange(ch, dtype=np.float32) + r[2])[:, None]
-        canvas[(row + col) <= 1.0 / _FAR_M] = self.sky_radiance
+        canvas[(row + col) <= 1.0 / _FAR_M] = sky
 
     def _apply_glare(
         self, canvas: np.ndarray, G: np.ndarray, Ginv: np.ndarray, glare: Glare
@@ -657,34 +883,6 @@ class SyntheticCamera:
         )
         canvas[y0:y1, x0:x1] += (blob * inside).astype(np.float32)
 
-    def _motion_px(
-        self,
-        T: np.ndarray,
-        v_cam: np.ndarray | None,
-        w_cam: np.ndarray | None,
-        t_exp: float,
-        direct: tuple[float, float] | None,
-    ) -> np.ndarray | None:
-        if direct is not None:
-            return np.asarray(direct, dtype=np.float64).reshape(2)
-        if v_cam is None and w_cam is None:
-            return None
-        v = np.zeros(3) if v_cam is None else np.asarray(v_cam, dtype=np.float64).reshape(3)
-        w = np.zeros(3) if w_cam is None else np.asarray(w_cam, dtype=np.float64).reshape(3)
-        X, Y, Z = T[:3, 3].tolist()  # the screen centre in the camera frame
-        if Z <= 1e-6:
-            return None
-        # A point fixed on the ground moves, seen from the moving camera, at
-        # -v - w x p (plain floats: np.cross on 3-vectors costs more than this).
-        vx, vy, vz = v.tolist()
-        wx, wy, wz = w.tolist()
-        dpx = -vx - (wy * Z - wz * Y)
-        dpy = -vy - (wz * X - wx * Z)
-        dpz = -vz - (wx * Y - wy * X)
-        du = self.camera.fx * (dpx / Z - X * dpz / (Z * Z))
-        dv = self.camera.fy * (dpy / Z - Y * dpz / (Z * Z))
-        return np.array([du * t_exp, dv * t_exp])
-
     def _add_noise(self, img: np.ndarray, gen: np.random.Generator) -> np.ndarray:
         h, w = img.shape
         oy = int(gen.integers(0, h + 1))
@@ -715,6 +913,63 @@ class SyntheticCamera:
         # (OpenCV 4's LUT takes 8-bit ones only).
         idx = cv2.addWeighted(img, 4095.0, img, 0.0, 0.0, dtype=cv2.CV_16U)
         return cv2.LUT(idx, lut) if _LUT_TAKES_16_BIT else np.take(lut, idx)
+
+
+@dataclass(frozen=True)
+class _ScreenLight:
+    """The light on the display area for one frame: see ``SyntheticCamera.capture``."""
+
+    T_cam_screen: np.ndarray
+    reflected: float
+    falloff: float
+
+    @property
+    def active(self) -> bool:
+        return self.reflected > 0 or self.falloff > 0
+
+    @property
+    def normal_cam(self) -> np.ndarray:
+        return self.T_cam_screen[:3, 2]
+
+
+def moved_pose(
+    T: np.ndarray, v: np.ndarray, w: np.ndarray, tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The screen's pose in the camera frame at times ``tau`` (n,) from its pose at 0.
+
+    A point fixed on the ground moves, seen from the camera (velocity ``v``,
+    angular velocity ``w``, camera frame, constant over the frame), by
+    p(τ) = exp(−τ [w]×) p − τ v. Returns R (n, 3, 3) and t (n, 3).
+    """
+    theta = np.linalg.norm(w)
+    n = len(tau)
+    if theta > 0:
+        k = w / theta
+        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        a = -tau * theta
+        Rw = (
+            np.eye(3)[None]
+            + np.sin(a)[:, None, None] * K[None]
+            + (1.0 - np.cos(a))[:, None, None] * (K @ K)[None]
+        )
+    else:
+        Rw = np.broadcast_to(np.eye(3), (n, 3, 3))
+    R_t = Rw @ T[:3, :3]
+    t_t = Rw @ T[:3, 3] - tau[:, None] * v[None, :]
+    return R_t, t_t
+
+
+def _integrate(canvas: np.ndarray, maps: list[tuple[np.ndarray, np.ndarray]] | None) -> np.ndarray:
+    """The sensor image: the canvas remapped by each sub-exposure table, averaged."""
+    if maps is None:
+        return canvas
+    img = cv2.remap(canvas, maps[0][0], maps[0][1], cv2.INTER_LINEAR)
+    if len(maps) == 1:
+        return img
+    for m1, m2 in maps[1:]:
+        img += cv2.remap(canvas, m1, m2, cv2.INTER_LINEAR)
+    img *= np.float32(1.0 / len(maps))
+    return img
 
 
 def _check_T(T: np.ndarray) -> np.ndarray:

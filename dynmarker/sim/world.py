@@ -117,6 +117,25 @@ class DisplayHistory:
         i = bisect_right(self._times, t_s) - 1
         return self._frames[max(i, 0)]
 
+    def frames_between(self, t0_s: float, t1_s: float) -> list[tuple[float, float, DisplayFrame]]:
+        """The frames on screen at some instant of [t0_s, t1_s], oldest first.
+
+        Each as (t_from_s, t_to_s, frame): the part of the window it was on
+        screen (clipped to the window). What a camera exposing over the window
+        integrates; ``[at(t)]`` when nothing changed.
+        """
+        if not t1_s >= t0_s:
+            raise ValueError(f"need t0_s <= t1_s, got {t0_s}, {t1_s}")
+        i0 = max(bisect_right(self._times, t0_s) - 1, 0)
+        i1 = max(bisect_right(self._times, t1_s) - 1, 0)
+        out = []
+        for i in range(i0, i1 + 1):
+            end = self._times[i + 1] if i + 1 < len(self._times) else math.inf
+            a, b = max(self._times[i], t0_s), min(end, t1_s)
+            if b > a or (t0_s == t1_s and i == i1):
+                out.append((a, b, self._frames[i]))
+        return out
+
     @property
     def latest(self) -> DisplayFrame:
         return self._frames[-1]
@@ -125,12 +144,36 @@ class DisplayHistory:
 # --- what the camera saw -------------------------------------------------
 
 
+@dataclass(frozen=True)
+class CameraFrame:
+    """One exposed frame: the image, and (for the scorer only) what it saw and when.
+
+    ``config_ids``: every config on screen during the frame's sensing window,
+    oldest first (two for a frame that straddled a display refresh).
+    ``t_mid_s``: the middle of the window; ``T_cam_marker_mid``: the true pose then.
+    """
+
+    image: np.ndarray
+    config_ids: tuple[int | None, ...]
+    t_mid_s: float
+    T_cam_marker_mid: np.ndarray
+    exposure_s: float
+    gain: float
+
+
 class CameraRig:
-    """The downward camera and its video link: pose + framebuffer -> uint8 (h, w) image.
+    """The downward camera and its video link: pose + what was on screen -> uint8 (h, w) image.
 
     ``SyntheticCamera`` does the optics and sensor (area-sampled warp, blur,
-    motion blur, noise, gamma); the link's JPEG compression comes last, as
-    on a WiFi video link.
+    noise, gamma, rolling shutter, per-pixel motion blur); the rig adds what
+    lives around it (``link.sensor``): auto-exposure between frames, a cloud
+    changing the ambient light, the sun's glare on the screen glass where the
+    geometry puts it, and the link's JPEG compression last, as on a WiFi or
+    USB (MJPEG) video link.
+
+    Time: the pose handed in is the camera's at the *end* of the frame's
+    readout (the last row's exposure end); the frame's sensing window is the
+    readout plus the exposure before it.
     """
 
     def __init__(
@@ -141,12 +184,14 @@ class CameraRig:
         link: ImageLink,
         seed: int = 0,
     ) -> None:
+        from dynmarker.sim.auto_exposure import AutoExposure
         from dynmarker.sim.synthetic_camera import SyntheticCamera
 
         self.camera = camera
         self.screen = screen
         self.T_world_marker = np.asarray(T_world_marker, dtype=np.float64)
         self.link = link
+        self.sensor = link.sensor
         self._rng = np.random.default_rng([seed, 0xCA])
         self.synthetic = SyntheticCamera(
             camera,
@@ -157,10 +202,94 @@ class CameraRig:
             ground_texture_seed=seed % 7,
             seed=seed,
         )
+        s = self.sensor
+        world_rng = np.random.default_rng([seed, 0x5C3E])
+        # The true readout: the declared one within its tolerance.
+        self.readout_s = s.readout_s * (1.0 + s.readout_tolerance * world_rng.uniform(-1, 1))
+        self.t_cloud_s = float(world_rng.uniform(*s.cloud_window_s))
+        el = math.radians(float(world_rng.uniform(*s.sun_elevation_deg)))
+        az = float(world_rng.uniform(0.0, 2.0 * math.pi))
+        sun_down_world = -np.array(
+            [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+        )
+        self._sun_down_marker = self.T_world_marker[:3, :3].T @ sun_down_world
+        self._ae = AutoExposure(s, link.exposure_s) if s.auto_exposure else None
 
     def T_cam_marker(self, T_world_cam: np.ndarray) -> np.ndarray:
         """Ground truth: the marker (screen) frame in the camera frame, (4, 4)."""
         return inv_T(T_world_cam) @ self.T_world_marker
+
+    def illumination(self, t_s: float | None) -> float:
+        """Ambient light at station time ``t_s`` (None: the rig's base illumination)."""
+        s = self.sensor
+        base = s.illumination
+        if t_s is None or not s.cloud:
+            return base
+        t0, ramp = self.t_cloud_s, max(s.cloud_ramp_s, 1e-6)
+        t1 = t0 + s.cloud_duration_s
+        if t_s <= t0 or t_s >= t1 + ramp:
+            f = 0.0
+        elif t_s < t0 + ramp:
+            f = (t_s - t0) / ramp
+        elif t_s <= t1:
+            f = 1.0
+        else:
+            f = 1.0 - (t_s - t1) / ramp
+        return base * (1.0 + f * (s.cloud_illumination - 1.0))
+
+    def glare(self, T_cam_marker: np.ndarray):
+        """The sun's specular spot on the screen glass for this camera position, or None."""
+        from dynmarker.sim.synthetic_camera import Glare
+
+        s = self.sensor
+        if not s.glare or s.glare_strength <= 0:
+            return None
+        eye = -T_cam_marker[:3, :3].T @ T_cam_marker[:3, 3]  # camera in the marker frame
+        sun = self._sun_down_marker
+        if sun[2] <= 1e-6 or eye[2] >= 0:
+            return None
+        # The mirror point p: the sun's ray reflected at p (z flipped) reaches the eye.
+        lam = -eye[2] / sun[2]
+        p = eye[:2] - lam * sun[:2]
+        half_w = self.screen.width_mm / 2000.0 + 3 * s.glare_radius_m
+        half_h = self.screen.height_mm / 2000.0 + 3 * s.glare_radius_m
+        if abs(p[0]) > half_w or abs(p[1]) > half_h:
+            return None
+        return Glare((float(p[0]), float(p[1])), s.glare_radius_m, s.glare_strength)
+
+    @property
+    def window_s(self) -> float:
+        """The true sensing window of the next frame: readout + current exposure, s."""
+        return self.readout_s + self._exposure()[0]
+
+    def _exposure(self) -> tuple[float, float]:
+        if self._ae is None:
+            return self.link.exposure_s, 1.0
+        return self._ae.current()
+
+    def expose(
+        self,
+        T_world_cam: np.ndarray,
+        history: DisplayHistory,
+        t_end_s: float,
+        v_cam_mps: np.ndarray | None = None,
+        omega_cam_radps: np.ndarray | None = None,
+    ) -> CameraFrame:
+        """The frame whose readout ends at ``t_end_s``, seeing the display's history."""
+        t_exp, _ = self._exposure()
+        window = self.readout_s + t_exp
+        shown = history.frames_between(t_end_s - window, t_end_s)
+        t_mid = t_end_s - window / 2.0
+        frames = [(a - t_mid, b - t_mid, f.framebuffer) for a, b, f in shown]
+        return self._expose(
+            T_world_cam,
+            frames,
+            tuple(f.config_id for _, _, f in shown),
+            t_mid - t_end_s,
+            t_end_s,
+            v_cam_mps,
+            omega_cam_radps,
+        )
 
     def capture(
         self,
@@ -168,17 +297,55 @@ class CameraRig:
         framebuffer: np.ndarray,
         v_cam_mps: np.ndarray | None = None,
         omega_cam_radps: np.ndarray | None = None,
+        t_end_s: float | None = None,
     ) -> np.ndarray:
-        T_cam_marker = self.T_cam_marker(T_world_cam)
-        return self.synthetic.capture(
-            framebuffer,
-            T_cam_marker,
+        """The image of one framebuffer (no display history: the screen does not change)."""
+        t_exp, _ = self._exposure()
+        half = (self.readout_s + t_exp) / 2.0
+        frame = self._expose(
+            T_world_cam,
+            [(-math.inf, math.inf, framebuffer)],
+            (None,),
+            -half,
+            t_end_s,
+            v_cam_mps,
+            omega_cam_radps,
+        )
+        return frame.image
+
+    def _expose(
+        self, T_world_cam, frames, config_ids, dt_mid_s, t_end_s, v_cam, w_cam
+    ) -> CameraFrame:
+        from dynmarker.sim.synthetic_camera import moved_pose
+
+        T_end = self.T_cam_marker(T_world_cam)
+        v = np.zeros(3) if v_cam is None else np.asarray(v_cam, dtype=np.float64)
+        w = np.zeros(3) if w_cam is None else np.asarray(w_cam, dtype=np.float64)
+        R_mid, t_mid = moved_pose(T_end, v, w, np.array([dt_mid_s]))
+        T_mid = np.eye(4)
+        T_mid[:3, :3], T_mid[:3, 3] = R_mid[0], t_mid[0]
+        t_exp, gain = self._exposure()
+        t_mid_s = math.nan if t_end_s is None else t_end_s + dt_mid_s
+        s = self.sensor
+        image = self.synthetic.capture(
+            None,
+            T_mid,
+            screen_frames=frames,
             rng=self._rng,
-            velocity_cam_mps=v_cam_mps,
-            angular_velocity_cam_radps=omega_cam_radps,
-            exposure_time_s=self.link.exposure_s,
+            velocity_cam_mps=v,
+            angular_velocity_cam_radps=w,
+            exposure_time_s=t_exp,
+            readout_s=self.readout_s,
+            exposure=t_exp * gain / self.link.exposure_s,
+            glare=self.glare(T_mid),
+            illumination=self.illumination(None if t_end_s is None else t_mid_s),
+            screen_reflectance=s.screen_reflectance,
+            viewing_angle_falloff=s.viewing_angle_falloff,
             jpeg_quality=self.link.jpeg_quality,
         )
+        if self._ae is not None:
+            self._ae.meter(image)
+        return CameraFrame(image, tuple(config_ids), t_mid_s, T_mid, t_exp, gain)
 
 
 # --- the fast mode's display ----------------------------------------------

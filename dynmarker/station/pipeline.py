@@ -102,6 +102,11 @@ class PipelineConfig:
     capture_time_error_s: float = 0.030
     clock_sync_error_s: float = 0.002
     panel_response_s: float = 0.005
+    #: The camera's declared sensing window (rolling-shutter readout + longest
+    #: exposure), s: a frame stamped t integrated the screen over [t - window, t],
+    #: so the margin around each tb grows by the whole window (0: global shutter,
+    #: instantaneous exposure).
+    sensing_window_s: float = 0.0
 
 
 @dataclass
@@ -275,8 +280,13 @@ class _Parts:
             mcfg = replace(mcfg, whycon_outer_mm=outer)
         self.controller = MarkerController(camera, screen, mcfg)
         self.banks = self.controller.banks
-        margin = timeline_margin_s(
-            config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
+        if not (math.isfinite(config.sensing_window_s) and config.sensing_window_s >= 0):
+            raise ValueError(f"sensing_window_s must be >= 0, got {config.sensing_window_s}")
+        margin = (
+            timeline_margin_s(
+                config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
+            )
+            + config.sensing_window_s
         )
         self.timeline = MarkerTimeline(
             config.timing, frame_period_s=config.frame_period_s, margin_s=margin

@@ -173,6 +173,7 @@ class LandingRecorder:
         image: np.ndarray | None,
         T_world_marker: np.ndarray,
         T_body_cam: np.ndarray,
+        configs_in_frame: tuple[int | None, ...] | None = None,
     ) -> FrameTruth:
         off = self.t_offset_s
         t_ready_s, t_capture_est_s = res.t_s - off, res.t_capture_s - off
@@ -188,7 +189,10 @@ class LandingRecorder:
             est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
             if res.detection is not None and res.detection.yaw_observable:
                 est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])
-        wrong = res.config_id is not None and res.config_id != config_on_screen
+        # A frame that straddled a refresh shows two configs: its pose is of the
+        # wrong model unless the one it was paired with was among them.
+        on_screen = (config_on_screen,) if configs_in_frame is None else configs_in_frame
+        wrong = res.config_id is not None and res.config_id not in on_screen
         age = t_ready_s - t_capture_true_s
         unsafe = res.descending and (
             res.config_id is None or wrong or age > self.options.max_pose_age_s
@@ -309,6 +313,8 @@ def build_world(scenario: Scenario, options: SimOptions, screen=None):
         # how wrong a capture time stamped "arrival - latency" can be.
         capture_time_error_s=JITTER_BOUND * scenario.video_jitter_s + 0.002,
         max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
+        # The camera's declared settings (its configuration, not the world's truth).
+        sensing_window_s=scenario.image.sensor.window_s,
     )
     pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
     return camera, screen, T_world_marker, vehicle, rig, pipeline
@@ -488,8 +494,11 @@ class FastSim(SimBase):
         w_cam = self.vehicle.params.R_body_cam.T @ np.array(
             [0.0, 0.0, self.vehicle.state.yaw_rate_radps]
         )
-        image = self.rig.capture(T_world_cam, shown.framebuffer, v_cam, w_cam)
+        # The frame's readout ends now; it saw the screen over its whole window.
+        frame = self.rig.expose(T_world_cam, self.history, t, v_cam, w_cam)
+        image = frame.image
         truth = {
+            "configs_in_frame": frame.config_ids,
             "t_capture_true_s": t,
             "T_cam_marker_true": T_cam_marker_true,
             "p_world_m": self.vehicle.state.p_world_m - self.T_world_marker[:3, 3],

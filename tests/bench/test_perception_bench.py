@@ -17,9 +17,10 @@ def test_min_size_needs_every_larger_size_to_pass():
 
 
 def test_rate_sweep_tells_large_from_tiny_aruco():
-    fam = perception._Family("aruco_board", preset("640x480"))
-    rates = perception.rate_by_size(fam, (8, 40), 0.0, frames=4, seed=0)
-    assert rates == {8: 0.0, 40: 1.0}
+    bench = perception._bench("aruco_board", preset("640x480"))
+    stats, best = bench.rates_by_size((8, 40), perception.CLEAN, frames=4, seed=0)
+    assert {k: v.rate for k, v in stats.items()} == {8: 0.0, 40: 1.0}
+    assert best == 40
 
 
 def test_range_plot_is_written(tmp_path):
