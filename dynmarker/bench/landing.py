@@ -259,27 +259,64 @@ def scenario_of(args: argparse.Namespace):
 
 def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> dict:
     """Largest camera height (m, 0.1 m steps) at which the rig's largest WhyCon and
-    largest ArUco board are detected in >= ``rate`` of frames (camera level, small
-    random offsets and yaw), plus the switch distance the marker controller derives.
-    The paper's rig: ArUco range 1.5 m, switch at 1.2 m."""
+    largest ArUco board are *correctly* detected in >= ``rate`` of frames, plus the
+    switch distance the marker controller derives. The paper's rig: ArUco range
+    1.5 m, switch at 1.2 m.
+
+    The scenes, the success rule (the right config among a distractor of the same
+    family, position within 5 % of the distance) and the rendering are the perception
+    harness's (:mod:`dynmarker.bench.perception_eval`); the frames are the rig's own
+    (its camera, link and sensor: JPEG, rolling shutter, exposure), camera level
+    with a small random offset and yaw, cold detection.
+    """
+    from dynmarker.bench.perception_eval import MarkerBench
     from dynmarker.control.marker_controller import MarkerController
     from dynmarker.geometry.camera import preset
-    from dynmarker.geometry.transforms import make_T, rot_z
+    from dynmarker.geometry.transforms import inv_T, make_T, rot_z
     from dynmarker.markers.screen_presets import screen_preset
+    from dynmarker.markers.specs import WhyCon
     from dynmarker.sim.vehicle import R_BODY_CAM_DOWN, screen_pose
-    from dynmarker.sim.world import CameraRig, FramebufferCache
-    from dynmarker.vision.aruco import ArucoBoardDetector
-    from dynmarker.vision.whycon import WhyConDetector
+    from dynmarker.sim.world import CameraRig
 
     cam = preset(sc.camera)
     scr = screen_preset(sc.screen).geometry()
     mc = MarkerController(cam, scr)
     whycon = mc.update(None, 0.0).model_spec
     board = mc._aruco_specs(0)[0]
-    rig = CameraRig(cam, scr, screen_pose(), sc.image, seed=seed)
-    fbs = FramebufferCache(scr)
+    # Distractors: the same family's next config (other ratio, other ids).
+    whycon_other = WhyCon(
+        outer_diameter_mm=whycon.outer_diameter_mm,
+        inner_diameter_mm=min(0.8 * whycon.outer_diameter_mm, whycon.inner_diameter_mm * 1.35),
+    )
+    board_other = board.model_copy(update={"ids": tuple(i + 50 for i in board.ids)})
+    T_world_marker = screen_pose()
+    rig = CameraRig(cam, scr, T_world_marker, sc.image, seed=seed)
+
+    def render(fb, T_cam_marker, rng, deg):
+        # The rig takes the camera's pose in the world; the harness gives T_cam_marker.
+        return rig.capture(T_world_marker @ inv_T(T_cam_marker), fb)
+
+    benches = {
+        "whycon": MarkerBench(
+            "whycon",
+            cam,
+            scr,
+            whycon,
+            whycon_other,
+            marker_size_m=whycon.outer_diameter_mm / 1000,
+            render=render,
+        ),
+        "aruco_board": MarkerBench(
+            "aruco_board",
+            cam,
+            scr,
+            board,
+            board_other,
+            marker_size_m=board.marker_length_mm / 1000,
+            render=render,
+        ),
+    }
     rng = np.random.default_rng(seed)
-    wd, ad = WhyConDetector(cam), ArucoBoardDetector(cam)
     rates: dict[str, dict[str, float]] = {"whycon": {}, "aruco_board": {}}
     best = {"whycon": None, "aruco_board": None}
     failed = {"whycon": False, "aruco_board": False}
@@ -290,14 +327,9 @@ def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> d
             T_world_cam = make_T(
                 rot_z(float(rng.uniform(-0.6, 0.6))) @ R_BODY_CAM_DOWN, np.array([xy[0], xy[1], h])
             )
-            for fam, spec, det in (("whycon", whycon, wd), ("aruco_board", board, ad)):
-                img = rig.capture(T_world_cam, fbs.get(spec))
-                det.reset()
-                if fam == "whycon":
-                    found = det.detect(img, {0: spec.model_3d()}, 0.0, track=False)
-                else:
-                    found = det.detect(img, {0: spec.model_3d()}, 0.0)
-                hits[fam] += found is not None
+            T_cam_marker = inv_T(T_world_cam) @ T_world_marker
+            for fam, bench in benches.items():
+                hits[fam] += bench.frame(T_cam_marker, rng, None).correct
         for fam in hits:
             r = hits[fam] / frames
             rates[fam][f"{h:.1f}"] = round(r, 2)
@@ -315,6 +347,7 @@ def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> d
         "aruco_range_m": best["aruco_board"],
         "switch_distance_m": round(mc.switch_distance_m, 3),
         "detection_rate_min": rate,
+        "success_rule": "right config (distractor searched too), position within 5 % of distance",
         "rates": rates,
     }
 

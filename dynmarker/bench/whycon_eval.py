@@ -9,9 +9,10 @@ simulator; ``main`` wires up the synthetic camera:
 
 Conventions: a marker "of d px" is one whose outer diameter spans d pixels
 seen head-on at that distance (distance = fx * D / d); tilts turn the marker
-about an axis in its plane. A frame counts as detected when the detector
-returns a result whose circle centre is within 5 % of the distance of the
-truth (a wrong detection is not a detection).
+about an axis in its plane. Scenes and the success rule are the perception
+harness's (``dynmarker.bench.perception_eval``): a frame counts as detected
+when the pose is within 5 % of the distance of the truth (a wrong detection
+is not a detection), and ``config_correct`` also needs the right config.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynmarker.bench.perception_eval import REL_TOL, distance_for_size, judge, view_for_size
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import make_T, rot_x, rot_y, rot_z
 from dynmarker.markers.specs import WhyConModel
@@ -42,14 +44,20 @@ def pose_for_diameter(
     tilt_axis: str = "x",
     off: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
-    """T_cam_marker with the marker's centre on the ray (off_x, off_y, 1) at the distance
-    where its outer diameter spans ``diameter_px`` head-on, tilted about x or y."""
+    """T_cam_marker at the distance where the outer diameter spans ``diameter_px``
+    head-on, tilted about the marker's x or y axis, the marker moved ``off`` times
+    the distance in its plane: the perception harness's scene (``view_for_size``)."""
     if tilt_axis not in ("x", "y"):
         raise ValueError(f"tilt_axis must be 'x' or 'y', got {tilt_axis!r}")
-    dist_m = camera.fx * outer_diameter_m / diameter_px
-    R = (rot_x if tilt_axis == "x" else rot_y)(math.radians(tilt_deg))
-    ray = np.array([off[0], off[1], 1.0])
-    return make_T(R, ray / np.linalg.norm(ray) * dist_m)
+    dist_m = distance_for_size(camera, outer_diameter_m, diameter_px)
+    return view_for_size(
+        camera,
+        outer_diameter_m,
+        diameter_px,
+        tilt_deg=tilt_deg,
+        tilt_azimuth_rad=0.0 if tilt_axis == "x" else math.pi / 2,
+        offset_marker_m=(off[0] * dist_m, off[1] * dist_m),
+    )
 
 
 def _circle_centre_cam(T: np.ndarray, model: WhyConModel) -> np.ndarray:
@@ -101,11 +109,14 @@ def evaluate_pose(
         d = det.detect(img, models, t_capture_s=0.05 * k, track=track)
         if d is None:
             continue
-        err = float(np.linalg.norm(d.extra["center_cam_m"] - truth)) / dist
-        if err > 0.05:
+        # The harness's rule: position within 5 % of the distance (and, for
+        # ``config_correct``, the right config too).
+        verdict = judge(d, T_cam_marker, config_id)
+        if verdict.rel_error > REL_TOL:
             continue
+        err = float(np.linalg.norm(d.extra["center_cam_m"] - truth)) / dist
         detected += 1
-        correct += d.config_id == config_id
+        correct += verdict.correct
         pos.append(err)
         n = d.extra["normal_cam"]
         nrm.append(math.degrees(math.acos(min(1.0, float(n @ T_cam_marker[:3, 2])))))

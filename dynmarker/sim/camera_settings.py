@@ -35,9 +35,11 @@ class SensorSettings:
     #: AE target: mean grey of the metered (centre-weighted) image, 0..255.
     ae_target_grey: float = 110.0
     #: AE loop: the fraction of the log error corrected per frame, and the frames
-    #: between a measurement and the frame it changes (sensor pipeline delay):
-    #: with a delay, a gain near 1 overshoots and hunts before it settles.
-    ae_gain: float = 0.8
+    #: between a measurement and the frame it changes (sensor pipeline delay).
+    #: The loop ignores its delay: at 0.4 with 2 frames it overshoots and hunts
+    #: (complex poles at |z| = 0.88) for about a second before it settles; above
+    #: about 0.6 it would oscillate for ever.
+    ae_gain: float = 0.4
     ae_delay_frames: int = 2
     #: Ambient light on the ground, relative (the screen emits its own light).
     illumination: float = 1.0
