@@ -66,9 +66,9 @@ def test_motion_blur_follows_each_pixel(cam):
     # A yaw about the optical axis: pixels far from the centre smear, the centre does not.
     fb = np.zeros((SCREEN.height_px, SCREEN.width_px), np.uint8)
     yy, xx = np.mgrid[: SCREEN.height_px, : SCREEN.width_px]
-    fb[((yy // 24) + (xx // 24)) % 2 == 0] = 255  # a checkerboard of ~4.4 px cells
+    fb[((yy // 24) + (xx // 24)) % 2 == 0] = 255  # a checkerboard of ~8.8 px cells
     T = viewing_T_cam_marker(0.25)
-    sc = SyntheticCamera(cam, SCREEN, blur_sigma_px=0.3)
+    sc = SyntheticCamera(cam, SCREEN, blur_sigma_px=0.8)
     kw = dict(noise=False, exposure_time_s=0.02)
     sharp = sc.capture(fb, T, **kw).astype(float)
     spun = sc.capture(fb, T, angular_velocity_cam_radps=[0.0, 0.0, 1.0], **kw).astype(float)
@@ -77,7 +77,13 @@ def test_motion_blur_follows_each_pixel(cam):
     centre = np.abs(spun[230:250, 310:330] - sharp[230:250, 310:330]).mean()
     side = np.abs(spun[220:260, 460:500] - sharp[220:260, 460:500]).mean()
     assert side > 4 * centre
-    assert sharp[220:260, 460:500].std() > 1.5 * spun[220:260, 460:500].std()
+    # Right of the centre a yaw moves pixels vertically: horizontal edges smear
+    # (vertical gradients drop), vertical edges do not.
+    a, b = sharp[220:260, 460:500], spun[220:260, 460:500]
+    # (gradient energy: a smear spreads an edge's step over more pixels).
+    gy = (np.diff(b, axis=0) ** 2).mean() / (np.diff(a, axis=0) ** 2).mean()
+    gx = (np.diff(b, axis=1) ** 2).mean() / (np.diff(a, axis=1) ** 2).mean()
+    assert gy < 0.75 and gy < 0.9 * gx
 
 
 def test_viewing_angle_and_reflection_reduce_contrast(cam):
