@@ -377,8 +377,15 @@ class WhyConDetector:
     def _search_frame(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
         # Thresholds in order: the adapted one, the last one that worked, then
         # the bisection sequence, carrying on where the last frame stopped.
-        found = self._search_frame_at(img, self._threshold, ratios)
-        tried = {self._threshold}
+        # With nothing adapted yet (cold), the first cut is 40 % of the frame's
+        # own white instead of 40 % of full scale: a dim frame (exposure 0.35
+        # puts the screen's white at grey ~150) is then cut between ring and
+        # screen on the first try, not after most of the sequence.
+        first = self._threshold
+        if self._last_ok_threshold is None:
+            first = self._cold_threshold(img)
+        found = self._search_frame_at(img, first, ratios)
+        tried = {first}
         tries = 1
         last_ok = self._last_ok_threshold
         if found is None and last_ok is not None and last_ok not in tried:
@@ -642,6 +649,20 @@ class WhyConDetector:
         return _Found(
             bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o, saturated
         )
+
+    def _cold_threshold(self, img: np.ndarray) -> int:
+        """40 % (in linear light) of the frame's white: its 99.5th percentile grey.
+
+        A subsample of every 4th pixel in each direction is enough for a
+        percentile; the marker's white screen is the frame's brightest large
+        area. Never above the fixed sequence's first value (a bright frame
+        keeps the original behaviour).
+        """
+        hist = cv2.calcHist([img[::4, ::4]], [0], None, [256], [0, 256]).ravel()
+        cum = np.cumsum(hist)
+        white = int(np.searchsorted(cum, 0.995 * cum[-1]))
+        t = int(round(self._enc(0.4 * float(self._lin[white]))))
+        return min(max(t, 1), self._thresholds[0])
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
