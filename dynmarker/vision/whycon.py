@@ -92,14 +92,16 @@ def search_thresholds(gamma: float = 2.2) -> list[int]:
     """Grey thresholds to try, in order, when no ring is found.
 
     Spaced in linear light (where black, white and edges live): 40 %, then
-    50, 30, 60, 20, 70, 10, 80 % ..., then a bisection of the rest, each as
-    the camera's encoded grey value. With gamma 2.2: 168, 186, 148, 202, 123, ...
+    60, 30, 50, 20, 70, 10, 80, 90 %, then a bisection of the rest, each as
+    the camera's encoded grey value. With gamma 2.2: 168, 202, 148, 186, 123, ...
     (A dark ring on a bright screen is best cut a little below half-way:
     small rings then do not merge with mid-grey surroundings.)
     """
-    fr = [0.4]
-    for k in range(1, 7):
-        fr += [f for f in (0.4 + 0.1 * k, 0.4 - 0.1 * k) if 0.0 < f < 1.0]
+    # 60 % comes second: a glare spot on the ring (the sun on the glass) lifts part
+    # of it above the 40 % cut, breaking the ring; a higher cut keeps it whole
+    # (measured: a spot on 10 % of the marker, every frame found at 60-80 %, none
+    # at 10-50 %).
+    fr = [0.4, 0.6, 0.3, 0.5, 0.2, 0.7, 0.1, 0.8, 0.9]
     step = 0.5
     while step >= 1.0 / 64:
         fr += [step * j for j in range(1, int(round(1 / step)), 2)]
