@@ -60,7 +60,7 @@ _MOTION_STEP_PX = 16
 #: Most sub-exposure samples a motion blur is integrated with, and their
 #: largest spacing, px (bilinear samples closer than a pixel blend smoothly).
 _MAX_BLUR_SAMPLES = 16
-_BLUR_SAMPLE_PX = 1.5
+_BLUR_SAMPLE_PX = 1.0
 
 #: Largest per-pixel displacement followed, px (rays near the horizon can
 #: move without bound; they see uniform sky).
