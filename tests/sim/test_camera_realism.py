@@ -170,3 +170,18 @@ def test_rig_readout_and_cloud_are_per_seed_and_bounded():
     assert a.illumination(t + s.cloud_duration_s + s.cloud_ramp_s + 0.1) == pytest.approx(1.0)
     clean = CameraRig(cam, SCREEN, screen_pose(), ImageLink(sensor=SensorSettings.clean()))
     assert clean.readout_s == 0.0 and clean.illumination(t + 1.0) == 1.0
+
+
+def test_bad_settings_are_value_errors(cam, white_fb):
+    with pytest.raises(ValueError, match="ae_gain"):
+        SensorSettings(ae_gain=1.5)
+    with pytest.raises(ValueError, match="readout_s"):
+        SensorSettings(readout_s=-0.01)
+    sc = SyntheticCamera(cam, SCREEN)
+    T = viewing_T_cam_marker(1.0)
+    with pytest.raises(ValueError, match="readout_s"):
+        sc.capture(white_fb, T, readout_s=-1.0)
+    with pytest.raises(ValueError, match="screen_frames is empty"):
+        sc.capture(None, T, screen_frames=[])
+    with pytest.raises(ValueError, match="finite"):
+        sc.capture(white_fb, T, velocity_cam_mps=[np.nan, 0.0, 0.0])

@@ -8,7 +8,6 @@ config (id banks), and then the pose must be right.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -154,3 +153,11 @@ def test_frames_between_lists_what_was_on_screen(world):
     assert [f.config_id for _, _, f in h.frames_between(0.0, 1.01)] == [None, 5]
     with pytest.raises(ValueError):
         h.frames_between(2.0, 1.0)
+
+
+def test_a_negative_sensing_window_is_refused(world):
+    cam, screen, _ = world
+    with pytest.raises(ValueError, match="sensing_window_s"):
+        StationPipeline(
+            cam, screen, VehicleParams().T_body_cam, PipelineConfig(sensing_window_s=-0.01)
+        )
