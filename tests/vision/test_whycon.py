@@ -71,7 +71,7 @@ def test_threshold_search_spreads_out_in_linear_light():
     assert t[:5] == [168, 202, 148, 186, 123]  # 60 % second: glare on the ring
     assert len(t) == len(set(t)) and all(0 < v < 255 for v in t)
     assert len(t) > 40  # eventually covers the whole range finely
-    assert search_thresholds(1.0)[:3] == [102, 153, 77]
+    assert search_thresholds(1.0)[:3] == [102, 153, 76]  # 0.3 * 255 = 76.5 rounds to even
 
 
 @pytest.mark.parametrize("d_px, max_rel_err", [(60, 0.005), (30, 0.005), (20, 0.005), (14, 0.01)])
