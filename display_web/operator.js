@@ -4,6 +4,13 @@
 const canvas = document.getElementById("camera");
 const ctx = canvas.getContext("2d");
 const $ = (id) => document.getElementById(id);
+// The operator token from the URL the station printed: every operator route needs it.
+const TOKEN = new URLSearchParams(location.search).get("token");
+function withToken(path) {
+  const url = new URL(path, location.href);
+  if (TOKEN) url.searchParams.set("token", TOKEN);
+  return url;
+}
 
 let lastDetection = null;
 let pendingFrameMeta = null;
@@ -121,7 +128,7 @@ function showRunEnd(m) {
   const s = m.summary ?? {};
   $("run-summary").textContent = Object.entries(s).map(([k, v]) =>
     `${k}: ${typeof v === "number" && !Number.isInteger(v) ? v.toFixed(3) : v}`).join(" · ");
-  if (m.plot_url) $("plot").src = m.plot_url;
+  if (m.plot_url) $("plot").src = withToken(m.plot_url).href;
 }
 
 function handle(msg) {
@@ -176,7 +183,7 @@ async function onBinary(data) {
 
 let delayMs = 250;
 function connect() {
-  const url = new URL("ws/operator", location.href);
+  const url = withToken("ws/operator");
   url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
   const ws = new WebSocket(url);
   ws.binaryType = "arraybuffer";
@@ -189,12 +196,18 @@ function connect() {
     if (typeof ev.data === "string") handle(JSON.parse(ev.data));
     else onBinary(ev.data);
   };
-  ws.onclose = () => {
-    $("conn").textContent = "disconnected: retrying";
+  ws.onclose = (ev) => {
     $("conn").className = "bad";
+    if (ev.code === 4401 || ev.code === 4403) {
+      // Retrying cannot help: say why (a missing or wrong token, a foreign page).
+      $("conn").textContent = `refused: ${ev.reason || ev.code}`;
+      return;
+    }
+    $("conn").textContent = "disconnected: retrying";
     setTimeout(connect, delayMs);
     delayMs = Math.min(5000, delayMs * 2);
   };
 }
+$("qr-link").href = withToken("qr.svg").href;
 connect();
 window.dynmarkerOperator = { timeline };

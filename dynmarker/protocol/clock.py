@@ -67,7 +67,7 @@ class ClockOffsetEstimator:
     ) -> ClockSample | None:
         """Add one exchange; returns it, or None when it is physically impossible.
 
-        Impossible means non-finite times, t4 < t1 (the pong came back before
+        Impossible means non-finite times (or an offset that overflows), t4 < t1 (the pong came back before
         the ping left), or t3 < t2 (the display answered before it received).
         """
         times = (t1_station_s, t2_display_s, t3_display_s, t4_station_s)
@@ -75,6 +75,10 @@ class ClockOffsetEstimator:
             self.n_rejected += 1
             return None
         sample = ClockSample(*times)
+        # Finite times can still overflow (1e308 + 1e308): the derived values must be finite.
+        if not (math.isfinite(sample.offset_s) and math.isfinite(sample.rtt_s)):
+            self.n_rejected += 1
+            return None
         if t4_station_s < t1_station_s or t3_display_s < t2_display_s or sample.rtt_s < 0:
             self.n_rejected += 1
             return None

@@ -17,8 +17,12 @@ from dynmarker.protocol.ratelimit import TokenBucket
 #: At most this many error replies per second: a peer that floods garbage
 #: must not make us flood it back.
 ERROR_REPLIES_PER_S = 20.0
-#: Refused messages in a row after which the connection is closed (at least one burst).
+#: Refused (rate-limited) messages after which the connection is closed: the flood
+#: budget starts with this many (at least one burst) and earns back this many per
+#: ``FLOOD_WINDOW_S``. A count of refusals "in a row" would reset at every message a
+#: refilled rate token lets through, so a flood at 4x the rate was never closed.
 FLOOD_STREAK = 1000
+FLOOD_WINDOW_S = 10.0
 
 
 class SessionBase:
@@ -39,7 +43,10 @@ class SessionBase:
         self.t_last_received_s: float | None = None
         self.n_violations = 0
         self.n_rate_limited = 0
-        self._limited_streak = 0
+        self._flood_budget: TokenBucket | None = None
+        if rate_limit is not None:
+            allowance = max(FLOOD_STREAK, rate_limit.burst)
+            self._flood_budget = TokenBucket(allowance / FLOOD_WINDOW_S, allowance)
         self.close_code: int | None = None
         self.close_reason = ""
 
@@ -54,16 +61,15 @@ class SessionBase:
         if self._rate_limit is not None:
             if not self._rate_limit.allow(now):
                 self.n_rate_limited += 1
-                self._limited_streak += 1
                 self._refuse(ProtocolError("rate_limited", "too many messages; slow down"), now)
-                if self._limited_streak > max(FLOOD_STREAK, self._rate_limit.burst):
+                assert self._flood_budget is not None
+                if not self._flood_budget.allow(now):
                     # Not slowing down after a whole burst of refusals: a flood, not a peer.
                     self._request_close(
                         close_codes.RATE_LIMITED,
                         f"rate_limited: over {self._rate_limit.rate_per_s:g} messages/s",
                     )
                 return
-            self._limited_streak = 0
         try:
             msg = parse_message(text)
         except ProtocolError as exc:

@@ -15,6 +15,7 @@ estimate; events that need the mapping wait until the first pong.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from enum import Enum, auto
@@ -357,6 +358,18 @@ class StationSession(SessionBase):
         offset, rtt = self.clock.offset_s, self.clock.rtt_s
         assert offset is not None and rtt is not None
         tb = self.clock.display_to_station(t_display_s)
+        if not math.isfinite(tb - pending.t0_s):
+            # A finite display time can overflow in station time (1e308 - -1e308).
+            self._refuse(
+                ProtocolError(
+                    "protocol_violation",
+                    f"displayed time {t_display_s!r} of seq {pending.seq} is not a finite "
+                    "station time",
+                    pending.seq,
+                ),
+                t_ack_s,
+            )
+            return
         t_rx = pending.t_received_display_s
         event = ShowDisplayed(
             seq=pending.seq,

@@ -102,6 +102,11 @@ class WebDisplay:
         return f"http://{self._public_netloc}/display?token={self.token}"
 
     @property
+    def operator_url(self) -> str:
+        """The operator page (camera, detections), with the token it needs."""
+        return f"http://{self._public_netloc}/?token={self.token}"
+
+    @property
     def agent_url(self) -> str:
         return display_ws_url(self._public_host, self.port, self.token)
 
@@ -132,7 +137,9 @@ class WebDisplay:
 
     async def _start(self) -> None:
         self.hub = DisplayHub(clock=self.clock)
-        self.app = make_app(self.hub, token=self.token)
+        # The name a tablet uses behind a published port must pass the Host check too.
+        public = [self.public_address.rsplit(":", 1)[0].strip("[]")] if self.public_address else []
+        self.app = make_app(self.hub, token=self.token, public_hosts=public)
         queue = self.hub.subscribe()
         self._runner, self.port = await start_server(self.app, self.host, self.port)
         with contextlib.suppress(ImportError, KeyError):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import signal
 import sys
 
 from dynmarker.markers.specs import ArucoBoard, WhyCon
@@ -53,6 +54,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--allow-insecure-bind",
         action="store_true",
         help="listen beyond loopback with --no-token anyway (prints a warning)",
+    )
+    parser.add_argument(
+        "--operator-token",
+        help="token for the operator page, camera and QR code (default: the display token)",
+    )
+    parser.add_argument(
+        "--public-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a name clients use for this station (DNS name, proxy address) besides the "
+        "bound addresses and localhost; requests naming any other host are refused "
+        "(repeatable)",
     )
     parser.add_argument(
         "--allowed-origin",
@@ -109,8 +123,28 @@ async def _serve(args: argparse.Namespace, token: str | None) -> int:
 
         ssl_context = ssl_context_from_args(args, args.host)
     hub = DisplayHub()
-    app = make_app(hub, token=token, allowed_origins=args.allowed_origin)
+    app = make_app(
+        hub,
+        token=token,
+        operator_token=getattr(args, "operator_token", None),
+        allowed_origins=args.allowed_origin,
+        public_hosts=getattr(args, "public_host", []),
+    )
     runner, port = await start_server(app, args.host, args.port, ssl_context=ssl_context)
+    # SIGTERM (systemd, docker stop, kill) must run the cleanup below like Ctrl-C does,
+    # or the demo agent outlives the station.
+    main_task = asyncio.current_task()
+    loop = asyncio.get_running_loop()
+    stopped_by: list[int] = []
+
+    def stop(signum: int) -> None:
+        stopped_by.append(signum)
+        if main_task is not None:
+            main_task.cancel()
+
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+            loop.add_signal_handler(signum, stop, signum)
     tls = ssl_context is not None
     ws_url = display_ws_url(args.host, port, token, tls=tls)
     _announce(app, args, port, token, tls, ws_url)
@@ -126,13 +160,25 @@ async def _serve(args: argparse.Namespace, token: str | None) -> int:
             await _cycle(hub, args)
         else:
             await asyncio.Event().wait()  # serve until interrupted
+    except asyncio.CancelledError:
+        if not stopped_by:
+            raise
     finally:
         events.cancel()
         if agent is not None and agent.returncode is None:
             agent.terminate()
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(agent.wait(), 5.0)
+            try:
+                await asyncio.wait_for(asyncio.shield(agent.wait()), 5.0)
+            except (TimeoutError, asyncio.CancelledError):
+                agent.kill()
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(agent.wait(), 5.0)
         await runner.cleanup()
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.remove_signal_handler(signum)
+    if stopped_by:
+        print(f"station: stopped by signal {stopped_by[0]}, demo agent stopped", flush=True)
     return 0
 
 
@@ -153,6 +199,10 @@ def _announce(app, args, port: int, token: str | None, tls: bool, ws_url: str) -
         urls = [u for u in urls if "127.0.0.1" in u or "localhost" in u] or urls
     set_display_url(app, urls[0])
     print_display_url(urls[0], qr=not args.no_qr)
+    from dynmarker.transports.web_routes import operator_url
+
+    base = urls[0].split("/display", 1)[0]
+    print(f"station: operator page (camera, detections): {operator_url(app, base)}", flush=True)
 
 
 def _ca_file(args: argparse.Namespace) -> str:

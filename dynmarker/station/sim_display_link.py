@@ -32,17 +32,20 @@ class StationLink:
         clock: Callable[[], float],
         *,
         timings: StationTimings | None = None,
+        token: str | None = None,
+        public_hosts: tuple[str, ...] = (),
     ) -> None:
         self.host = host
         self.port = port
         self.on_events = on_events
         self.clock = clock
-        self.token = make_token()
+        #: the display token (and so the operator page's): given, else a fresh one
+        self.token = token or make_token()
         self.hub = DisplayHub(
             timings=timings or StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
             clock=clock,
         )
-        self.app = make_app(self.hub, token=self.token)
+        self.app = make_app(self.hub, token=self.token, public_hosts=public_hosts)
         self._runner = None
         self._queue = None
         self._task: asyncio.Task | None = None
@@ -80,6 +83,12 @@ class StationLink:
         """What a browser opens (the display page)."""
         h = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{h}:{self.port}/display?token={self.token}"
+
+    @property
+    def operator_url(self) -> str:
+        """The operator page (camera, detections), with the token it needs."""
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{h}:{self.port}/?token={self.token}"
 
     @property
     def connected(self) -> bool:

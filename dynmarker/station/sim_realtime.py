@@ -554,6 +554,8 @@ class RealtimeSim(SimBase):
             )
         elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
             fields = {k: v for k, v in vars(ev).items() if not k.startswith("_")}
+            # The event's own time must not collide with the record's t_s argument.
+            fields["t_event_s"] = fields.pop("t_s", None)
             self.log.write("display_error", t_s, event=type(ev).__name__, **fields)
 
     def _send_shows(self, cmds) -> None:

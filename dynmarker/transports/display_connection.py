@@ -11,18 +11,45 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 from collections.abc import Awaitable, Callable
 from typing import Any
 
 from dynmarker.markers.specs import MarkerSpec
+from dynmarker.protocol import close_codes
+from dynmarker.protocol.events import DisplayConnected, ProtocolViolation
 from dynmarker.protocol.station_session import StationSession
+from dynmarker.transports.access import token_matches
+from dynmarker.transports.log_limit import PeerLogLimiter
 
 log = logging.getLogger("dynmarker.station")
 
 SendText = Callable[[str], Awaitable[Any]]
 CloseSocket = Callable[[int, str], Awaitable[Any]]
 _CLOSE = object()
+#: WebSocket close code for "the server hit an unexpected condition" (RFC 6455).
+INTERNAL_ERROR = 1011
+
+
+@dataclasses.dataclass(frozen=True)
+class TokenCheck:
+    """What a hello must show: ``token`` (None: no token needed).
+
+    ``url_ok``: the URL carried the right token already, so a hello without
+    one is fine; a hello *with* a token must still carry the right one (a
+    wrong token is never ignored).
+    """
+
+    token: str | None
+    url_ok: bool
+
+    def refusal(self, given: str | None) -> str | None:
+        if self.token is None:
+            return None
+        if given is not None:
+            return None if token_matches(given, self.token) else "wrong token in hello"
+        return None if self.url_ok else "token missing"
 
 
 class DisplayConnection:
@@ -56,6 +83,10 @@ class DisplayConnection:
         self._timer_handle: asyncio.TimerHandle | None = None
         self._timer_deadline: float | None = None
         self._closed = False
+        #: Set by the server: the hello's token rule, and the per-peer limit on log lines.
+        self.token_check: TokenCheck | None = None
+        self.log_limiter: PeerLogLimiter | None = None
+        self.n_internal_errors = 0
         self._tasks = [
             asyncio.create_task(self._writer(), name=f"ws-writer-{session.session_id}"),
         ]
@@ -69,12 +100,56 @@ class DisplayConnection:
     def display_id(self) -> str | None:
         return self.session.display_id
 
+    @property
+    def admitted(self) -> bool:
+        """The hello was accepted (the session is open)."""
+        return self.session.is_open
+
     def data_received(self, text: str | bytes) -> None:
-        """Feed one frame; the four steps of every sans-I/O layer."""
-        self.session.receive_text(text, self.clock())
-        events = self.session.events_received()
-        self.flush()
-        self._on_events(self, events)
+        """Feed one frame; the four steps of every sans-I/O layer.
+
+        Nothing a peer sends may escape as an exception (that would drop the
+        socket without a close frame): an unexpected error closes with 1011.
+        """
+        try:
+            self.session.receive_text(text, self.clock())
+            events = self._screen(self.session.events_received())
+            self.flush()
+            self._on_events(self, events)
+        except Exception as exc:
+            self._internal_error(exc)
+
+    def _screen(self, events: list) -> list:
+        """Refuse a hello with a wrong or missing token; rate-limit violation log lines."""
+        out = []
+        for ev in events:
+            if isinstance(ev, DisplayConnected) and self.token_check is not None:
+                why = self.token_check.refusal(ev.token)
+                if why is not None:
+                    self.session.refuse(
+                        "unauthorized",
+                        f"{why}: open the URL the station printed (it carries ?token=)",
+                        close_codes.UNAUTHORIZED,
+                    )
+                    continue  # the hub never sees this hello
+            if isinstance(ev, ProtocolViolation) and self.log_limiter is not None:
+                dropped = self.log_limiter.admit(self.peer, ev.t_s)
+                if dropped is None:
+                    continue  # counted by the session (n_violations), not logged
+                if dropped:
+                    ev = dataclasses.replace(
+                        ev, message=f"{ev.message} (+{dropped} more from {self.peer} not logged)"
+                    )
+            out.append(ev)
+        return out
+
+    def _internal_error(self, exc: Exception) -> None:
+        self.n_internal_errors += 1
+        if self.log_limiter is None or self.log_limiter.admit(self.peer, self.clock()) is not None:
+            log.error("display %s (%s): internal error: %r", self.session_id, self.peer, exc)
+        with contextlib.suppress(Exception):
+            self.session.texts_to_send()  # half-made replies are not sent
+        self.close(INTERNAL_ERROR, f"internal error: {type(exc).__name__}")
 
     def show(self, config_id: int, spec: MarkerSpec) -> int:
         """Queue a show now; never waits on the socket. Returns the seq."""
@@ -158,7 +233,10 @@ class DisplayConnection:
         self._timer_deadline = None
         if self._closed:
             return
-        self.session.handle_timer(self.clock())
-        events = self.session.events_received()
-        self.flush()
-        self._on_events(self, events)
+        try:
+            self.session.handle_timer(self.clock())
+            events = self._screen(self.session.events_received())
+            self.flush()
+            self._on_events(self, events)
+        except Exception as exc:
+            self._internal_error(exc)

@@ -17,6 +17,12 @@ Routes (added by ``add_operator_routes``):
 * ``/camera.mjpg``: the camera as multipart MJPEG, for any viewer.
 * ``/operator/state.json``: the snapshot as JSON. ``/operator/plot.png``: the
   landing plot (404 before a run ends).
+
+Every route needs the operator token (``?token=`` or ``Authorization:
+Bearer``) and a browser Origin of the station's own (see
+``transports.http_auth``): the camera shows where the vehicle is and what the
+station detects. The WebSocket refuses after the upgrade with a close code
+(4401 token, 4403 Origin) a page can read; the HTTP routes with 401 / 403.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from typing import Any
 import numpy as np
 from aiohttp import WSMsgType, web
 
+from dynmarker.protocol import close_codes
+from dynmarker.transports.http_auth import operator_refusal, require_operator
 from dynmarker.vision.results import Detection
 
 #: Marker changes kept for the timeline (the page shows the most recent ones).
@@ -312,8 +320,15 @@ def add_operator_routes(app: web.Application, feed: OperatorFeed) -> None:
 
 async def _operator_ws(request: web.Request) -> web.StreamResponse:
     feed = request.app[OPERATOR_FEED_KEY]
-    ws = web.WebSocketResponse(heartbeat=20.0)
+    # The page only listens: anything it sends is small and ignored.
+    ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=4096)
+    refusal = operator_refusal(request)
     await ws.prepare(request)
+    if refusal is not None:
+        status, reason = refusal
+        code = close_codes.UNAUTHORIZED if status == 401 else close_codes.FORBIDDEN_ORIGIN
+        await ws.close(code=code, message=reason.encode("utf-8")[:120])
+        return ws
     sub = feed._subscribe()
     request.app[_OPERATOR_SOCKETS_KEY].add(ws)
 
@@ -352,6 +367,7 @@ _BOUNDARY = "dynmarkerframe"
 
 
 async def _mjpeg(request: web.Request) -> web.StreamResponse:
+    require_operator(request)
     feed = request.app[OPERATOR_FEED_KEY]
     resp = web.StreamResponse(
         headers={
@@ -390,10 +406,12 @@ async def _mjpeg(request: web.Request) -> web.StreamResponse:
 
 
 async def _state_json(request: web.Request) -> web.Response:
+    require_operator(request)
     return web.json_response(request.app[OPERATOR_FEED_KEY].snapshot())
 
 
 async def _plot_png(request: web.Request) -> web.Response:
+    require_operator(request)
     png = request.app[OPERATOR_FEED_KEY].plot_png
     if png is None:
         raise web.HTTPNotFound(text="no landing plot yet: it appears when a run ends")

@@ -6,6 +6,11 @@ code of the display URL at ``/qr.svg``, the ArUco dictionaries the page
 draws with at ``/aruco/<DICT>.json`` (generated from cv2.aruco at run time,
 never committed), a tiny silent looping video for the wake-lock fallback,
 and the operator feed's routes (see ``dynmarker.transports.operator``).
+
+The pages and their assets are static and carry no secret, so they are
+served to anyone who names the station in the Host header. Whatever carries
+a token or shows the camera (``/qr.svg`` with its ``X-Display-URL`` header,
+the operator feed) needs the operator token.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from aiohttp import web
 
 from dynmarker.markers.render import aruco_bits
 from dynmarker.markers.specs import ARUCO_DICTIONARIES
+from dynmarker.transports.access import AccessPolicy, make_token
+from dynmarker.transports.http_auth import ACCESS_KEY, host_check_middleware, require_operator
 from dynmarker.transports.operator import OPERATOR_FEED_KEY, OperatorFeed, add_operator_routes
 from dynmarker.transports.qr import qr_svg
 
@@ -54,6 +61,10 @@ def add_web_routes(app: web.Application, feed: OperatorFeed | None = None) -> No
     """Register the pages, their assets, /qr.svg, /aruco/*.json and the operator feed."""
     if not WEB_ROOT.is_dir():
         raise FileNotFoundError(f"the browser pages are missing: {WEB_ROOT} is not a directory")
+    if ACCESS_KEY not in app:
+        # Not built by make_app: never open by default. Read the token with access_policy().
+        app[ACCESS_KEY] = AccessPolicy(display_token=make_token())
+        app.middlewares.append(host_check_middleware)
     app[WEB_CONFIG_KEY] = WebConfig()
     add_operator_routes(app, feed if feed is not None else OperatorFeed())
     app.router.add_get("/display", _display_page)
@@ -68,6 +79,17 @@ def add_web_routes(app: web.Application, feed: OperatorFeed | None = None) -> No
 def set_display_url(app: web.Application, url: str) -> None:
     """Tell the pages (and /qr.svg) the display URL the station printed."""
     app[WEB_CONFIG_KEY].display_url = url
+
+
+def access_policy(app: web.Application) -> AccessPolicy:
+    """The app's access rules (tokens, allowed hosts and origins)."""
+    return app[ACCESS_KEY]
+
+
+def operator_url(app: web.Application, base_url: str) -> str:
+    """The operator page's URL under ``base_url`` (scheme://host:port), with its token."""
+    secret = app[ACCESS_KEY].operator_secret
+    return base_url.rstrip("/") + "/" + (f"?token={secret}" if secret else "")
 
 
 def operator_feed(app: web.Application) -> OperatorFeed:
@@ -114,6 +136,8 @@ async def _asset(request: web.Request) -> web.StreamResponse:
 
 
 async def _qr(request: web.Request) -> web.Response:
+    # The QR code is the display URL with its token: only for the operator.
+    require_operator(request)
     url = display_url_for(request)
     return web.Response(
         text=qr_svg(url), content_type="image/svg+xml", headers={"X-Display-URL": url, **_NO_CACHE}

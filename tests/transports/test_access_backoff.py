@@ -3,10 +3,11 @@ import random
 import pytest
 
 from dynmarker.transports.access import (
+    AccessPolicy,
     check_bind,
     is_loopback,
     make_token,
-    origin_allowed,
+    split_host_header,
     token_matches,
 )
 from dynmarker.transports.backoff import backoff
@@ -63,10 +64,45 @@ def test_bind_beyond_loopback_needs_a_token_or_a_forcing_flag():
     assert warning.startswith("WARNING") and "steer the vehicle" in warning
 
 
+def test_host_header_parsing():
+    assert split_host_header("127.0.0.1:8765") == ("127.0.0.1", 8765)
+    assert split_host_header("[::1]:80") == ("::1", 80)
+    assert split_host_header("Station.LAN.") == ("station.lan", None)
+    for bad in (None, "", "a b", "x:notaport", "[::1", "evil.example/x", "u@host"):
+        assert split_host_header(bad) is None, bad
+
+
+def test_host_allow_list_refuses_a_rebound_name():
+    policy = AccessPolicy(display_token="t")
+    assert policy.host_refusal("127.0.0.1:8765") is None
+    assert policy.host_refusal("localhost:8765") is None
+    assert policy.host_refusal("[::1]:8765") is None
+    assert "evil.example" in policy.host_refusal("evil.example:8765")
+    assert "--public-host" in policy.host_refusal("station.lan:8765")
+    policy.allow_hosts(["Station.LAN", "0.0.0.0"])
+    assert policy.host_refusal("station.lan:8765") is None
+    assert "0.0.0.0" not in policy.allowed_hosts  # a wildcard is not a name
+    assert policy.host_refusal(None) is not None
+
+
 def test_origin_rules():
-    own = "http://127.0.0.1:8765"
-    assert origin_allowed(None, own, None)  # not a browser
-    assert origin_allowed("http://127.0.0.1:8765", own, None)
-    assert not origin_allowed("http://evil.example", own, None)
-    assert origin_allowed("https://ops.lan", own, frozenset({"https://ops.lan"}))
-    assert not origin_allowed(own, own, frozenset({"https://ops.lan"}))
+    policy = AccessPolicy()
+    host = "127.0.0.1:8765"
+    assert policy.origin_refusal(None, host) is None  # not a browser
+    assert policy.origin_refusal("http://127.0.0.1:8765", host) is None
+    assert policy.origin_refusal("http://localhost:8765", host) is None  # another allowed name
+    assert policy.origin_refusal("http://evil.example", host) is not None
+    # DNS rebinding: Host and Origin agree, but neither names the station.
+    assert policy.origin_refusal("http://evil.example:8765", "evil.example:8765") is not None
+    assert policy.origin_refusal("http://127.0.0.1:9999", host) is not None  # other port
+    assert policy.origin_refusal("null", host) is not None
+    listed = AccessPolicy(allowed_origins=frozenset({"https://ops.lan"}))
+    assert listed.origin_refusal("https://ops.lan", host) is None
+
+
+def test_operator_token_defaults_to_the_display_token():
+    assert AccessPolicy(display_token="d").operator_token_ok("d")
+    assert not AccessPolicy(display_token="d").operator_token_ok(None)
+    separate = AccessPolicy(display_token="d", operator_token="o")
+    assert separate.operator_token_ok("o") and not separate.operator_token_ok("d")
+    assert AccessPolicy().operator_token_ok(None)  # no token at all: loopback only

@@ -36,8 +36,10 @@ BAD = [
     ('{"version": 1, "type": "teleport"}', "unknown_type", "teleport"),
     ('{"version": 7, "type": "hello"}', "unsupported_version", "supported: 1"),
     ('{"version": 1, "type": "ack", "seq": 1}', "bad_message", "stage"),
-    ("x" * 2_000_000, "too_large", "2000000 bytes"),
 ]
+#: What the agent refuses from a station (a display never sends frames this big, so the
+#: station closes on them instead: see test_frame_above_hard_limit_closes_with_1009).
+BAD_FOR_AGENT = [*BAD, ("x" * 2_000_000, "too_large", "2000000 bytes")]
 
 
 async def test_station_answers_bad_frames_with_errors_and_keeps_the_session(make_station):
@@ -59,15 +61,37 @@ async def test_station_answers_bad_frames_with_errors_and_keeps_the_session(make
     assert station.hub.records == type(station.hub.records)()  # no ack: nothing recorded
 
 
-async def test_frame_above_hard_limit_closes_with_1009(make_station):
+@pytest.mark.parametrize("before_hello", [True, False])
+async def test_frame_above_hard_limit_closes_with_1009(make_station, before_hello):
     station = await make_station()
     async with connect(station.url(), max_size=None) as ws:
+        if not before_hello:
+            await ws.send(HELLO)
+            await recv_type(ws, "welcome")
         # The station may close while the frame is still being sent: either call may fail.
         with pytest.raises(ConnectionClosed):
             await ws.send("y" * (5 * 1024 * 1024))
-            await recv_json(ws)
+            while True:
+                await recv_json(ws)
         assert ws.close_code == 1009
+    await asyncio.sleep(0.05)
     assert station.hub.connections == {}  # the station let go of it
+
+
+async def test_small_limit_until_hello_then_the_normal_one(make_station):
+    station = await make_station()
+    async with connect(station.url(), max_size=None) as ws:
+        await ws.send('{"version": 1, "type": "hello", "pad": "' + "z" * 5000 + '"}')
+        with pytest.raises(ConnectionClosed):
+            while True:
+                await recv_json(ws)
+        assert ws.close_code == 1009 and "before hello" in ws.close_reason
+    async with connect(station.url(), max_size=None) as ws:
+        await ws.send(HELLO)
+        await recv_type(ws, "welcome")
+        await ws.send('{"version": 1, "type": "ack", "pad": "' + "z" * 20_000 + '"}')
+        err = await recv_type(ws, "error")  # read and refused; the session lives on
+        assert err["code"] == "bad_message"
 
 
 class RawStation:
@@ -122,7 +146,7 @@ async def test_agent_answers_bad_frames_and_too_large_spec_keeping_its_screen(
     assert (await raw_station.expect("ack"))["stage"] == "received"
     assert (await raw_station.expect("ack"))["stage"] == "displayed"
     before = agent.framebuffer.copy()
-    for text, code, _ in BAD:
+    for text, code, _ in BAD_FOR_AGENT:
         await raw_station.ws.send_str(text)
         assert (await raw_station.expect("error"))["code"] == code
     huge = WhyCon(outer_diameter_mm=500, inner_diameter_mm=100)  # screen is 160 x 120 mm

@@ -15,7 +15,12 @@ from aiohttp import web
 from dynmarker.markers.render import aruco_bits
 from dynmarker.markers.specs import ARUCO_DICTIONARIES
 from dynmarker.transports.qr import print_display_url, qr_svg, qr_text
-from dynmarker.transports.web_routes import WEB_ROOT, add_web_routes, set_display_url
+from dynmarker.transports.web_routes import (
+    WEB_ROOT,
+    access_policy,
+    add_web_routes,
+    set_display_url,
+)
 
 
 @pytest.fixture
@@ -123,14 +128,19 @@ def test_terminal_qr_code_scans_to_the_url() -> None:
         qr_svg("")
 
 
-async def test_qr_svg_encodes_the_display_url(served) -> None:
+async def test_qr_svg_encodes_the_display_url_for_the_operator_only(served) -> None:
     app, base = served
-    status, headers, body = await _get(f"{base}/qr.svg")
+    # Without the operator token: neither the code nor the header (the URL carries the token).
+    for url in (f"{base}/qr.svg", f"{base}/qr.svg?token=guess"):
+        status, headers, body = await _get(url)
+        assert status == 401 and "X-Display-URL" not in headers and b"<svg" not in body
+    token = access_policy(app).operator_secret
+    status, headers, body = await _get(f"{base}/qr.svg?token={token}")
     assert status == 200 and headers["Content-Type"].startswith("image/svg+xml")
     assert headers["X-Display-URL"] == f"{base}/display"  # derived from the request
     assert body.decode() == qr_svg(f"{base}/display")
     set_display_url(app, "https://10.0.0.5:8443/display")
-    status, headers, body = await _get(f"{base}/qr.svg")
+    status, headers, body = await _get(f"{base}/qr.svg?token={token}")
     assert headers["X-Display-URL"] == "https://10.0.0.5:8443/display"
     assert body.decode() == qr_svg("https://10.0.0.5:8443/display")
 

@@ -15,7 +15,7 @@ from aiohttp import web
 from dynmarker.geometry.transforms import make_T, rot_z
 from dynmarker.markers.specs import WhyCon
 from dynmarker.transports.operator import OperatorFeed, detection_to_json
-from dynmarker.transports.web_routes import add_web_routes, operator_feed
+from dynmarker.transports.web_routes import access_policy, add_web_routes, operator_feed
 from dynmarker.vision.results import Detection
 
 
@@ -28,7 +28,9 @@ async def served() -> AsyncIterator[tuple[OperatorFeed, str]]:
     site = web.TCPSite(runner, "127.0.0.1", 0)
     await site.start()
     port = site._server.sockets[0].getsockname()[1]
-    yield operator_feed(app), f"http://127.0.0.1:{port}"
+    token = access_policy(app).operator_secret
+    # The operator routes need the token: the tests below go through it as a page would.
+    yield operator_feed(app), f"http://127.0.0.1:{port}", token
     await runner.cleanup()
 
 
@@ -78,13 +80,16 @@ def test_bad_publications_are_refused_clearly() -> None:
 
 
 async def test_snapshot_then_updates_over_the_websocket(served) -> None:
-    feed, base = served
+    feed, base, token = served
     feed.publish_marker(
         commanded={"config_id": 3, "spec": WhyCon(outer_diameter_mm=50, inner_diameter_mm=20)}
     )
     feed.publish_change({"config_id": 3, "kind": "whycon", "t0_s": 1.0, "d_ms_s": 0.031})
     feed.publish_frame(_jpeg(100), 1.25, 64, 48)
-    async with aiohttp.ClientSession() as http, http.ws_connect(f"{base}/ws/operator") as ws:
+    async with (
+        aiohttp.ClientSession() as http,
+        http.ws_connect(f"{base}/ws/operator?token={token}") as ws,
+    ):
         snap = await ws.receive_json(timeout=5)
         assert snap["type"] == "snapshot"
         assert snap["marker"]["commanded"]["config_id"] == 3
@@ -126,12 +131,12 @@ async def test_snapshot_then_updates_over_the_websocket(served) -> None:
 
 
 async def test_mjpeg_stream_state_json_and_plot(served) -> None:
-    feed, base = served
+    feed, base, token = served
     async with aiohttp.ClientSession() as http:
-        async with http.get(f"{base}/operator/plot.png") as resp:
+        async with http.get(f"{base}/operator/plot.png?token={token}") as resp:
             assert resp.status == 404
         feed.publish_frame(_jpeg(50), 3.0)
-        async with http.get(f"{base}/camera.mjpg") as resp:
+        async with http.get(f"{base}/camera.mjpg?token={token}") as resp:
             assert resp.headers["Content-Type"].startswith("multipart/x-mixed-replace")
             head = await resp.content.readuntil(b"\r\n\r\n")
             assert b"Content-Type: image/jpeg" in head
@@ -144,9 +149,9 @@ async def test_mjpeg_stream_state_json_and_plot(served) -> None:
             n = int(head.split(b"Content-Length: ")[1].split(b"\r\n")[0])
             assert await resp.content.readexactly(n) == _jpeg(150)
         feed.publish_run_end(_png(), {"landed": True, "error_m": 0.04})
-        async with http.get(f"{base}/operator/plot.png") as resp:
+        async with http.get(f"{base}/operator/plot.png?token={token}") as resp:
             assert resp.status == 200 and await resp.read() == _png()
-        async with http.get(f"{base}/operator/state.json") as resp:
+        async with http.get(f"{base}/operator/state.json?token={token}") as resp:
             state = await resp.json()
         assert state["run_end"]["summary"] == {"landed": True, "error_m": 0.04}
         assert state["has_plot"] is True and state["frame"]["t_capture_s"] == 3.5
