@@ -67,8 +67,9 @@ class ClockOffsetEstimator:
     ) -> ClockSample | None:
         """Add one exchange; returns it, or None when it is physically impossible.
 
-        Impossible means non-finite times (or an offset that overflows), t4 < t1 (the pong came back before
-        the ping left), or t3 < t2 (the display answered before it received).
+        Impossible means non-finite times (or an offset that overflows), t4 < t1
+        (the pong came back before the ping left), or t3 < t2 (the display
+        answered before it received).
         """
         times = (t1_station_s, t2_display_s, t3_display_s, t4_station_s)
         if not all(math.isfinite(t) for t in times):

@@ -35,7 +35,6 @@ from dynmarker.protocol.messages import Error, encode_message
 from dynmarker.transports.access import AccessPolicy
 from dynmarker.transports.display_connection import DisplayConnection, TokenCheck
 from dynmarker.transports.display_hub import DisplayHub
-from dynmarker.transports.http_auth import ACCESS_KEY, host_check_middleware
 from dynmarker.transports.guard import (
     GUARD_KEY,
     ConnectionGuard,
@@ -43,6 +42,7 @@ from dynmarker.transports.guard import (
     GuardLimits,
     guard_middleware,
 )
+from dynmarker.transports.http_auth import ACCESS_KEY, host_check_middleware
 from dynmarker.transports.log_limit import PeerLogLimiter
 
 DISPLAY_WS_PATH = "/ws/display"
