@@ -12,6 +12,7 @@ BENCHES = {
     "timing": ("dynmarker.bench.timing", "invalidated frames and wrong-model poses per mode"),
     "landing": ("dynmarker.bench.landing", "Monte Carlo landings in fast mode"),
     "faults": ("dynmarker.bench.faults", "landings under injected faults"),
+    "attacks": ("dynmarker.bench.attacks", "red-team attacks during real-time landings"),
 }
 
 

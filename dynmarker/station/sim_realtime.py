@@ -653,6 +653,8 @@ class RealtimeSim(SimBase):
 
     def _render_frame(self, snap: dict) -> None:
         assert self.history is not None
+        if self._done.is_set():
+            return  # the run is over: the render pool may already be shut down
         shown = self.history.at(snap["t"])
         loop = asyncio.get_running_loop()
         fut = loop.run_in_executor(

@@ -158,7 +158,8 @@ async def start_server(
     policy = app.get(ACCESS_KEY)
     if policy is not None:
         policy.allow_hosts(bound_hosts(host))
-    timeout = guard.limits.header_timeout_s if guard is not None else 75.0
+    # aiohttp's own idle timeout is only the backstop: the guard closes idle connections.
+    timeout = 2 * guard.limits.header_timeout_s if guard is not None else 75.0
     runner = web.AppRunner(app, handle_signals=False, keepalive_timeout=timeout)
     await runner.setup()
     if guard is not None:
