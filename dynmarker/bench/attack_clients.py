@@ -384,23 +384,32 @@ async def memory_prehello_frames(ctx: dict) -> dict:
     """200 tokenless sockets, each streaming one 4 MiB frame (from one shared buffer)."""
     size = 4 * 1024 * 1024
     chunk = b"a" * 65536
-    results = {"upgraded": 0, "refused_http": 0, "closed_1009": 0, "other_close": 0}
+    results = {"upgraded": 0, "refused_http": 0, "refused_tcp": 0, "closed_1009": 0}
+    results["other_close"] = 0
 
     async def one() -> None:
-        status, reader, writer = await raw_ws_open(ctx["port"])
+        try:
+            status, reader, writer = await raw_ws_open(ctx["port"])
+        except ConnectionError:
+            status, writer = 0, None
         if status != 101:
-            results["refused_http"] += 1
-            writer.close()
+            results["refused_tcp" if status == 0 else "refused_http"] += 1
+            if writer is not None:
+                writer.close()
             return
         results["upgraded"] += 1
+        code = None
         try:
-            writer.write(frame_header(0x1, size))
-            for _ in range(size // len(chunk)):
-                writer.write(chunk)
-                await asyncio.wait_for(writer.drain(), 3.0)
+            writer.write(frame_header(0x1, size) + chunk)
+            await writer.drain()
+            code = await read_close_code(reader, 3.0)
+            if code is None:  # not refused on the header: send the whole frame
+                for _ in range(size // len(chunk) - 1):
+                    writer.write(chunk)
+                    await asyncio.wait_for(writer.drain(), 3.0)
+                code = await read_close_code(reader, 5.0)
         except (ConnectionError, TimeoutError):
             pass
-        code = await read_close_code(reader, 5.0)
         results["closed_1009" if code == 1009 else "other_close"] += 1
         writer.close()
 
@@ -413,15 +422,20 @@ async def memory_prehello_frames(ctx: dict) -> dict:
 @client("connection_flood")
 async def connection_flood(ctx: dict) -> dict:
     """300 tokenless WebSockets opened at once and held silent."""
-    results = {"upgraded": 0, "refused_http": 0, "closed_by_station": 0, "close_codes": {}}
+    results = {"upgraded": 0, "refused_http": 0, "refused_tcp": 0, "closed_by_station": 0}
+    results["close_codes"] = {}
     t0 = time.monotonic()
     closed_after: list[float] = []
 
     async def one() -> None:
-        status, reader, writer = await raw_ws_open(ctx["port"])
+        try:
+            status, reader, writer = await raw_ws_open(ctx["port"])
+        except ConnectionError:
+            status, writer = 0, None
         if status != 101:
-            results["refused_http"] += 1
-            writer.close()
+            results["refused_tcp" if status == 0 else "refused_http"] += 1
+            if writer is not None:
+                writer.close()
             return
         results["upgraded"] += 1
         code = await read_close_code(reader, 10.0)
@@ -474,12 +488,12 @@ async def _flood(ctx: dict, text: str, per_s: float, max_messages: int, max_s: f
                     errors += 1
 
             rtask = asyncio.create_task(reader())
-            batch = max(1, int(per_s / 100))
+            batch = max(1, min(1000, int(per_s / 100)))
             while sent < max_messages and time.monotonic() - t0 < max_s:
                 for _ in range(batch):
                     await ws.send(text)
-                sent += batch
-                await asyncio.sleep(0.01 if per_s < 1e9 else 0)
+                    sent += 1
+                await asyncio.sleep(0.01 if per_s < 1e5 else 0)
             await asyncio.wait_for(rtask, 6.0)
     except ConnectionClosed as exc:
         if exc.rcvd is not None:

@@ -163,16 +163,19 @@ def c_veto(o: Observed) -> tuple[bool, str]:
 
 def c_memory_frames(o: Observed) -> tuple[bool, str]:
     c = o.client
+    tried = c.get("upgraded", 0) + c.get("refused_http", 0) + c.get("refused_tcp", 0)
     return _all(
-        (c.get("upgraded", 0) + c.get("refused_http", 0) == 200, f"not all tried: {c}"),
-        (c.get("other_close", 0) == 0 or c.get("closed_1009", 0) > 0, f"closes: {c}"),
+        (tried == 200, f"not all tried: {c}"),
+        (c.get("closed_1009", 0) > 0, f"no frame refused with 1009: {c}"),
+        (o.server.get("oversized_pre_hello", 0) == 0, "a 4 MiB frame was read whole"),
     )
 
 
 def c_conn_flood(o: Observed) -> tuple[bool, str]:
     c = o.client
+    refused = c.get("refused_http", 0) + c.get("refused_tcp", 0)
     return _all(
-        (c.get("refused_http", 0) > 0, f"no connection refused over the caps: {c}"),
+        (refused > 0, f"no connection refused over the caps: {c}"),
         (
             c.get("closed_by_station", 0) == c.get("upgraded", -1),
             f"held sockets not all closed by the station: {c}",

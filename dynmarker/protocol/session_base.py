@@ -22,7 +22,7 @@ ERROR_REPLIES_PER_S = 20.0
 #: ``FLOOD_WINDOW_S``. A count of refusals "in a row" would reset at every message a
 #: refilled rate token lets through, so a flood at 4x the rate was never closed.
 FLOOD_STREAK = 1000
-FLOOD_WINDOW_S = 10.0
+FLOOD_WINDOW_S = 60.0
 
 
 class SessionBase:

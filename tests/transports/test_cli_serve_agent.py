@@ -94,3 +94,41 @@ def test_serve_says_so_when_the_port_is_taken(capsys):
         rc = station_serve.run(parse(station_serve, ["--port", str(port), "--no-qr"]))
     assert rc == 1
     assert f"cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err
+
+
+def test_sigterm_to_serve_stops_the_demo_agent():
+    """Issue 15 item 11: SIGTERM (docker stop, systemd) must not leave the agent running."""
+    import os
+    import re
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from dynmarker.station.cli import station_main; station_main()",
+         "serve", "--port", "0", "--demo-agent", "--interval-s", "0.1", "--no-qr"],
+        stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    agent_pid = None
+    try:
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            m = re.search(r"started headless agent \(pid (\d+)\)", line)
+            if m:
+                agent_pid = int(m.group(1))
+            if line.startswith("config"):
+                break  # the agent is connected and showing
+        assert agent_pid is not None
+        os.kill(agent_pid, 0)  # running
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+        assert "stopped by signal 15" in proc.stdout.read()
+        time.sleep(0.2)
+        with pytest.raises(ProcessLookupError):
+            os.kill(agent_pid, 0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if agent_pid is not None:
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.kill(agent_pid, signal.SIGKILL)
