@@ -1,7 +1,8 @@
 # dynmarker with Docker Compose.
 #
 #   docker compose up            # a simulated landing, its headless display agent inside
-#                                # the station container; operator page: http://localhost:8080/
+#                                # the station container; operator page: the
+#                                # http://localhost:8080/?token=... it prints (`docker compose logs`)
 #                                # run folders (logs, plots, recordings) land in ./runs
 #   docker compose --profile camera up station-camera        # a real camera, tablet display
 #   docker compose --profile camera up station-camera display  # ... or a headless stand-in

@@ -246,8 +246,11 @@ async def ws_refusal(url: str, *, origin: str | None = None, send: list | None =
     """Connect, send ``send``, report what came back and the close code."""
     try:
         async with connect(url, origin=origin, max_size=None) as ws:
-            for item in send or []:
-                await ws.send(item)
+            try:
+                for item in send or []:
+                    await ws.send(item)
+            except ConnectionClosed:
+                pass  # refused at once: the close frame is read below
             msgs, code, reason = await frames_until_close(ws, 6.0)
     except InvalidStatus as exc:
         return {"http_status": exc.response.status_code, "close_code": None, "types": []}

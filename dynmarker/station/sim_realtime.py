@@ -288,6 +288,9 @@ class RealtimeSim(SimBase):
             self._feed = None
         self.link = link
         self.url = link.display_url
+        if self.print_qr:
+            # The operator page needs the token too (issue 15): say where it is.
+            print(f"operator page: {link.operator_url}", file=sys.stderr, flush=True)
         if needs_relay(self.faults):
             drop = ('"stage":"displayed"',) if self.faults.never_ack else ()
             self._relay = FaultyRelay(

@@ -78,10 +78,11 @@ class TestStation:
 
     __test__ = False  # not a pytest class
 
-    def __init__(self, port: int = 0) -> None:
+    def __init__(self, port: int = 0, public_hosts: tuple[str, ...] = ()) -> None:
         self.port = port
         self.hub = DisplayHub(timings=StationTimings(ping_interval_s=0.5))
-        self.app = make_app(self.hub)
+        # public_hosts: names the page may use besides 127.0.0.1 (the Host allow-list).
+        self.app = make_app(self.hub, public_hosts=public_hosts)
         self.runner: web.AppRunner | None = None
         self.events: list[Any] = []  # every session event of every display, in order
         self._queue = self.hub.subscribe()

@@ -149,7 +149,7 @@ async def test_display_page_over_https_is_a_secure_context(tmp_path) -> None:
 
 
 async def test_display_page_without_secure_context_says_so_and_plays_the_video() -> None:
-    station = await TestStation().start()
+    station = await TestStation(public_hosts=("station.test",)).start()
     try:
         # A LAN-like host name over plain http is not a secure context (127.0.0.1 would be).
         rules = "--host-resolver-rules=MAP station.test 127.0.0.1"
