@@ -87,7 +87,8 @@ class StationLink:
     @property
     def operator_url(self) -> str:
         """The operator page (camera, detections), with the token it needs."""
-        h = f"[{self.host}]" if ":" in self.host else self.host
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "::", "") else self.host
+        h = f"[{host}]" if ":" in host else host
         return f"http://{h}:{self.port}/?token={self.token}"
 
     @property
