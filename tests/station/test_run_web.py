@@ -118,8 +118,10 @@ def test_web_display_with_a_real_headless_agent_then_replay(rig, tmp_path):
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and not state.get("detection", {}).get("found"):
             try:
+                # The operator routes need the token (the display's, by default).
                 with urllib.request.urlopen(
-                    f"http://127.0.0.1:{port}/operator/state.json", timeout=2
+                    f"http://127.0.0.1:{port}/operator/state.json?token=t0ken-for-tests",
+                    timeout=2,
                 ) as r:
                     state = json.loads(r.read())
             except OSError:
