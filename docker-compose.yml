@@ -81,6 +81,9 @@ services:
       - "runs/camera-{t}"
     environment:
       DYNMARKER_PORT: "8080"
+      # Names clients use for the station (the Host allow-list): the headless
+      # `display` service below reaches it as station-camera.
+      DYNMARKER_PUBLIC_HOSTS: "station-camera"
     devices:
       - "${DYNMARKER_CAMERA_DEVICE:-/dev/video0}:/dev/video0"
     volumes:

@@ -23,6 +23,7 @@ import asyncio
 import contextlib
 import importlib
 import importlib.util
+import os
 import ssl
 from collections import Counter
 from collections.abc import Iterable
@@ -107,7 +108,8 @@ def make_app(
     ``operator_token``: what the operator routes (camera, detections, QR code)
     need; None means the display token. ``allowed_origins``: browser origins
     allowed besides the station's own pages. ``public_hosts``: names a client
-    may use for the station besides the addresses it binds (``--public-host``).
+    may use for the station besides the addresses it binds (``--public-host``;
+    ``$DYNMARKER_PUBLIC_HOSTS`` adds more).
     """
     policy = AccessPolicy(
         display_token=token,
@@ -115,6 +117,7 @@ def make_app(
         allowed_origins=frozenset(allowed_origins or ()),
     )
     policy.allow_hosts(public_hosts)
+    policy.allow_hosts(env_public_hosts())
     guard = ConnectionGuard(guard_limits)
     app = web.Application(middlewares=[guard_middleware(guard), host_check_middleware])
     app[HUB_KEY] = hub
@@ -131,6 +134,12 @@ def make_app(
         if add is not None:
             add(app)
     return app
+
+
+def env_public_hosts() -> list[str]:
+    """``$DYNMARKER_PUBLIC_HOSTS``: comma-separated names every station command accepts in
+    the Host header besides its own addresses (a container's service name, a proxy)."""
+    return [h.strip() for h in os.environ.get("DYNMARKER_PUBLIC_HOSTS", "").split(",") if h.strip()]
 
 
 def bound_hosts(host: str) -> list[str]:

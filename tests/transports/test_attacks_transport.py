@@ -403,3 +403,10 @@ async def test_9_violation_log_lines_are_limited_per_peer_with_counts(station):
     left_out = [int(e.message.split("(+")[1].split()[0]) for e in lines if "(+" in e.message]
     assert left_out and "more from 127.0.0.1 not logged" in lines[-1].message
     assert len(lines) + sum(left_out) == n + 1
+
+
+async def test_2_public_hosts_from_the_environment_pass_the_host_check(station, monkeypatch):
+    monkeypatch.setenv("DYNMARKER_PUBLIC_HOSTS", "station-camera, ops.lan")
+    _, _, port = await station()
+    for host, status in (("station-camera", 200), ("ops.lan", 200), ("other", 421)):
+        assert (await http_get(port, "/display", {"Host": f"{host}:{port}"}))[0] == status, host
