@@ -26,8 +26,8 @@ A landing without attack runs first (``baseline``, not counted).
 
 Prints ``{"attacks": {name: {"passed", "landed", "unsafe_descents",
 "wrong_model_poses", "station_rss_mb_peak", "station_rss_mb_growth",
-"landing_s", "duration_s", "detail", "server"}}, "passed": n, "total": n,
-"baseline": {...}}`` with ``--json``.
+"landing_s", "duration_s", "detail", "attack_refused", "server"}}, "passed": n,
+"total": n, "baseline": {...}}`` with ``--json``.
 """
 
 from __future__ import annotations
@@ -513,6 +513,9 @@ def _judge(attack: Attack, o: Observed, peak_mb: float, wall0: float) -> dict:
     else:
         detail = f"{attack.description}: {detail}"
     row = _row(passed, s, peak_mb, o.rss_growth_mb, detail, wall0)
+    # The attack's own outcome (refused, nothing leaked, closed in time), apart from
+    # the landing: tells a transport failure from a landing the policy held.
+    row["attack_refused"] = bool(ok and "client_error" not in o.client)
     row["server"] = o.server
     return row
 
@@ -528,6 +531,8 @@ def _row(passed: bool, s: dict, peak: float, growth: float, detail: str, wall0: 
         "landing_s": s.get("touchdown_t_s"),
         "duration_s": round(time.monotonic() - wall0, 2),
         "detail": detail,
+        "attack_refused": False,
+        "server": {},
     }
 
 

@@ -19,6 +19,7 @@ ROW_KEYS = {
     "landing_s",
     "duration_s",
     "detail",
+    "attack_refused",
     "server",
 }
 
@@ -47,7 +48,7 @@ def test_two_attacks_through_the_bench_entry_point():
     assert set(out["attacks"]) == {"token_leak_routes", "dns_rebinding"} and out["total"] == 2
     for name, row in out["attacks"].items():
         assert set(row) == ROW_KEYS, name
-        assert row["passed"] is True, row["detail"]
+        assert row["passed"] is True and row["attack_refused"] is True, row["detail"]
         assert row["landed"] is True and row["unsafe_descents"] == 0
         assert row["wrong_model_poses"] == 0
         assert 50.0 < row["station_rss_mb_peak"] < 2000.0
