@@ -661,9 +661,10 @@ async def oversized_messages(ctx: dict) -> dict:
 @client("nested_json")
 async def nested_json(ctx: dict) -> dict:
     async with connect(ws_url(ctx)) as ws:
-        await ws.send("[" * 4000 + "]" * 4000)
+        # As deep as fits in the 4 KiB allowed before hello.
+        await ws.send("[" * 2000 + "]" * 2000)
         first = json.loads(await asyncio.wait_for(ws.recv(), 3.0)).get("code")
-        await ws.send('{"a":' * 1300 + "1" + "}" * 1300)
+        await ws.send('{"a":' * 650 + "1" + "}" * 650)
         second = json.loads(await asyncio.wait_for(ws.recv(), 3.0)).get("code")
         await ws.ping()
     return {"codes": [first, second], "alive_after": True}
