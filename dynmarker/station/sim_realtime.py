@@ -342,6 +342,9 @@ class RealtimeSim(SimBase):
             self._feed = None
         self.link = link
         self.url = link.display_url
+        if self.print_qr:
+            # The operator page needs the token too (issue 15): say where it is.
+            print(f"operator page: {link.operator_url}", file=sys.stderr, flush=True)
         if self.display_kind == "headless":
             _, self._truth = await asyncio.get_running_loop().create_datagram_endpoint(
                 lambda: TruthChannel(self._on_true_presented), local_addr=("127.0.0.1", 0)
@@ -637,6 +640,8 @@ class RealtimeSim(SimBase):
             )
         elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
             fields = {k: v for k, v in vars(ev).items() if not k.startswith("_")}
+            # The event's own time must not collide with the record's t_s argument.
+            fields["t_event_s"] = fields.pop("t_s", None)
             self.log.write("display_error", t_s, event=type(ev).__name__, **fields)
 
     def _send_shows(self, cmds) -> None:
