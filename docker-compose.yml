@@ -1,7 +1,8 @@
 # dynmarker with Docker Compose.
 #
 #   docker compose up            # a simulated landing, its headless display agent inside
-#                                # the station container; operator page: http://localhost:8080/
+#                                # the station container; operator page: the
+#                                # http://localhost:8080/?token=... it prints (`docker compose logs`)
 #                                # run folders (logs, plots, recordings) land in ./runs
 #   docker compose --profile camera up station-camera        # a real camera, tablet display
 #   docker compose --profile camera up station-camera display  # ... or a headless stand-in
@@ -80,6 +81,9 @@ services:
       - "runs/camera-{t}"
     environment:
       DYNMARKER_PORT: "8080"
+      # Names clients use for the station (the Host allow-list): the headless
+      # `display` service below reaches it as station-camera.
+      DYNMARKER_PUBLIC_HOSTS: "station-camera"
     devices:
       - "${DYNMARKER_CAMERA_DEVICE:-/dev/video0}:/dev/video0"
     volumes:

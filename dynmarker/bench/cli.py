@@ -13,6 +13,7 @@ BENCHES = {
     "landing": ("dynmarker.bench.landing", "Monte Carlo landings in fast mode"),
     "faults": ("dynmarker.bench.faults", "landings under injected faults"),
     "hil": ("dynmarker.bench.hil", "landings through run over MAVLink (separate vehicle process)"),
+    "attacks": ("dynmarker.bench.attacks", "red-team attacks during real-time landings"),
 }
 
 

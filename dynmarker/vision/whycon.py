@@ -92,14 +92,16 @@ def search_thresholds(gamma: float = 2.2) -> list[int]:
     """Grey thresholds to try, in order, when no ring is found.
 
     Spaced in linear light (where black, white and edges live): 40 %, then
-    50, 30, 60, 20, 70, 10, 80 % ..., then a bisection of the rest, each as
-    the camera's encoded grey value. With gamma 2.2: 168, 186, 148, 202, 123, ...
+    60, 30, 50, 20, 70, 10, 80, 90 %, then a bisection of the rest, each as
+    the camera's encoded grey value. With gamma 2.2: 168, 202, 148, 186, 123, ...
     (A dark ring on a bright screen is best cut a little below half-way:
     small rings then do not merge with mid-grey surroundings.)
     """
-    fr = [0.4]
-    for k in range(1, 7):
-        fr += [f for f in (0.4 + 0.1 * k, 0.4 - 0.1 * k) if 0.0 < f < 1.0]
+    # 60 % comes second: a glare spot on the ring (the sun on the glass) lifts part
+    # of it above the 40 % cut, breaking the ring; a higher cut keeps it whole
+    # (measured: a spot on 10 % of the marker, every frame found at 60-80 %, none
+    # at 10-50 %).
+    fr = [0.4, 0.6, 0.3, 0.5, 0.2, 0.7, 0.1, 0.8, 0.9]
     step = 0.5
     while step >= 1.0 / 64:
         fr += [step * j for j in range(1, int(round(1 / step)), 2)]
@@ -377,8 +379,15 @@ class WhyConDetector:
     def _search_frame(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
         # Thresholds in order: the adapted one, the last one that worked, then
         # the bisection sequence, carrying on where the last frame stopped.
-        found = self._search_frame_at(img, self._threshold, ratios)
-        tried = {self._threshold}
+        # With nothing adapted yet (cold), the first cut is 40 % of the frame's
+        # own white instead of 40 % of full scale: a dim frame (exposure 0.35
+        # puts the screen's white at grey ~150) is then cut between ring and
+        # screen on the first try, not after most of the sequence.
+        first = self._threshold
+        if self._last_ok_threshold is None:
+            first = self._cold_threshold(img)
+        found = self._search_frame_at(img, first, ratios)
+        tried = {first}
         tries = 1
         last_ok = self._last_ok_threshold
         if found is None and last_ok is not None and last_ok not in tried:
@@ -642,6 +651,20 @@ class WhyConDetector:
         return _Found(
             bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o, saturated
         )
+
+    def _cold_threshold(self, img: np.ndarray) -> int:
+        """40 % (in linear light) of the frame's white: its 99.5th percentile grey.
+
+        A subsample of every 4th pixel in each direction is enough for a
+        percentile; the marker's white screen is the frame's brightest large
+        area. Never above the fixed sequence's first value (a bright frame
+        keeps the original behaviour).
+        """
+        hist = cv2.calcHist([img[::4, ::4]], [0], None, [256], [0, 256]).ravel()
+        cum = np.cumsum(hist)
+        white = int(np.searchsorted(cum, 0.995 * cum[-1]))
+        t = int(round(self._enc(0.4 * float(self._lin[white]))))
+        return min(max(t, 1), self._thresholds[0])
 
     def _reject(self, why: str) -> None:
         self.rejections[why] += 1
