@@ -24,8 +24,8 @@ with some latency. To use it for a camera frame the station must
 When no sample brackets the capture time (none yet, telemetry stopped, the
 clock not mapped) the lookup says so: ``AttitudeLookup.status`` is
 ``missing`` or ``stale`` and the caller falls back (see
-``dynmarker.station.pipeline``: an ArUco board levels with its own normal,
-WhyCon holds the descent).
+``dynmarker.station.pipeline``: the descent is held; an ArUco board levels
+with its own normal meanwhile, WhyCon is taken as level).
 
 Frames: NED / body FRD for the MAVLink angles; body FLU, camera (OpenCV),
 marker as in ``dynmarker.station.pipeline``. ``R_FLU_FRD = diag(1, -1, -1)``

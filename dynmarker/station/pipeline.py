@@ -24,10 +24,10 @@ the host feeds ``pipeline.attitude`` (an ``AttitudeTracker``) the autopilot's
 ATTITUDE samples with their arrival times and its TIMESYNC answers; each
 frame is levelled with the attitude interpolated at its capture time. When
 that attitude is missing or stale (``StepResult.attitude_status``) the
-station falls back: a 6-DoF ArUco pose levels with its own normal (the
-screen lies level); a WhyCon pose (its normal is two-fold ambiguous) is taken
-as level and the descent is held until telemetry is back, so a stale
-attitude never lowers the vehicle on a tilted estimate. ``"none"``: the
+station falls back and holds the descent until telemetry is back, so a stale
+attitude never lowers the vehicle on a tilted estimate: meanwhile a 6-DoF
+ArUco pose levels with its own normal (the screen lies level) and a WhyCon
+pose (its normal is two-fold ambiguous) is taken as level, to keep centring. ``"none"``: the
 camera is taken as level (a gimbal, or no autopilot telemetry at all).
 
 The host loop::
@@ -549,7 +549,9 @@ class _Parts:
             R = R_level_body_from_marker(det.T_cam_marker[:3, :3], self.T_body_cam[:3, :3])
             res.levelled_by = "marker"
             res.tilt_est_deg = math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2]))))
-            return levelled_T_cam_marker(det, R, self.T_body_cam), False
+            # Good enough to keep centring on, not to come down on: a board's normal
+            # is noisy frame to frame, and its error feeds back through the tilt.
+            return levelled_T_cam_marker(det, R, self.T_body_cam), True
         res.levelled_by = "assumed"
         return levelled_T_cam_marker(det), True
 

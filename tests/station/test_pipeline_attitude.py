@@ -116,7 +116,7 @@ def test_missing_attitude_levels_an_aruco_pose_with_the_boards_own_normal():
     det = Detection(t_capture_s=1.0, family="aruco_board", T_cam_marker=T_true)
     res = StepResult(t_capture_s=1.0, t_s=1.1)
     T_level, hold = p._parts.level(res, det)
-    assert not hold
+    assert hold  # centred on, never come down on
     assert res.attitude_status == "missing" and res.levelled_by == "marker"
     tilt = math.degrees(math.acos(math.cos(math.radians(5)) * math.cos(math.radians(7))))
     assert res.tilt_est_deg == pytest.approx(tilt, abs=1e-6)

@@ -24,10 +24,19 @@ def test_landing_tilts_and_is_levelled_with_telemetry():
     assert s["final_error_m"] < 0.04
 
 
-def test_telemetry_lost_mid_flight_falls_back_and_still_lands():
-    opt = SimOptions(telemetry=replace(TelemetryParams(), stop_after_s=3.0), log_frames=False)
-    s = run_fast(short(3), opt).summary
-    # The ArUco board levels with its own normal from 3 s on: counted, and it lands.
+def test_telemetry_lost_mid_flight_falls_back_and_holds_the_descent():
+    sc = short(3).with_overrides(max_time_s=8.0)
+    opt = SimOptions(telemetry=replace(TelemetryParams(), stop_after_s=3.0))
+    res = run_fast(sc, opt)
+    s = res.summary
+    # From 3 s on every paired frame is levelled without telemetry: counted, and the
+    # vehicle stops coming down (it does not land on a stale attitude).
     assert s["attitude_fallback_frames"] > 30
-    assert s["landed"], s
-    assert s["final_error_m"] < 0.06
+    assert not s["landed"]
+    frames = [r for r in res.log.records if r.get("type") == "frame"]
+    late = [r for r in frames if r["t_capture_s"] > 3.5 and r["paired"] is not None]
+    assert late and all(r["attitude"] == "stale" for r in late)
+    assert {r["levelled_by"] for r in late} == {"marker"}
+    assert not any(r["descending"] for r in late)
+    z_at_loss = min(r["p_world_m"][2] for r in frames if r["t_capture_s"] <= 3.2)
+    assert frames[-1]["p_world_m"][2] > z_at_loss - 0.1
