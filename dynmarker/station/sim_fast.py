@@ -186,6 +186,7 @@ class LandingRecorder:
         T_body_cam: np.ndarray,
         latency_true_s: float | None = None,
         latency_est_s: float | None = None,
+        configs_in_frame: tuple[int | None, ...] | None = None,
     ) -> FrameTruth:
         off = self.t_offset_s
         t_ready_s, t_capture_est_s = res.t_s - off, res.t_capture_s - off
@@ -203,7 +204,10 @@ class LandingRecorder:
             est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
             if res.detection is not None and res.detection.yaw_observable:
                 est_yaw = yaw_of_R_cam_marker_deg(res.T_cam_marker[:3, :3])
-        wrong = res.config_id is not None and res.config_id != config_on_screen
+        # A frame that straddled a refresh shows two configs: its pose is of the
+        # wrong model unless the one it was paired with was among them.
+        on_screen = (config_on_screen,) if configs_in_frame is None else configs_in_frame
+        wrong = res.config_id is not None and res.config_id not in on_screen
         age = t_ready_s - t_capture_true_s
         unsafe = res.descending and (
             res.config_id is None or wrong or age > self.options.max_pose_age_s
@@ -334,6 +338,8 @@ def build_world(scenario: Scenario, options: SimOptions, screen=None):
         max_marker_mm=pcfg.max_marker_mm or scenario.max_marker_mm,
         # A gimballed camera is level: nothing to level with.
         attitude="none" if scenario.vehicle.gimbal else pcfg.attitude,
+        # The camera's declared settings (its configuration, not the world's truth).
+        sensing_window_s=scenario.image.sensor.window_s,
     )
     pipeline = StationPipeline(camera, screen, vehicle.params.T_body_cam, pcfg)
     return camera, screen, T_world_marker, vehicle, rig, pipeline
@@ -565,8 +571,11 @@ class FastSim(SimBase):
         shown = self.history.at(t)
         v_cam = self.vehicle.velocity_cam_mps()
         w_cam = self.vehicle.angular_velocity_cam_radps()
-        image = self.rig.capture(T_world_cam, shown.framebuffer, v_cam, w_cam)
+        # The frame's readout ends now; it saw the screen over its whole window.
+        exposed = self.rig.expose(T_world_cam, self.history, t, v_cam, w_cam)
+        image = exposed.image
         truth = {
+            "configs_in_frame": exposed.config_ids,
             "t_capture_true_s": t,
             "T_cam_marker_true": T_cam_marker_true,
             "p_world_m": self.vehicle.state.p_world_m - self.T_world_marker[:3, 3],
