@@ -4,6 +4,9 @@ By default the real protocol runs: the station's aiohttp server on 127.0.0.1
 (ephemeral port) and a real headless display agent (``dynmarker-display``)
 as a subprocess, in real time. ``--mode fast`` runs the same pipeline and
 world on a virtual clock with the protocol sessions over a virtual network.
+``--vehicle-link mavlink --autopilot ardupilot|px4`` flies the hardware path
+instead: the vehicle as a separate MAVLink process, the station the unmodified
+``run`` (``dynmarker.station.sim_hil``).
 Writes a run folder (``runs/<timestamp>/``, or ``--out``): ``log.jsonl``,
 ``summary.json``, ``landing.png`` and with ``--video`` the camera video.
 """
