@@ -275,7 +275,7 @@ def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> d
     scr = screen_preset(sc.screen).geometry()
     mc = MarkerController(cam, scr)
     whycon = mc.update(None, 0.0).model_spec
-    board = mc._aruco_specs(0)[0]
+    board = mc.largest_board_specs()[0]
     rig = CameraRig(cam, scr, screen_pose(), sc.image, seed=seed)
     fbs = FramebufferCache(scr)
     rng = np.random.default_rng(seed)

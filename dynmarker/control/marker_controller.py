@@ -432,6 +432,13 @@ class MarkerController:
                 break
         return (max(cols, 1), max(rows, 1))
 
+    def largest_board_specs(self) -> tuple[ArucoBoard, ArucoBoard, BankKey]:
+        """(model, displayed, bank) of the largest board that fits the screen (ladder level 0).
+
+        The static-ArUco baseline shows it throughout; the benches size their sweeps by it.
+        """
+        return self._aruco_specs(0)
+
     def _aruco_specs(self, level: int) -> tuple[ArucoBoard, ArucoBoard, BankKey]:
         bank = self.banks.next_key("aruco_board", self._last_bank["aruco_board"])
         bank_ids = self.banks.aruco_bank_ids(bank.index)

@@ -98,6 +98,56 @@ class ShowRejected:
     t_s: float
 
 
+# --- station side: the display policy's own (dynmarker.station.display_policy) -----
+
+
+@dataclass(frozen=True)
+class DisplayDisconnected:
+    """The controlling display's connection closed: the display is down (descent is held).
+
+    Only the controlling display's loss is reported to the pipeline; the close of
+    a socket that never said a valid hello, or of another display, is not.
+    """
+
+    display_id: str | None
+    session_id: str
+    t_s: float
+
+
+@dataclass(frozen=True)
+class ChangeUnconfirmed:
+    """Config ``config_id``, asked for at ``t0_s``, was not confirmed displayed by ``t_s``.
+
+    The pipeline holds descent until it is confirmed (a displayed-ack, or a
+    detection that names it).
+    """
+
+    config_id: int
+    t0_s: float
+    t_s: float
+
+
+@dataclass(frozen=True)
+class ShowNotShown:
+    """The controlling display cannot show config ``config_id`` (``reason``); nothing was sent."""
+
+    config_id: int
+    display_id: str | None
+    reason: str
+    t_s: float
+
+
+@dataclass(frozen=True)
+class AckRefused:
+    """A displayed-ack the policy refused (``reason``): it moves no timeline."""
+
+    display_id: str | None
+    seq: int
+    config_id: int
+    reason: str
+    t_s: float
+
+
 # --- both sides -----------------------------------------------------------
 
 
@@ -158,4 +208,5 @@ StationEvent = (
     | ErrorReceived
     | ProtocolViolation
 )
+PolicyEvent = DisplayDisconnected | ChangeUnconfirmed | ShowNotShown | AckRefused
 DisplayEvent = Welcomed | ShowRequested | ErrorReceived | ProtocolViolation

@@ -55,7 +55,7 @@ from dynmarker.geometry.transforms import make_T, rot_z
 from dynmarker.geometry.vec3 import matT_vec, split_T
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard, WhyCon
-from dynmarker.protocol.events import ShowDisplayed, ShowReceived
+from dynmarker.protocol.events import DisplayDisconnected, ShowDisplayed, ShowReceived
 from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
@@ -145,11 +145,15 @@ class StationPipeline:
         self.screen = screen
         self.T_body_cam = np.asarray(T_body_cam, dtype=np.float64)
         self.config = config or PipelineConfig()
-        # Shared bookkeeping; the control parts plug in below.
-        self._parts = _Parts(camera, screen, self.T_body_cam, self.config)
-        self.controller = self._parts.controller
-        self.timeline = self._parts.timeline
-        self.landing = self._parts.landing
+        # One job each: what to show, which config a frame shows, whether the display
+        # link allows descent, and how to fly.
+        self.planner = MarkerPlanner(camera, screen, self.config)
+        self.controller = self.planner.controller
+        self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
+        self.timeline = self.pairing.timeline
+        self.link_state = DisplayLinkState()
+        self.pilot = LandingPilot(self.T_body_cam, self.config)
+        self.landing = self.pilot.landing
         self._pending_shows: list[MarkerCommand] = []
         self._current: MarkerCommand | None = None
         self._started = False
@@ -162,18 +166,19 @@ class StationPipeline:
         """The first config(s) to show; call once the display session is open."""
         if not self._started:
             self._started = True
-            cmd = self._parts.initial_command(now_s)
+            cmd = self.planner.initial_command(now_s)
             if cmd is not None:
                 self._pending_shows.append(cmd)
         return self._take_shows()
 
     def on_show_sent(self, cmd: MarkerCommand, seq: int, t0_s: float) -> None:
         """The host sent ``cmd`` as show ``seq`` at ``t0_s``: a(t) learns of it now."""
-        self._parts.commanded(cmd, t0_s)
+        self.pairing.commanded(cmd, t0_s)
 
     def on_display_event(self, event) -> None:
-        """Feed every event of the station session (others are ignored)."""
-        self._parts.display_event(event)
+        """Feed every event the display hub reports (others are ignored)."""
+        self.link_state.on_event(event)
+        self.pairing.display_event(event)
 
     def on_display_link_down(self, now_s: float) -> None:
         """The display's connection is gone: hold the height until it is back.
@@ -184,11 +189,16 @@ class StationPipeline:
         ends when the display confirms a config again (the one re-sent on
         reconnect), i.e. at the next ShowDisplayed.
         """
-        self._parts.display_down_since_s = now_s
+        self.link_state.display_down_since_s = now_s
 
     @property
     def display_link_down(self) -> bool:
-        return self._parts.display_down_since_s is not None
+        return not self.link_state.descent_allowed
+
+    @property
+    def started(self) -> bool:
+        """Has ``start`` given the first config yet?"""
+        return self._started
 
     @property
     def current(self) -> MarkerCommand | None:
@@ -198,7 +208,7 @@ class StationPipeline:
     def process_frame(self, image: np.ndarray, t_capture_s: float, now_s: float) -> StepResult:
         self.n_frames += 1
         res = StepResult(t_capture_s=t_capture_s, t_s=now_s)
-        det, lookup, cands = self._parts.perceive(image, t_capture_s, now_s)
+        det, lookup, cands = self.pairing.perceive(image, t_capture_s, now_s)
         res.detection = det
         res.candidates = tuple(cands)
         res.lookup_reason = lookup.reason if lookup is not None else "no detection"
@@ -213,11 +223,12 @@ class StationPipeline:
             res.distance_m = det.distance_m
             res.by_bank = lookup.by_bank
         # Marker controller: distance of the paired pose only (an unpaired pose lies).
-        cmd = self._parts.update_controller(res.distance_m, now_s)
+        cmd = self.planner.update_controller(res.distance_m, now_s)
         if cmd is not None:
             self._pending_shows.append(cmd)
         # Landing + PBVS.
-        self._parts.control(res, det if paired else None, now_s)
+        allowed = self.link_state.descent_allowed
+        self.pilot.control(res, det if paired else None, now_s, descent_allowed=allowed)
         res.shows = self._take_shows()
         return res
 
@@ -225,7 +236,7 @@ class StationPipeline:
         """No frame arrived (video stalled): run the landing logic without a pose
         (it holds, then climbs to re-acquire), so a host can keep commanding."""
         res = StepResult(t_capture_s=now_s, t_s=now_s)
-        self._parts.control(res, None, now_s)
+        self.pilot.control(res, None, now_s, descent_allowed=self.link_state.descent_allowed)
         return res
 
     def _take_shows(self) -> list[MarkerCommand]:
@@ -260,13 +271,10 @@ def levelled_T_cam_marker(det: Detection) -> np.ndarray:
     return make_T(rot_z(yaw), T[:3, 3])
 
 
-class _Parts:
-    """Glue between the pipeline and dynmarker.control / dynmarker.vision."""
+class MarkerPlanner:
+    """Which marker to show: the marker controller (dynamic) or the strategy's fixed one."""
 
-    def __init__(self, camera, screen, T_body_cam, config: PipelineConfig) -> None:
-        self.camera = camera
-        self.screen = screen
-        self.T_body_cam = T_body_cam
+    def __init__(self, camera, screen, config: PipelineConfig) -> None:
         self.config = config
         mcfg = config.marker
         if config.max_marker_mm is not None and mcfg.whycon_outer_mm is None:
@@ -274,45 +282,6 @@ class _Parts:
             outer = min(config.max_marker_mm, probe.max_whycon_outer_mm)
             mcfg = replace(mcfg, whycon_outer_mm=outer)
         self.controller = MarkerController(camera, screen, mcfg)
-        self.banks = self.controller.banks
-        margin = timeline_margin_s(
-            config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
-        )
-        self.timeline = MarkerTimeline(
-            config.timing, frame_period_s=config.frame_period_s, margin_s=margin
-        )
-        self._margin_s = margin
-        self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
-        self._tb: dict[int, float] = {}  # config id -> presented time (station time)
-        #: Set while the display link is down (station time it went): descent is held.
-        self.display_down_since_s: float | None = None
-        lo = config.landing
-        # The landing logic centres its camera over the marker; give it a virtual
-        # camera on the body's vertical axis so the body (not the lens) is centred.
-        p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
-        self._d_cam_vcam = np.array([p_cam_body[0], p_cam_body[1], 0.0])
-        self.T_vcam_cam = make_T(np.eye(3), -self._d_cam_vcam)
-        self.T_body_vcam = T_body_cam @ make_T(np.eye(3), self._d_cam_vcam)
-        self.landing = LandingController(
-            LandingConfig(
-                hover_height_m=lo.hover_height_m,
-                descent_speed_mps=lo.descent_speed_mps,
-                centre_tolerance_m=lo.centre_tolerance_m,
-                centre_tolerance_frac=lo.centre_tolerance_frac,
-                touchdown_height_m=lo.touchdown_height_m,
-                stale_after_s=lo.stale_after_s,
-                auto_land=False,
-                gains=PbvsGains(lo.lambda_v, lo.lambda_w, lo.v_max_mps, lo.w_max_radps),
-                T_body_cam=self.T_body_vcam,
-            )
-        )
-        self.predictor = RelativePosePredictor() if lo.predictor else None
-        self._mount_cam = MountTwist(T_body_cam)
-        self._mount_vcam = MountTwist(self.T_body_vcam)
-        self._centred_since: float | None = None
-        self._whycon = None
-        self._aruco = None
-        self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
 
     def initial_command(self, now_s: float) -> MarkerCommand | None:
         return self._strategy_filter(self.controller.update(None, now_s))
@@ -327,9 +296,30 @@ class _Parts:
         strategy = self.config.strategy
         if strategy == "static_aruco":
             # The paper's static ArUco baseline: one board at the largest size, always.
-            model, displayed, bank = self.controller._aruco_specs(0)
+            model, displayed, bank = self.controller.largest_board_specs()
             return MarkerCommand(cmd.config_id, displayed, model, bank, cmd.state, "static ArUco")
         return cmd
+
+
+class ConfigPairing:
+    """Which config a frame shows (the a(t) timeline, id banks) and the detection with its model."""
+
+    def __init__(self, camera, config: PipelineConfig, banks) -> None:
+        self.camera = camera
+        self.config = config
+        self.banks = banks
+        margin = timeline_margin_s(
+            config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
+        )
+        self.timeline = MarkerTimeline(
+            config.timing, frame_period_s=config.frame_period_s, margin_s=margin
+        )
+        self._margin_s = margin
+        self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
+        self._tb: dict[int, float] = {}  # config id -> presented time (station time)
+        self._whycon = None
+        self._aruco = None
+        self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
 
     def commanded(self, cmd: MarkerCommand, t0_s: float) -> None:
         self.timeline.commanded(cmd.config_id, cmd.model_spec, t0_s, bank=cmd.bank)
@@ -340,13 +330,7 @@ class _Parts:
                 del self._tb[k]
 
     def display_event(self, event) -> None:
-        if type(event).__name__ == "DisplayDisconnected":
-            # The hub's event (dynmarker.transports); matched by name so the pipeline
-            # need not import the asyncio transport layer.
-            self.display_down_since_s = getattr(event, "t_s", 0.0)
-            return
         if isinstance(event, ShowDisplayed):
-            self.display_down_since_s = None  # a display is back and confirms what it shows
             self._tb[event.config_id] = event.tb_s
             try:
                 self.timeline.displayed(event.config_id, event.tb_s, event.tc_s)
@@ -450,7 +434,65 @@ class _Parts:
             self._aruco = ArucoBoardDetector(self.camera)
         return self._aruco.detect(image, models, t_capture_s)
 
-    def control(self, res: StepResult, det: Detection | None, now_s: float) -> None:
+
+class DisplayLinkState:
+    """Whether the display link lets the vehicle come closer (descent allowed).
+
+    Descent is held while the controlling display is down: the last confirmed
+    marker is still on screen, so poses stay valid and the vehicle keeps
+    centring, but no change could be confirmed, so it must not come closer.
+    The hold ends when the display confirms a config again (ShowDisplayed).
+    """
+
+    def __init__(self) -> None:
+        #: Set while the display link is down (station time it went): descent is held.
+        self.display_down_since_s: float | None = None
+
+    def on_event(self, event) -> None:
+        if isinstance(event, DisplayDisconnected):
+            self.display_down_since_s = event.t_s
+        elif isinstance(event, ShowDisplayed):
+            self.display_down_since_s = None  # a display is back and confirms what it shows
+
+    @property
+    def descent_allowed(self) -> bool:
+        return self.display_down_since_s is None
+
+
+class LandingPilot:
+    """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose, and the
+    operator's landing signal."""
+
+    def __init__(self, T_body_cam, config: PipelineConfig) -> None:
+        self.config = config
+        lo = config.landing
+        # The landing logic centres its camera over the marker; give it a virtual
+        # camera on the body's vertical axis so the body (not the lens) is centred.
+        p_cam_body = -T_body_cam[:3, :3].T @ T_body_cam[:3, 3]
+        self._d_cam_vcam = np.array([p_cam_body[0], p_cam_body[1], 0.0])
+        self.T_vcam_cam = make_T(np.eye(3), -self._d_cam_vcam)
+        self.T_body_vcam = T_body_cam @ make_T(np.eye(3), self._d_cam_vcam)
+        self.landing = LandingController(
+            LandingConfig(
+                hover_height_m=lo.hover_height_m,
+                descent_speed_mps=lo.descent_speed_mps,
+                centre_tolerance_m=lo.centre_tolerance_m,
+                centre_tolerance_frac=lo.centre_tolerance_frac,
+                touchdown_height_m=lo.touchdown_height_m,
+                stale_after_s=lo.stale_after_s,
+                auto_land=False,
+                gains=PbvsGains(lo.lambda_v, lo.lambda_w, lo.v_max_mps, lo.w_max_radps),
+                T_body_cam=self.T_body_vcam,
+            )
+        )
+        self.predictor = RelativePosePredictor() if lo.predictor else None
+        self._mount_cam = MountTwist(T_body_cam)
+        self._mount_vcam = MountTwist(self.T_body_vcam)
+        self._centred_since: float | None = None
+
+    def control(
+        self, res: StepResult, det: Detection | None, now_s: float, *, descent_allowed: bool
+    ) -> None:
         """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose."""
         lo = self.config.landing
         pose = None
@@ -466,7 +508,7 @@ class _Parts:
                 if not det.yaw_observable:
                     T_use = make_T(np.eye(3), T_use[:3, 3])
             pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
-        out = self.landing.step(now_s, pose, descent_allowed=self.display_down_since_s is None)
+        out = self.landing.step(now_s, pose, descent_allowed=descent_allowed)
         # The operator's landing signal, once tracking is stable.
         if (
             lo.land_after_centred_s is not None

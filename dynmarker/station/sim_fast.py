@@ -425,7 +425,7 @@ class FastSim(SimBase):
                 self.log.write("display_error", now, event=type(ev).__name__, **vars(ev))
             self.pipeline.on_display_event(ev)
         if self.session.is_open:
-            if not self.pipeline._started:
+            if not self.pipeline.started:
                 self._send_shows(self.pipeline.start(now))
             if self._unsent:
                 pending, self._unsent = self._unsent, []

@@ -21,7 +21,12 @@ from dynmarker.markers.render import check_fits
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import MarkerSpec
 from dynmarker.protocol import close_codes
-from dynmarker.protocol.events import ClockSynced, DisplayConnected, ShowDisplayed
+from dynmarker.protocol.events import (
+    ClockSynced,
+    DisplayConnected,
+    DisplayDisconnected,
+    ShowDisplayed,
+)
 from dynmarker.protocol.ratelimit import TokenBucket
 from dynmarker.protocol.station_session import StationSession, StationTimings
 from dynmarker.transports.access import token_matches
@@ -40,13 +45,6 @@ class HubEvent:
     display_id: str | None
     session_id: str
     event: Any
-
-
-@dataclass(frozen=True)
-class DisplayDisconnected:
-    display_id: str | None
-    session_id: str
-    t_s: float
 
 
 @dataclass(frozen=True)
