@@ -121,6 +121,13 @@ class DisplayHistory:
     def latest(self) -> DisplayFrame:
         return self._frames[-1]
 
+    def last_presented_s(self, config_id: int) -> float | None:
+        """When ``config_id`` was last presented (station time, s), if still remembered."""
+        for fr in reversed(self._frames):
+            if fr.config_id == config_id:
+                return fr.t_presented_s
+        return None
+
 
 # --- what the camera saw -------------------------------------------------
 

@@ -55,7 +55,12 @@ from dynmarker.geometry.transforms import make_T, rot_z
 from dynmarker.geometry.vec3 import matT_vec, split_T
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import ArucoBoard, WhyCon
-from dynmarker.protocol.events import DisplayDisconnected, ShowDisplayed, ShowReceived
+from dynmarker.protocol.events import (
+    ChangeUnconfirmed,
+    DisplayDisconnected,
+    ShowDisplayed,
+    ShowReceived,
+)
 from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
@@ -102,6 +107,9 @@ class PipelineConfig:
     capture_time_error_s: float = 0.030
     clock_sync_error_s: float = 0.002
     panel_response_s: float = 0.005
+    #: Hold descent while a commanded change is overdue (not confirmed displayed in
+    #: the display policy's bound) unless a detection names it (issue 15).
+    hold_unconfirmed: bool = True
 
 
 @dataclass
@@ -151,7 +159,7 @@ class StationPipeline:
         self.controller = self.planner.controller
         self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
         self.timeline = self.pairing.timeline
-        self.link_state = DisplayLinkState()
+        self.link_state = DisplayLinkState(self.config.hold_unconfirmed)
         self.pilot = LandingPilot(self.T_body_cam, self.config)
         self.landing = self.pilot.landing
         self._pending_shows: list[MarkerCommand] = []
@@ -193,7 +201,13 @@ class StationPipeline:
 
     @property
     def display_link_down(self) -> bool:
-        return not self.link_state.descent_allowed
+        return self.link_state.display_down_since_s is not None
+
+    @property
+    def change_unconfirmed(self) -> int | None:
+        """The overdue config id descent is held for, or None."""
+        u = self.link_state.unconfirmed
+        return None if u is None else u[0]
 
     @property
     def started(self) -> bool:
@@ -222,6 +236,8 @@ class StationPipeline:
             res.family = lookup.model_spec.kind
             res.distance_m = det.distance_m
             res.by_bank = lookup.by_bank
+            if lookup.by_bank:
+                self.link_state.on_named_detection(lookup.config_id)
         # Marker controller: distance of the paired pose only (an unpaired pose lies).
         cmd = self.planner.update_controller(res.distance_m, now_s)
         if cmd is not None:
@@ -441,22 +457,38 @@ class DisplayLinkState:
     Descent is held while the controlling display is down: the last confirmed
     marker is still on screen, so poses stay valid and the vehicle keeps
     centring, but no change could be confirmed, so it must not come closer.
-    The hold ends when the display confirms a config again (ShowDisplayed).
+    That hold ends when the display confirms a config again (ShowDisplayed).
+    It is also held while a commanded change is overdue (the display policy's
+    ChangeUnconfirmed: a frozen display), until the change is confirmed by a
+    displayed-ack or by a detection that names that config (id banks).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, hold_unconfirmed: bool = True) -> None:
+        self.hold_unconfirmed = hold_unconfirmed
         #: Set while the display link is down (station time it went): descent is held.
         self.display_down_since_s: float | None = None
+        #: The overdue change (config id, t0), while unconfirmed: descent is held.
+        self.unconfirmed: tuple[int, float] | None = None
 
     def on_event(self, event) -> None:
         if isinstance(event, DisplayDisconnected):
             self.display_down_since_s = event.t_s
         elif isinstance(event, ShowDisplayed):
             self.display_down_since_s = None  # a display is back and confirms what it shows
+            u = self.unconfirmed
+            if u is not None and (event.config_id == u[0] or event.t0_s > u[1]):
+                self.unconfirmed = None
+        elif isinstance(event, ChangeUnconfirmed) and self.hold_unconfirmed:
+            self.unconfirmed = (event.config_id, event.t0_s)
+
+    def on_named_detection(self, config_id: int) -> None:
+        """A detection named ``config_id`` (id banks): it is on screen, confirmed."""
+        if self.unconfirmed is not None and self.unconfirmed[0] == config_id:
+            self.unconfirmed = None
 
     @property
     def descent_allowed(self) -> bool:
-        return self.display_down_since_s is None
+        return self.display_down_since_s is None and self.unconfirmed is None
 
 
 class LandingPilot:

@@ -293,7 +293,7 @@ class StaticDisplay:
 
 
 def _EVENT_TYPES() -> dict[str, type]:  # noqa: N802 (a constant, built lazily)
-    """The display events a run records: the protocol's, and the hub's disconnects."""
+    """The display events a run records: the protocol's and the display policy's."""
     import dataclasses
 
     from dynmarker.protocol import events
@@ -303,12 +303,6 @@ def _EVENT_TYPES() -> dict[str, type]:  # noqa: N802 (a constant, built lazily)
         for name, obj in vars(events).items()
         if isinstance(obj, type) and dataclasses.is_dataclass(obj)
     }
-    try:
-        from dynmarker.transports.display_hub import DisplayDisconnected
-
-        out["DisplayDisconnected"] = DisplayDisconnected
-    except ImportError:
-        pass
     return out
 
 

@@ -133,7 +133,7 @@ class WebDisplay:
     async def _start(self) -> None:
         self.hub = DisplayHub(clock=self.clock)
         self.app = make_app(self.hub, token=self.token)
-        queue = self.hub.subscribe()
+        queue = self.hub.subscribe(pipeline_only=True)  # what the policy reports
         self._runner, self.port = await start_server(self.app, self.host, self.port)
         with contextlib.suppress(ImportError, KeyError):
             from dynmarker.transports.web_routes import operator_feed, set_display_url

@@ -3,8 +3,9 @@
 Starts the station's own aiohttp application (``transports.server.make_app``
 with a ``DisplayHub``) on host:port — port 0 picks a free one — with a fresh
 access token, and turns the hub's event queue into callbacks on the event
-loop. The simulator only needs: is a display connected, what screen it has,
-show a config, and every session event.
+loop. The simulator only needs: is the controlling display connected, what
+screen it has, show a config, and what the display policy reports to the
+pipeline (the controlling display's events, its loss, an overdue change).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 
+from dynmarker.markers.render import SpecDoesNotFitError
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import MarkerSpec
 from dynmarker.protocol.station_session import StationTimings
@@ -50,7 +52,7 @@ class StationLink:
         self.n_disconnects = 0
 
     async def start(self) -> None:
-        self._queue = self.hub.subscribe()
+        self._queue = self.hub.subscribe(pipeline_only=True)
         self._runner, self.port = await start_server(self.app, self.host, self.port)
         try:
             from dynmarker.transports.web_routes import set_display_url
@@ -83,17 +85,26 @@ class StationLink:
 
     @property
     def connected(self) -> bool:
-        return any(d.clock_offset_s is not None for d in self.hub.displays())
+        """The controlling display is admitted and clock-synced."""
+        return any(d.controlling and d.clock_offset_s is not None for d in self.hub.displays())
 
     @property
     def screen(self) -> ScreenGeometry | None:
-        displays = self.hub.displays()
-        return displays[0].screen if displays else None
+        """The controlling display's screen (the one the station models)."""
+        for d in self.hub.displays():
+            if d.controlling:
+                return d.screen
+        return None
 
-    def show(self, config_id: int, spec: MarkerSpec) -> int:
-        """Show a config on the display; returns the config id (the hub keeps the seqs)."""
+    def show(self, config_id: int, spec: MarkerSpec) -> int | None:
+        """Show a config on the displays; returns the config id (the hub keeps the seqs),
+        or None when the controlling display cannot show it: the policy reported
+        ShowNotShown (and logged it) instead, and the sim goes on."""
         self._specs[config_id] = spec
-        return self.hub.show(spec, config_id)
+        try:
+            return self.hub.show(spec, config_id)
+        except SpecDoesNotFitError:
+            return None
 
     def spec_of_config(self, config_id: int) -> MarkerSpec | None:
         return self._specs.get(config_id)

@@ -27,10 +27,14 @@ import numpy as np
 from dynmarker.geometry.camera import preset as camera_preset
 from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.protocol.events import (
+    AckRefused,
+    ChangeUnconfirmed,
     DisplayConnected,
+    DisplayDisconnected,
     ErrorReceived,
     ProtocolViolation,
     ShowDisplayed,
+    ShowNotShown,
     ShowRejected,
 )
 from dynmarker.protocol.station_session import StationSession, StationTimings
@@ -46,7 +50,7 @@ from dynmarker.sim.scenarios import Scenario
 from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.virtual_net import Link, LinkParams
-from dynmarker.sim.world import CameraRig, DisplayHistory, SessionTimer, VirtualDisplay
+from dynmarker.sim.world import CameraRig, DisplayHistory, VirtualDisplay
 from dynmarker.station.pipeline import (
     PipelineConfig,
     StationPipeline,
@@ -54,6 +58,7 @@ from dynmarker.station.pipeline import (
     levelled_T_cam_marker,
 )
 from dynmarker.station.runlog import RunLog
+from dynmarker.station.sim_virtual_displays import VirtualDisplayHub
 
 
 @dataclass
@@ -361,13 +366,17 @@ class FastSim(SimBase):
             down_intervals_s=down,
         )
         self.history = DisplayHistory(self.screen)
-        self.session = StationSession(
-            "sim-station",
-            0.0,
-            timings=StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
+        timings = StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5)
+        # The same display-policy core as the aiohttp hub, driven over the virtual links.
+        self.displays = VirtualDisplayHub(
+            self.clock,
+            self._on_display_report,
+            timings=timings,
+            after_flush=self._after_station_flush,
         )
         self.to_display = Link(self.clock, self._deliver_to_display, net, rng_net)
         self.to_station = Link(self.clock, self._deliver_to_station, net, rng_net)
+        self.port = self.displays.open_port("sim-station", self.to_display.send)
         offset = sc.display_clock_offset_s
         self.display = VirtualDisplay(
             self.clock,
@@ -380,10 +389,8 @@ class FastSim(SimBase):
             vsync_phase_s=float(root.uniform(0, 1.0 / max(sc.display_refresh_hz, 1.0))),
             never_ack_displayed=f.never_ack,
         )
-        self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
         self._unsent: list = []
         self._disconnected = False
-        self._last_sent = None
         self.n_disconnects = 0
         self._last_arrival_s = -math.inf
         self._done = False
@@ -401,58 +408,57 @@ class FastSim(SimBase):
     def _deliver_to_display(self, text: str) -> None:
         self.display.receive(text)
 
+    @property
+    def session(self) -> StationSession:
+        """The station's session with the (controlling) virtual display."""
+        return self.port.session
+
     def _deliver_to_station(self, text: str) -> None:
         if self._disconnected:
             return
-        self.session.receive_text(text, self.clock.now_s)
-        self._station_flush()
+        self.port.receive(text)
 
-    def _station_flush(self) -> None:
+    def _on_display_report(self, ev) -> None:
+        """What the display policy reports: the controlling display's events, its loss."""
         now = self.clock.now_s
-        for ev in self.session.events_received():
-            if isinstance(ev, DisplayConnected):
-                self.log.write("display_connected", now, display_id=ev.display_id)
-                if not self.session.is_open:
-                    self.session.accept(now)
-                # As the hub does: a display that (re)connects gets the current config.
-                current = self._last_sent
-                if current is not None and self.session.is_open:
-                    self.session.show(current.config_id, current.displayed_spec, now)
-            elif isinstance(ev, ShowDisplayed):
-                tb_true = self._true_presented_s(ev.config_id)
-                self.recorder.on_displayed(ev, tb_true)
-            elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
-                self.log.write("display_error", now, event=type(ev).__name__, **vars(ev))
-            self.pipeline.on_display_event(ev)
-        if self.session.is_open:
-            if not self.pipeline.started:
-                self._send_shows(self.pipeline.start(now))
-            if self._unsent:
-                pending, self._unsent = self._unsent, []
-                self._send_shows(pending)
-        for text in self.session.texts_to_send():
-            self.to_display.send(text)
-        self.station_timer.rearm()
+        if isinstance(ev, DisplayConnected):
+            self.log.write("display_connected", now, display_id=ev.display_id)
+        elif isinstance(ev, DisplayDisconnected):
+            self.log.write("display_disconnected", now, display_id=ev.display_id)
+        elif isinstance(ev, ShowDisplayed):
+            tb_true = self._true_presented_s(ev.config_id)
+            self.recorder.on_displayed(ev, tb_true)
+        elif isinstance(ev, (ErrorReceived, ProtocolViolation, ShowRejected)):
+            self.log.write("display_error", now, event=type(ev).__name__, **_fields(ev))
+        elif isinstance(ev, (ShowNotShown, AckRefused, ChangeUnconfirmed)):
+            self.log.write("display_policy", now, event=type(ev).__name__, **_fields(ev))
+        self.pipeline.on_display_event(ev)
+
+    def _after_station_flush(self, port) -> None:
+        # The first config once the display is admitted; shows held while it was away.
+        if port is not self.port or not self.port.session.is_open:
+            return
+        now = self.clock.now_s
+        if not self.pipeline.started:
+            self._send_shows(self.pipeline.start(now))
+        if self._unsent:
+            pending, self._unsent = self._unsent, []
+            self._send_shows(pending)
 
     def _send_shows(self, cmds) -> None:
         now = self.clock.now_s
         for cmd in cmds:
-            if self._disconnected or not self.session.is_open:
+            if self._disconnected or not self.port.session.is_open:
                 self._unsent.append(cmd)
                 continue
-            seq = self.session.show(cmd.config_id, cmd.displayed_spec, now)
-            self._last_sent = cmd
+            seq = self.displays.show(cmd.config_id, cmd.displayed_spec)
+            if seq is None:
+                continue  # the policy refused it (ShowNotShown is reported and logged)
             self.pipeline.on_show_sent(cmd, seq, now)
             self.recorder.on_sent(cmd, seq, now)
-        for text in self.session.texts_to_send():
-            self.to_display.send(text)
-        self.station_timer.rearm()
 
     def _true_presented_s(self, config_id: int) -> float | None:
-        for fr in reversed(self.history._frames):
-            if fr.config_id == config_id:
-                return fr.t_presented_s
-        return None
+        return self.history.last_presented_s(config_id)
 
     # --- physics and camera -----------------------------------------------
 
@@ -533,22 +539,17 @@ class FastSim(SimBase):
     def _disconnect(self) -> None:
         """The display's socket closes: both sessions end (links are down meanwhile)."""
         self._disconnected = True
-        self.station_timer.cancel()
         self.n_disconnects += 1
-        self.pipeline.on_display_link_down(self.clock.now_s)
         self.log.write("fault", self.clock.now_s, fault="display_disconnect")
-        self.log.write("display_disconnected", self.clock.now_s, display_id=self.display.display_id)
+        self.displays.close_port(self.port)  # the policy reports the display down
 
     def _reconnect(self) -> None:
         """The display connects again: a new session on each side, a new hello."""
         self._disconnected = False
         self.log.write("fault", self.clock.now_s, fault="display_reconnect")
-        self.session = StationSession(
-            f"sim-station-{self.n_disconnects + 1}",
-            self.clock.now_s,
-            timings=StationTimings(retransmit_timeout_s=0.15, ping_interval_s=0.5),
+        self.port = self.displays.open_port(
+            f"sim-station-{self.n_disconnects + 1}", self.to_display.send
         )
-        self.station_timer = SessionTimer(self.clock, self.session, self._station_flush)
         self.display.reconnect()
 
     def _clock_jump(self) -> None:
@@ -599,6 +600,11 @@ class FastSim(SimBase):
         self.log.write_summary(summary)
         self.log.close()
         return SimResult(summary, self.recorder.metrics, self.log, wall)
+
+
+def _fields(ev) -> dict:
+    """An event's fields for a log line (its own ``t_s`` is the line's time already)."""
+    return {k: v for k, v in vars(ev).items() if k != "t_s"}
 
 
 def run_fast(scenario: Scenario, options: SimOptions | None = None) -> SimResult:

@@ -542,7 +542,7 @@ class RealtimeSim(SimBase):
 
     def _log_event(self, ev, t_s: float) -> None:
         """Connections, disconnections and errors of the display go into the run log."""
-        from dynmarker.transports.display_hub import DisplayDisconnected
+        from dynmarker.protocol.events import DisplayDisconnected
 
         if isinstance(ev, DisplayConnected):
             self.n_display_connections += 1
@@ -565,6 +565,8 @@ class RealtimeSim(SimBase):
             t0 = self.now()
             self._last_cmd = cmd
             seq = self.link.show(cmd.config_id, cmd.displayed_spec)
+            if seq is None:
+                continue  # the controlling display cannot show it: reported, logged
             self.recorder.on_sent(cmd, seq, t0)
             loop.run_in_executor(self._pipe_pool, self.pipeline.on_show_sent, cmd, seq, t0)
 

@@ -1,23 +1,30 @@
-"""The station's displays: admits them, sends marker changes, collects timed changes.
+"""The station's displays on aiohttp: a thin driver of the display-policy core.
 
-One ``DisplayHub`` per station, on the station's event loop. ``show`` is
-synchronous and never waits on a socket, so perception and control are never
-stalled by a slow display. Each connection's events go to bounded subscriber
-queues (a slow subscriber loses the oldest events, never blocks the hub).
-Station time is ``clock()`` (default ``time.monotonic``), seconds.
+Every decision (admission, which display controls, the resend on reconnect,
+fitting, which acks count, display down, an overdue change) is
+``station.display_policy.DisplayPolicy``'s; this module feeds it the
+sockets' events with ``clock()`` (default ``time.monotonic``, seconds), carries
+out its actions on the ``DisplayConnection``s, and keeps the asyncio side:
+waiters, records, subscriber queues. ``show`` is synchronous and never waits on
+a socket, so perception and control are never stalled by a slow display. Each
+subscriber queue is bounded (a slow subscriber loses the oldest events, never
+blocks the hub); ``subscribe(pipeline_only=True)`` gives only what the policy
+reports to the pipeline (the controlling display's events, display down,
+overdue changes).
 """
 
 from __future__ import annotations
 
 import asyncio
 import itertools
+import logging
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from dynmarker.markers.render import check_fits
+from dynmarker.markers.render import SpecDoesNotFitError
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import MarkerSpec
 from dynmarker.protocol import close_codes
@@ -26,11 +33,15 @@ from dynmarker.protocol.events import (
     DisplayConnected,
     DisplayDisconnected,
     ShowDisplayed,
+    ShowNotShown,
 )
 from dynmarker.protocol.ratelimit import TokenBucket
 from dynmarker.protocol.station_session import StationSession, StationTimings
+from dynmarker.station import display_policy as dp
 from dynmarker.transports.access import token_matches
 from dynmarker.transports.display_connection import CloseSocket, DisplayConnection, SendText
+
+log = logging.getLogger("dynmarker.station")
 
 #: Per-connection inbound limit. A display sends two acks per show and a pong
 #: per ping; 10 000/s is far above any honest display and bounds a flood.
@@ -40,11 +51,16 @@ RATE_BURST = 5_000.0
 
 @dataclass(frozen=True)
 class HubEvent:
-    """An event of one display's session (see dynmarker.protocol.events), or DisplayDisconnected."""
+    """An event of one display's session, or of the policy (see dynmarker.protocol.events).
+
+    ``to_pipeline``: the policy reports it to the pipeline (the controlling
+    display's events, its loss, an overdue change); the rest is for logs.
+    """
 
     display_id: str | None
     session_id: str
     event: Any
+    to_pipeline: bool = False
 
 
 @dataclass(frozen=True)
@@ -59,6 +75,8 @@ class DisplayInfo:
     clock_offset_s: float | None
     clock_rtt_s: float | None
     clock_samples: int = 0
+    #: The display whose screen the station models (display_policy): the others mirror.
+    controlling: bool = False
 
 
 @dataclass(frozen=True)
@@ -93,6 +111,7 @@ class DisplayHub:
         out_queue_max: int = 256,
         event_queue_max: int = 4096,
         records_max: int = 100_000,
+        policy: dp.PolicyConfig | None = None,
     ) -> None:
         self.timings = timings or StationTimings()
         self.clock = clock
@@ -101,11 +120,15 @@ class DisplayHub:
         self.out_queue_max = out_queue_max
         self.event_queue_max = event_queue_max
         self.connections: dict[str, DisplayConnection] = {}
-        self.current_config: tuple[int, MarkerSpec] | None = None
+        self.policy = dp.DisplayPolicy(
+            policy or dp.PolicyConfig(stale_after_s=2.5 * self.timings.ping_interval_s)
+        )
         self.records: deque[ChangeRecord] = deque(maxlen=records_max)
         self.n_events_dropped = 0
         self._specs: dict[int, MarkerSpec] = {}
-        self._subscribers: list[asyncio.Queue[HubEvent]] = []
+        self._subscribers: list[tuple[asyncio.Queue[HubEvent], bool]] = []
+        self._policy_timer: asyncio.TimerHandle | None = None
+        self._policy_deadline: float | None = None
         self._next_config_id = 1
         self._session_ids = itertools.count(1)
         self._changed = asyncio.Event()
@@ -142,6 +165,7 @@ class DisplayHub:
             peer=peer,
         )
         self.connections[session.session_id] = conn
+        self._feed(conn, dp.SocketOpened(session.session_id))
         return conn
 
     async def disconnect(self, conn: DisplayConnection) -> None:
@@ -149,16 +173,20 @@ class DisplayHub:
         if self.connections.pop(conn.session_id, None) is None:
             return
         await conn.aclose()
-        self._publish(
-            conn,
-            DisplayDisconnected(conn.display_id, conn.session_id, self.clock()),
-        )
+        reported = self._feed(conn, dp.SocketClosed(conn.session_id))
+        if not any(isinstance(e, DisplayDisconnected) for e in reported):
+            # Not the controlling display (or never a display): for the logs only.
+            gone = DisplayDisconnected(conn.display_id, conn.session_id, self.clock())
+            self._publish(conn, gone, to_pipeline=False)
         self._notify()
 
     async def aclose(
         self, code: int = close_codes.GOING_AWAY, reason: str = "station stops"
     ) -> None:
         """Close every display's socket (on shutdown)."""
+        if self._policy_timer is not None:
+            self._policy_timer.cancel()
+            self._policy_timer = None
         for conn in list(self.connections.values()):
             conn.close(code, reason)
         await asyncio.sleep(0)
@@ -181,6 +209,7 @@ class DisplayHub:
                         s.clock.offset_s,
                         s.clock.rtt_s,
                         s.clock.n_samples,
+                        self.policy.is_controlling(s.session_id),
                     )
                 )
         return out
@@ -212,32 +241,32 @@ class DisplayHub:
 
         return await self._wait(ready, timeout_s, f"display {display_id or '(any)'} connected")
 
+    @property
+    def current_config(self) -> tuple[int, MarkerSpec] | None:
+        """The config a display that (re)connects is sent."""
+        return self.policy.current
+
     def show(
         self, spec: MarkerSpec, config_id: int | None = None, *, display_id: str | None = None
     ) -> int:
         """Show ``spec`` on every admitted display (or only ``display_id``). Returns config_id.
 
         Never waits. The config becomes ``current_config`` and is re-sent to a
-        display that (re)connects later. Raises SpecDoesNotFitError (a
-        ValueError) before sending anything when a display cannot show it.
+        display that (re)connects later. The controlling display decides the
+        fit: if it cannot show the spec, nothing is sent anywhere and
+        SpecDoesNotFitError (a ValueError) is raised; a mirror that cannot
+        show it gets nothing.
         """
-        targets = [
-            c
-            for c in self.connections.values()
-            if c.session.is_open and (display_id is None or c.display_id == display_id)
-        ]
-        for conn in targets:
-            assert conn.session.hello is not None
-            check_fits(spec, conn.session.hello.screen)
         if config_id is None:
             config_id = self._next_config_id
         self._next_config_id = max(self._next_config_id, config_id + 1)
         self._specs[config_id] = spec
         if len(self._specs) > 4096:
             self._specs.pop(next(iter(self._specs)))
-        self.current_config = (config_id, spec)
-        for conn in targets:
-            conn.show(config_id, spec)
+        reported = self._feed(None, dp.ShowRequested(config_id, spec, display_id))
+        for ev in reported:
+            if isinstance(ev, ShowNotShown):
+                raise SpecDoesNotFitError(ev.reason)
         return config_id
 
     async def wait_displayed(
@@ -267,80 +296,99 @@ class DisplayHub:
                 if not waiters:
                     del self._displayed_waiters[key]
 
-    def subscribe(self, maxsize: int | None = None) -> asyncio.Queue[HubEvent]:
-        """A queue of every HubEvent from now on; bounded, the oldest dropped when full."""
+    def subscribe(
+        self, maxsize: int | None = None, *, pipeline_only: bool = False
+    ) -> asyncio.Queue[HubEvent]:
+        """A queue of every HubEvent from now on (``pipeline_only``: those the policy
+        reports to the pipeline); bounded, the oldest dropped when full."""
         q: asyncio.Queue[HubEvent] = asyncio.Queue(maxsize=maxsize or self.event_queue_max)
-        self._subscribers.append(q)
+        self._subscribers.append((q, pipeline_only))
         return q
 
     def unsubscribe(self, q: asyncio.Queue[HubEvent]) -> None:
-        if q in self._subscribers:
-            self._subscribers.remove(q)
+        self._subscribers = [(s, p) for s, p in self._subscribers if s is not q]
 
-    # --- internals ------------------------------------------------------------
+    # --- internals: feed the policy, carry out its actions -----------------------
 
     def _dispatch(self, conn: DisplayConnection, events: list) -> None:
+        sid = conn.session_id
+        t_heard = conn.session.t_last_received_s  # None, or the last frame's (not a timer's)
+        if t_heard is not None:
+            self.policy.handle(dp.FrameHeard(sid), t_heard)
         for event in events:
             if isinstance(event, DisplayConnected):
-                self._admit(conn, event)
-            elif isinstance(event, ShowDisplayed):
-                self._record(conn, event)
-            elif isinstance(event, ClockSynced):
-                conn.synced = True
-            self._publish(conn, event)
+                fed = dp.HelloReceived(sid, event, self._auth_error(conn, event))
+            else:
+                if isinstance(event, ClockSynced):
+                    conn.synced = True
+                fed = dp.SessionEvent(sid, event)
+            reported = self._feed(conn, fed)
+            if not any(e is event for e in reported):
+                self._publish(conn, event, to_pipeline=False)
         if events:
             self._notify()
 
-    def _admit(self, conn: DisplayConnection, hello: DisplayConnected) -> None:
-        s = conn.session
-        if conn.required_token is not None and not token_matches(hello.token, conn.required_token):
-            why = "token missing" if hello.token is None else "wrong token"
-            s.refuse(
-                "unauthorized",
-                f"{why}: open the URL the station printed (it carries ?token=)",
-                close_codes.UNAUTHORIZED,
-            )
-        elif self._controller_alive(conn, hello.display_id):
-            s.refuse(
-                "duplicate_display",
-                f"display id {hello.display_id!r} is already connected and controlling; "
-                "close it first or use another --display-id",
-                close_codes.DUPLICATE_DISPLAY,
-            )
-        else:
-            s.accept(self.clock())
-            if self.current_config is not None:
-                config_id, spec = self.current_config
-                try:
-                    s.show(config_id, spec, self.clock())
-                except ValueError:
-                    pass  # does not fit this screen: the next show will say so to the caller
-        conn.flush()
+    def _auth_error(self, conn: DisplayConnection, hello: DisplayConnected) -> str | None:
+        """The transport's access check on a hello (the URL had no token: the hello must)."""
+        if conn.required_token is None or token_matches(hello.token, conn.required_token):
+            return None
+        why = "token missing" if hello.token is None else "wrong token"
+        return f"{why}: open the URL the station printed (it carries ?token=)"
 
-    def _controller_alive(self, newcomer: DisplayConnection, display_id: str) -> bool:
-        """Is another live connection controlling ``display_id``? Closes a silent one.
+    def _feed(self, conn: DisplayConnection | None, event: object) -> list:
+        """Give the policy one event at ``clock()``; carry out its actions. The events
+        it reported to the pipeline (published here), in order."""
+        self.policy.handle(event, self.clock())
+        return self._perform(conn)
 
-        A display that lost its Wi-Fi comes back on a new connection while the
-        old one may linger half-open until the heartbeat notices. The old one
-        answers pings every ``ping_interval_s``; silent for 2.5 of them, it is
-        dead, and the newcomer (which passed the same access checks) takes over.
-        """
-        now = self.clock()
-        stale_after_s = 2.5 * self.timings.ping_interval_s
-        for c in list(self.connections.values()):
-            if c is newcomer or not c.session.is_open or c.display_id != display_id:
+    def _perform(self, conn: DisplayConnection | None) -> list:
+        reported = []
+        for action in self.policy.actions_to_perform():
+            if isinstance(action, dp.Report):
+                reported.append(action.event)
+                self._publish(conn, action.event, to_pipeline=True)
                 continue
-            last = c.session.t_last_received_s
-            if last is not None and now - last > stale_after_s:
-                c.session.refuse(
-                    "duplicate_display",
-                    f"silent for {now - last:.1f} s, replaced by a new connection",
-                    close_codes.DUPLICATE_DISPLAY,
-                )
-                c.flush()
+            if isinstance(action, dp.Log):
+                log.warning("display policy: %s", action.message)
                 continue
-            return True
-        return False
+            target = self.connections.get(action.session_id)
+            if target is None:
+                continue
+            s = target.session
+            if isinstance(action, dp.Admit):
+                s.accept(self.clock())
+            elif isinstance(action, dp.SendShow):
+                s.show(action.config_id, action.spec, self.clock(), check_fit=False)
+            elif isinstance(action, dp.CloseDisplay):
+                s.refuse(action.error_code, action.message, action.close_code)
+            elif isinstance(action, dp.RecordChange):
+                self._record(target, action.event)
+            target.flush()
+        self._rearm_policy_timer()
+        return reported
+
+    def _rearm_policy_timer(self) -> None:
+        deadline = self.policy.get_timer()
+        if deadline == self._policy_deadline:
+            return
+        if self._policy_timer is not None:
+            self._policy_timer.cancel()
+            self._policy_timer = None
+        self._policy_deadline = deadline
+        if deadline is None:
+            return
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:  # no loop yet (the hub was built outside one): next event arms it
+            self._policy_deadline = None
+            return
+        self._policy_timer = loop.call_later(max(0.0, deadline - self.clock()), self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._policy_timer = None
+        self._policy_deadline = None
+        self.policy.handle_timer(self.clock())
+        self._perform(None)
 
     def _record(self, conn: DisplayConnection, ev: ShowDisplayed) -> None:
         spec = self._specs.get(ev.config_id)
@@ -374,9 +422,18 @@ class DisplayHub:
                 if not fut.done():
                     fut.set_result(record)
 
-    def _publish(self, conn: DisplayConnection, event: Any) -> None:
-        hub_event = HubEvent(conn.display_id, conn.session_id, event)
-        for q in self._subscribers:
+    def _publish(self, conn: DisplayConnection | None, event: Any, *, to_pipeline: bool) -> None:
+        if conn is not None:
+            hub_event = HubEvent(conn.display_id, conn.session_id, event, to_pipeline)
+        else:
+            ctrl = self.policy.controlling_session()
+            c = self.connections.get(ctrl) if ctrl is not None else None
+            hub_event = HubEvent(
+                self.policy.controller_id, c.session_id if c else "", event, to_pipeline
+            )
+        for q, pipeline_only in self._subscribers:
+            if pipeline_only and not to_pipeline:
+                continue
             if q.full():
                 q.get_nowait()
                 self.n_events_dropped += 1
