@@ -204,7 +204,7 @@ class DisplayPolicy:
         (_State.ADMITTED, FrameHeard): "_on_heard",
         (_State.ADMITTED, SessionEvent): "_on_session_event",
         (_State.ADMITTED, SocketClosed): "_on_closed_admitted",
-        (_State.REFUSED, SocketClosed): "_forget",
+        (_State.REFUSED, SocketClosed): "_on_closed_refused",
     }
 
     def __init__(self, config: PolicyConfig | None = None) -> None:
@@ -368,7 +368,8 @@ class DisplayPolicy:
             )
 
     def _on_closed_before_hello(self, d: _Display, ev: SocketClosed, now: float) -> None:
-        # Never said a valid hello: not a display, so its close is not "display down".
+        # Never said a valid hello (or was refused at it): not a display, so its close
+        # is not "display down".
         self.n_closed_before_hello += 1
         self._log_once("closed-before-hello", "a socket closed before a valid hello (ignored)")
         self._forget(d, ev, now)
@@ -379,6 +380,12 @@ class DisplayPolicy:
             self._emit(Report(DisplayDisconnected(d.display_id, d.session_id, now)))
         else:
             self._log_once(f"mirror-closed:{d.display_id}", f"display {d.display_id} closed")
+
+    def _on_closed_refused(self, d: _Display, ev: SocketClosed, now: float) -> None:
+        if d.display_id is None:  # refused at its hello: it never was a display
+            self._on_closed_before_hello(d, ev, now)
+        else:  # replaced by a new connection of the same display, or closed by us
+            self._forget(d, ev, now)
 
     def _forget(self, d: _Display, ev: SocketClosed, now: float) -> None:
         self._displays.pop(d.session_id, None)
