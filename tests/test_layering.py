@@ -32,6 +32,7 @@ PURE = [
     "dynmarker.geometry",
     "dynmarker.control",
     "dynmarker.markers",
+    "dynmarker.station.display_policy",
 ]
 #: Nothing of these may be imported by a pure module, directly or indirectly.
 IO_MODULES = ("asyncio", "websockets", "aiohttp", "cv2")
