@@ -172,8 +172,10 @@ class PolicyConfig:
     stale_after_s: float = 2.5
     #: Slack on a displayed time beyond the clock estimate's own rtt / 2.
     allowed_skew_s: float = 0.020
-    #: A change not confirmed displayed within this is reported unconfirmed.
-    unconfirmed_after_s: float = 1.0
+    #: A change not confirmed displayed within this is reported unconfirmed. Far above an
+    #: honest display's d_mu (tens of ms; up to ~1 s for a big board rendered on a
+    #: starved 2-core machine), well below the 3 s freeze of issue 15.
+    unconfirmed_after_s: float = 2.0
     #: None: the first display admitted controls.
     controller_id: str | None = None
 

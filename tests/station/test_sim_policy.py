@@ -11,7 +11,7 @@ from dynmarker.sim.scenarios import scenario
 from dynmarker.station.pipeline import DisplayLinkState, PipelineConfig
 from dynmarker.station.sim_fast import FastSim, SimOptions
 
-FREEZE_S = (8.0, 11.0)  # seed 4 switches WhyCon -> board at 8.4 s (about 0.9 m up)
+FREEZE_S = (8.0, 12.0)  # seed 4 switches WhyCon -> board at 8.4 s (about 0.9 m up)
 
 
 def _frozen_landing(hold: bool):

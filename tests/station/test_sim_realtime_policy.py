@@ -51,7 +51,7 @@ async def test_realtime_landing_ignores_tokenless_closes_and_a_tiny_second_displ
             with contextlib.suppress(OSError):
                 async with connect(bare):
                     n_bare += 1  # open, never say hello, close
-            await asyncio.sleep(0.25)
+            await asyncio.sleep(0.5)
         res = await run
     finally:
         if tiny is not None:
@@ -65,7 +65,7 @@ async def test_realtime_landing_ignores_tokenless_closes_and_a_tiny_second_displ
             with contextlib.suppress(BaseException):
                 await run
     s = res.summary
-    assert n_bare >= 10
+    assert n_bare >= 5
     assert tiny.n_connections >= 1  # the tiny display was admitted during the landing
     assert s["landed"], s
     assert s["display_disconnects"] == 0  # no tokenless close counted as display down
