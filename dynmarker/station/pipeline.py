@@ -64,7 +64,8 @@ from dynmarker.protocol.events import (
 from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
-TimingMode = Literal["paper-safe", "paper-optimised", "timeline"]
+#: "none": every frame is paired with the newest commanded config (a naive station).
+TimingMode = Literal["paper-safe", "paper-optimised", "timeline", "none"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,8 @@ class LandingOptions:
 class PipelineConfig:
     strategy: Strategy = "dynamic"
     timing: TimingMode = "timeline"
+    #: Off: configs of one family reuse their ids / WhyCon ratio (the marker controller
+    #: allocates no banks) and the timeline alone pairs frames.
     id_banks: bool = True
     landing: LandingOptions = field(default_factory=LandingOptions)
     marker: MarkerControllerConfig = field(default_factory=MarkerControllerConfig)
@@ -199,6 +202,19 @@ class StationPipeline:
         """
         self.link_state.display_down_since_s = now_s
 
+    def set_timing_errors(self, capture_time_error_s: float, clock_sync_error_s: float) -> None:
+        """The host's measured capture-time and clock-sync errors, s: they replace the
+        configured ones in the timeline's margin from the next frame on."""
+        margin = timeline_margin_s(
+            capture_time_error_s, clock_sync_error_s, self.config.panel_response_s
+        )
+        self.pairing.set_margin_s(margin)
+
+    @property
+    def margin_s(self) -> float:
+        """The timeline's margin around each presented time, s."""
+        return self.pairing.margin_s
+
     @property
     def display_link_down(self) -> bool:
         return self.link_state.display_down_since_s is not None
@@ -292,7 +308,7 @@ class MarkerPlanner:
 
     def __init__(self, camera, screen, config: PipelineConfig) -> None:
         self.config = config
-        mcfg = config.marker
+        mcfg = replace(config.marker, id_banks=config.id_banks)
         if config.max_marker_mm is not None and mcfg.whycon_outer_mm is None:
             probe = MarkerController(camera, screen, mcfg)
             outer = min(config.max_marker_mm, probe.max_whycon_outer_mm)
@@ -313,6 +329,7 @@ class MarkerPlanner:
         if strategy == "static_aruco":
             # The paper's static ArUco baseline: one board at the largest size, always.
             model, displayed, bank = self.controller.largest_board_specs()
+            bank = bank if self.config.id_banks else None
             return MarkerCommand(cmd.config_id, displayed, model, bank, cmd.state, "static ArUco")
         return cmd
 
@@ -328,7 +345,10 @@ class ConfigPairing:
             config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
         )
         self.timeline = MarkerTimeline(
-            config.timing, frame_period_s=config.frame_period_s, margin_s=margin
+            config.timing,
+            frame_period_s=config.frame_period_s,
+            margin_s=margin,
+            id_banks=config.id_banks,
         )
         self._margin_s = margin
         self._recent: list[tuple[MarkerCommand, float]] = []  # (command, t0), newest last
@@ -336,6 +356,15 @@ class ConfigPairing:
         self._whycon = None
         self._aruco = None
         self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
+
+    @property
+    def margin_s(self) -> float:
+        """The timeline's margin around each presented time, s."""
+        return self._margin_s
+
+    def set_margin_s(self, margin_s: float) -> None:
+        self._margin_s = margin_s
+        self.timeline.margin_s = margin_s
 
     def commanded(self, cmd: MarkerCommand, t0_s: float) -> None:
         self.timeline.commanded(cmd.config_id, cmd.model_spec, t0_s, bank=cmd.bank)

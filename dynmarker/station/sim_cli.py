@@ -37,11 +37,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="dynamic marker, or a static baseline",
     )
     parser.add_argument(
-        "--timing", choices=("paper-safe", "paper-optimised", "timeline"), default="timeline"
+        "--timing",
+        choices=("paper-safe", "paper-optimised", "timeline", "none"),
+        default="timeline",
+        help="how frames are paired with marker configs; none: always the newest "
+        "commanded config, as a naive station does (to measure the failure)",
     )
     banks = parser.add_mutually_exclusive_group()
     banks.add_argument("--id-banks", dest="id_banks", action="store_true", default=True)
-    banks.add_argument("--no-id-banks", dest="id_banks", action="store_false")
+    banks.add_argument(
+        "--no-id-banks",
+        dest="id_banks",
+        action="store_false",
+        help="configs of one family reuse the same ArUco ids and WhyCon ratio, so only "
+        "the timing mode keeps a frame from being measured with the wrong config",
+    )
     parser.add_argument("--display", choices=("headless", "web"), default="headless")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0, help="0: an ephemeral port")
@@ -68,6 +78,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--quiet", action="store_true", help="no live progress")
+    parser.add_argument(
+        "--calibration-error",
+        choices=("careful", "bad", "none"),
+        default=None,
+        help="how far the station's camera calibration is from the simulated lens"
+        " (default: the scenario's, careful: fx/fy +-1.5 %%, principal point +-4 px,"
+        " distortion +-20 %%)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace):
@@ -83,6 +101,7 @@ def scenario_from_args(args: argparse.Namespace):
         ("start_offset_m", "start_offset_m"),
         ("start_yaw_deg", "start_yaw_deg"),
         ("hover_height_m", "hover_height_m"),
+        ("calibration_error", "calibration_error"),
     ):
         v = getattr(args, name, None)
         if v is not None:
