@@ -140,7 +140,7 @@ class WebDisplay:
         # The name a tablet uses behind a published port must pass the Host check too.
         public = [self.public_address.rsplit(":", 1)[0].strip("[]")] if self.public_address else []
         self.app = make_app(self.hub, token=self.token, public_hosts=public)
-        queue = self.hub.subscribe()
+        queue = self.hub.subscribe(pipeline_only=True)  # what the policy reports
         self._runner, self.port = await start_server(self.app, self.host, self.port)
         with contextlib.suppress(ImportError, KeyError):
             from dynmarker.transports.web_routes import operator_feed, set_display_url

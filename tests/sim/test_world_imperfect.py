@@ -35,7 +35,8 @@ def show_many(clock, disp, n: int, every_s: float = 0.25):
 
 
 def true_times(history: DisplayHistory) -> list[float]:
-    return [f.t_presented_s for f in history._frames[1:]]
+    frames = history.frames_between(-1e9, 1e9)
+    return [f.t_presented_s for _, _, f in frames if f.config_id is not None]
 
 
 def test_reported_presentation_times_are_sometimes_one_refresh_off_history_is_true():
