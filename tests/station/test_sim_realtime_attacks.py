@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import json
 
 import pytest
 from websockets.asyncio.client import connect
@@ -29,11 +30,14 @@ async def test_4_one_tokenless_x_frame_leaves_the_sim_running_to_its_summary():
         await asyncio.sleep(0.02)
     async with connect(f"ws://127.0.0.1:{sim.link.port}/ws/display") as ws:
         await ws.send("x")
-        await asyncio.wait_for(ws.recv(), 5.0)
+        reply = json.loads(await asyncio.wait_for(ws.recv(), 5.0))
+    # The frame is refused with the protocol's error, to that socket only.
+    assert reply["type"] == "error" and reply["code"] == "bad_json"
     result = await asyncio.wait_for(run, 30.0)
     assert result.summary["mode"] == "realtime" and "landed" in result.summary
-    (err,) = [r for r in sim.log.of_type("display_error") if r.get("code") == "bad_json"]
-    assert err["event"] == "ProtocolViolation" and err["t_event_s"] > 0
+    # A socket that never said hello is nobody's display: the display policy keeps
+    # its errors out of the landing's record (before, they killed the event loop).
+    assert [r for r in sim.log.of_type("display_error") if r.get("code") == "bad_json"] == []
     assert sim._agent.poll() is not None  # the agent was stopped
 
 
