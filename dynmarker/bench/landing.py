@@ -392,7 +392,7 @@ def detection_range(sc, frames: int = 20, rate: float = 0.9, seed: int = 7) -> d
     scr = screen_preset(sc.screen).geometry()
     mc = MarkerController(cam, scr)
     whycon = mc.update(None, 0.0).model_spec
-    board = mc._aruco_specs(0)[0]
+    board = mc.largest_board_specs()[0]
     # Distractors: the same family's next config (other ratio, other ids).
     whycon_other = WhyCon(
         outer_diameter_mm=whycon.outer_diameter_mm,
