@@ -32,7 +32,6 @@ PURE = [
     "dynmarker.geometry",
     "dynmarker.control",
     "dynmarker.markers",
-    "dynmarker.station.display_policy",
 ]
 #: Nothing of these may be imported by a pure module, directly or indirectly.
 IO_MODULES = ("asyncio", "websockets", "aiohttp", "cv2")
@@ -163,6 +162,8 @@ def test_every_pure_package_is_walked_module_by_module():
     assert "dynmarker.protocol.station_session" in PURE_MODULES
     assert "dynmarker.control.timeline" in PURE_MODULES
     assert "dynmarker.geometry.camera" in PURE_MODULES
+    # The display-policy core (the hub's decisions) is one of them.
+    assert "dynmarker.protocol.display_policy" in PURE_MODULES
     assert len(PURE_MODULES) >= 30
 
 
@@ -204,6 +205,10 @@ def _all_modules(package: str) -> list[str]:
     ("package", "forbidden"),
     [
         ("dynmarker.sim", ("dynmarker.station", "dynmarker.transports", "dynmarker.bench")),
+        # The hardware-in-the-loop vehicle process is the world too (it may use the
+        # headless agent as its screen, but nothing of the station).
+        ("dynmarker.hil", ("dynmarker.station", "dynmarker.bench")),
+        ("dynmarker.transports", ("dynmarker.station", "dynmarker.sim", "dynmarker.bench")),
         ("dynmarker.vision", ("dynmarker.sim", "dynmarker.station", "dynmarker.bench")),
         ("dynmarker.control", ("dynmarker.sim", "dynmarker.station", "dynmarker.vision")),
         ("dynmarker.protocol", ("dynmarker.sim", "dynmarker.station", "dynmarker.transports")),

@@ -98,7 +98,7 @@ class ShowRejected:
     t_s: float
 
 
-# --- station side: the display policy's own (dynmarker.station.display_policy) -----
+# --- station side: the display policy's own (dynmarker.protocol.display_policy) -----
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from dynmarker.protocol.events import DisplayConnected
 from dynmarker.protocol.station_session import StationSession, StationTimings
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.world import SessionTimer
-from dynmarker.station import display_policy as dp
+from dynmarker.protocol import display_policy as dp
 
 
 class StationPort:

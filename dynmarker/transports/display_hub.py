@@ -37,7 +37,7 @@ from dynmarker.protocol.events import (
 )
 from dynmarker.protocol.ratelimit import TokenBucket
 from dynmarker.protocol.station_session import StationSession, StationTimings
-from dynmarker.station import display_policy as dp
+from dynmarker.protocol import display_policy as dp
 from dynmarker.transports.access import token_matches
 from dynmarker.transports.display_connection import CloseSocket, DisplayConnection, SendText
 

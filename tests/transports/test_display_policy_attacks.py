@@ -33,7 +33,7 @@ from dynmarker.protocol.events import (
     ShowRequested,
 )
 from dynmarker.protocol.messages import Ack, encode_message
-from dynmarker.station.display_policy import PolicyConfig
+from dynmarker.protocol.display_policy import PolicyConfig
 from dynmarker.station.pipeline import StationPipeline
 
 TOKEN = "policy-attack-token"

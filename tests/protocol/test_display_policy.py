@@ -18,7 +18,7 @@ from dynmarker.protocol.events import (
     ShowNotShown,
     ShowReceived,
 )
-from dynmarker.station import display_policy as dp
+from dynmarker.protocol import display_policy as dp
 
 BIG = ScreenGeometry(width_px=1280, height_px=720, px_per_mm=4.0)  # 320 x 180 mm
 TINY = ScreenGeometry(width_px=16, height_px=16, px_per_mm=4.0)  # 4 x 4 mm
@@ -210,7 +210,7 @@ def test_the_core_reads_no_clock_and_imports_no_io():
         "import sys, time\n"
         "def boom(*a, **k): raise AssertionError('clock read')\n"
         "time.time = time.monotonic = time.perf_counter = boom\n"
-        "import dynmarker.station.display_policy as m\n"
+        "import dynmarker.protocol.display_policy as m\n"
         "from dynmarker.markers.screen import ScreenGeometry\n"
         "from dynmarker.markers.specs import WhyCon\n"
         "from dynmarker.protocol.events import DisplayConnected\n"
