@@ -13,11 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from dynmarker.markers.specs import MarkerSpec
+from dynmarker.protocol import display_policy as dp
 from dynmarker.protocol.events import DisplayConnected
 from dynmarker.protocol.station_session import StationSession, StationTimings
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.world import SessionTimer
-from dynmarker.protocol import display_policy as dp
 
 
 class StationPort:

@@ -28,6 +28,7 @@ from dynmarker.markers.render import SpecDoesNotFitError
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import MarkerSpec
 from dynmarker.protocol import close_codes
+from dynmarker.protocol import display_policy as dp
 from dynmarker.protocol.events import (
     ClockSynced,
     DisplayConnected,
@@ -37,7 +38,6 @@ from dynmarker.protocol.events import (
 )
 from dynmarker.protocol.ratelimit import TokenBucket
 from dynmarker.protocol.station_session import StationSession, StationTimings
-from dynmarker.protocol import display_policy as dp
 from dynmarker.transports.access import token_matches
 from dynmarker.transports.display_connection import CloseSocket, DisplayConnection, SendText
 

@@ -8,6 +8,7 @@ import math
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import WhyCon
 from dynmarker.protocol import close_codes
+from dynmarker.protocol import display_policy as dp
 from dynmarker.protocol.events import (
     AckRefused,
     ChangeUnconfirmed,
@@ -18,7 +19,6 @@ from dynmarker.protocol.events import (
     ShowNotShown,
     ShowReceived,
 )
-from dynmarker.protocol import display_policy as dp
 
 BIG = ScreenGeometry(width_px=1280, height_px=720, px_per_mm=4.0)  # 320 x 180 mm
 TINY = ScreenGeometry(width_px=16, height_px=16, px_per_mm=4.0)  # 4 x 4 mm

@@ -17,12 +17,12 @@ import websockets
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import WhyCon
 from dynmarker.protocol import close_codes
+from dynmarker.protocol import display_policy as dp
 from dynmarker.protocol.events import ClockSynced
 from dynmarker.protocol.station_session import StationTimings
 from dynmarker.sim.virtual_clock import VirtualClock
 from dynmarker.sim.virtual_net import Link, LinkParams
 from dynmarker.sim.world import DisplayHistory, VirtualDisplay
-from dynmarker.protocol import display_policy as dp
 from dynmarker.station.sim_virtual_displays import VirtualDisplayHub
 from dynmarker.transports.access import make_token
 from dynmarker.transports.display_agent import DisplayAgent

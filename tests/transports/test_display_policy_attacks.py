@@ -23,6 +23,7 @@ from dynmarker.geometry.camera import preset as camera_preset
 from dynmarker.markers.render import SpecDoesNotFitError
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.markers.specs import WhyCon
+from dynmarker.protocol.display_policy import PolicyConfig
 from dynmarker.protocol.display_session import DisplaySession
 from dynmarker.protocol.events import (
     AckRefused,
@@ -33,7 +34,6 @@ from dynmarker.protocol.events import (
     ShowRequested,
 )
 from dynmarker.protocol.messages import Ack, encode_message
-from dynmarker.protocol.display_policy import PolicyConfig
 from dynmarker.station.pipeline import StationPipeline
 
 TOKEN = "policy-attack-token"
