@@ -144,10 +144,28 @@ class CameraModel:
         target = np.column_stack([xd, yd])
         if not self.has_distortion:
             return target
-        xy = target.copy()
+        d = np.zeros(14)
+        d[: self.dist.size] = self.dist
+        if np.any(d[2:4] != 0.0) or np.any(d[5:] != 0.0):
+            xy = target.copy()
+            for _ in range(iterations):
+                xy = xy + (target - self.distort_normalized(xy))
+            return xy
+        # Radial k1, k2, k3 only (every preset, most calibrations): the same
+        # fixed-point iteration on separate x, y arrays with the zero terms of
+        # distort_normalized left out. Adding a zero term, or dividing by the
+        # rational denominator 1.0, is exact in floating point, so the result is
+        # bit-identical, at a third of the cost (the synthetic camera's setup
+        # undistorts every sensor pixel).
+        k1, k2, k3 = d[0], d[1], d[4]
+        tx, ty = target[:, 0].copy(), target[:, 1].copy()
+        x, y = tx, ty
         for _ in range(iterations):
-            xy = xy + (target - self.distort_normalized(xy))
-        return xy
+            r2 = x * x + y * y
+            r4 = r2 * r2
+            radial = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)
+            x, y = x + (tx - x * radial), y + (ty - y * radial)
+        return np.column_stack([x, y])
 
     def scaled(self, factor: float, name: str | None = None) -> CameraModel:
         """The same lens on a sensor read out at ``factor`` times the resolution."""

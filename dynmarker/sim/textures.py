@@ -22,7 +22,12 @@ def _fractal_noise(rng: np.random.Generator, size_px: int, beta: float) -> np.nd
     amp = fr ** (-beta / 2.0)
     amp[0, 0] = 0.0
     # The highest octave is left in: real ground has texture down to the texel.
-    noise = np.real(np.fft.ifft2(np.fft.fft2(white) * amp))
+    # amp is even in both frequencies, so the filtered spectrum of the real
+    # white noise is Hermitian and the half spectrum (rfft2) holds all of it:
+    # the same noise as the full complex transform to float64 rounding (the
+    # float32 textures come out bit-identical, tested) at half the cost.
+    half = size_px // 2 + 1
+    noise = np.fft.irfft2(np.fft.rfft2(white) * amp[:, :half], s=white.shape)
     return (noise - noise.mean()) / (noise.std() + 1e-12)
 
 
