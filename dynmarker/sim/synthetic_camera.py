@@ -641,7 +641,10 @@ class SyntheticCamera:
             if k is not None:
                 img = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE)
         if exposure != 1.0:
-            img = img * np.float32(exposure)
+            if img.flags.writeable and img.base is None and img is not canvases[-1]:
+                img *= np.float32(exposure)  # a fresh array (blur, remap or mix): in place
+            else:
+                img = img * np.float32(exposure)
         if noise and (self.read_noise > 0 or self.shot_noise > 0):
             img = self._add_noise(img, gen)
         out = self._encode(img, gamma)
@@ -683,25 +686,32 @@ class SyntheticCamera:
         C = G @ np.linalg.inv(np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]]))
         p = np.concatenate([xy, np.ones((hc, wc, 1))], axis=-1)  # (hc, wc, 3)
 
-        def source(offset_s: float) -> np.ndarray:
-            tau = tau_rows + offset_s
-            R_t, t_t = moved_pose(T, v, w, tau)  # (hc, 3, 3), (hc, 3)
+        def sources(offsets_s: tuple[float, ...]) -> list[np.ndarray]:
+            # Every offset in one batch of per-row maps: the numpy calls cost
+            # mostly per-call overhead on arrays this small.
+            k = len(offsets_s)
+            tau = np.concatenate([tau_rows + o for o in offsets_s])
+            R_t, t_t = moved_pose(T, v, w, tau)  # (k hc, 3, 3), (k hc, 3)
             G_t = C @ np.stack([R_t[:, :, 0], R_t[:, :, 1], t_t], axis=-1)
-            M = G @ np.linalg.inv(G_t)  # (hc, 3, 3)
-            q = p @ M.transpose(0, 2, 1)  # (hc, wc, 3): each row's map on its points
-            with np.errstate(divide="ignore", invalid="ignore"):
-                d = q[..., :2] / q[..., 2:3] - xy
-            d[~np.isfinite(d)] = 0.0
-            d[q[..., 2] <= 0] = 0.0
-            return np.clip(d, -_MAX_SHIFT_PX, _MAX_SHIFT_PX)
+            M = (G @ np.linalg.inv(G_t)).reshape(k, hc, 3, 3)
+            out = []
+            for i in range(k):
+                q = p @ M[i].transpose(0, 2, 1)  # (hc, wc, 3): each row's map on its points
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    d = q[..., :2] / q[..., 2:3] - xy
+                d[~np.isfinite(d)] = 0.0
+                d[q[..., 2] <= 0] = 0.0
+                out.append(np.clip(d, -_MAX_SHIFT_PX, _MAX_SHIFT_PX))
+            return out
 
         # Over one exposure (<= 20 ms) each pixel's image motion is a straight line
         # to well under 0.01 px: the two ends give every sub-exposure sample.
         if t_exp > 0:
-            q0, q1 = xy + source(-t_exp / 2), xy + source(t_exp / 2)
+            d0, d1 = sources((-t_exp / 2, t_exp / 2))
+            q0, q1 = xy + d0, xy + d1
             length = float(np.hypot(*(q1 - q0).transpose(2, 0, 1)).max())
         else:
-            q0 = q1 = xy + source(0.0)
+            q0 = q1 = xy + sources((0.0,))[0]
             length = 0.0
         # n samples, each standing for 1/n of the exposure (at most _BLUR_SAMPLE_PX of
         # smear); the smear within one sample is left to residual_blur_px.

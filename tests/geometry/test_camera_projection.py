@@ -83,3 +83,30 @@ def test_rotation_metrics():
     T2 = viewing_T_cam_marker(1.0, yaw_rad=0.25)
     assert rotation_angle_rad(T1[:3, :3], T2[:3, :3]) == pytest.approx(0.25)
     assert abs(yaw_error_rad(T1[:3, :3], T2[:3, :3])) == pytest.approx(0.25)
+
+
+def _plain_undistort(cam, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
+    yd = (uv[:, 1] - cam.cy) / cam.fy
+    xd = (uv[:, 0] - cam.cx - cam.K[0, 1] * yd) / cam.fx
+    target = np.column_stack([xd, yd])
+    xy = target.copy()
+    for _ in range(iterations):
+        xy = xy + (target - cam.distort_normalized(xy))
+    return xy
+
+
+@pytest.mark.parametrize(
+    "dist",
+    [
+        (-0.08, 0.02, 0.0, 0.0, 0.0),  # radial only: the fast path
+        (-0.1, 0.03, 0.0, 0.0, 0.01),
+        (-0.1, 0.03, 0.001, -0.002, 0.0),  # tangential: the general path
+        (-0.1, 0.03, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0),  # rational: the general path
+    ],
+)
+def test_radial_fast_undistort_is_bit_identical_to_the_general_iteration(dist):
+    base = preset("640x480")
+    cam = CameraModel(base.width_px, base.height_px, base.K, np.array(dist))
+    u, v = np.meshgrid(np.arange(0.0, 640.0, 7.0), np.arange(0.0, 480.0, 5.0))
+    uv = np.column_stack([u.ravel(), v.ravel()])
+    np.testing.assert_array_equal(cam.undistort_pixels(uv), _plain_undistort(cam, uv))
