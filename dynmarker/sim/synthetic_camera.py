@@ -102,7 +102,7 @@ class _CanvasMaps:
         if not camera.has_distortion:
             self.offset = (0, 0)
             self.size = (w, h)
-            self.map1 = self.map2 = self.map_xy = None
+            self.map1 = self.map2 = None
             return
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         xy = camera.undistort_pixels(np.column_stack([u.ravel(), v.ravel()]))
@@ -117,9 +117,6 @@ class _CanvasMaps:
         # 1.05 ms at 640×480), and without the pair's 1/32 px quantisation.
         self.map1 = np.ascontiguousarray((uu - ox).reshape(h, w), dtype=np.float32)
         self.map2 = np.ascontiguousarray((vu - oy).reshape(h, w), dtype=np.float32)
-        # The same numbers interleaved (h, w, 2): OpenCV 5.1 remaps from one
-        # two-channel float map about twice as fast as from the separate pair.
-        self.map_xy = np.ascontiguousarray(np.dstack([self.map1, self.map2]))
 
     def motion_grid(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray, tuple]:
         """The coarse grid the per-pixel motion is computed on.
@@ -625,8 +622,8 @@ class SyntheticCamera:
             maps, residual_px = self._motion_maps(
                 G, T, velocity_cam_mps, angular_velocity_cam_radps, exposure_time_s, readout_s
             )
-        if maps is None and self._maps.map_xy is not None:
-            maps = [self._maps.map_xy]
+        if maps is None and self._maps.map1 is not None:
+            maps = [(self._maps.map1, self._maps.map2)]
         imgs = [_integrate(c, maps) for c in canvases]
         img = imgs[0] if len(imgs) == 1 else self._mix_rows(imgs, shown, exposure_time_s, readout_s)
         sigma = self.blur_sigma_px if blur_sigma_px is None else blur_sigma_px
@@ -665,9 +662,9 @@ class SyntheticCamera:
         w_cam: np.ndarray | None,
         t_exp: float,
         readout: float,
-    ) -> tuple[list[np.ndarray] | None, float]:
-        """Remap tables (one (h, w, 2) float32 map per sub-exposure sample) from sensor
-        pixels to the canvas, and the largest smear within one sample, px.
+    ) -> tuple[list[tuple[np.ndarray, np.ndarray]] | None, float]:
+        """Remap tables (one per sub-exposure sample) from sensor pixels to the canvas,
+        and the largest smear within one sample, px.
 
         The canvas is rendered at the pose ``T`` (time 0). A sensor pixel in
         row r at time τ sees the plane point ``G(τ)⁻¹ p``, which the canvas
@@ -716,21 +713,19 @@ class SyntheticCamera:
         # n samples, each standing for 1/n of the exposure (at most _BLUR_SAMPLE_PX of
         # smear); the smear within one sample is left to residual_blur_px.
         n = min(_MAX_BLUR_SAMPLES, max(1, math.ceil(length / _BLUR_SAMPLE_PX)))
-        # The whole map (lens distortion included) is smooth: upsampling it from
-        # the coarse grid is within 0.02 px of the exact one (16 px grid).
-        # Bilinear upsampling is linear, so sample j's map is the upsampled start
-        # plus f_j times the upsampled sweep: two two-channel resizes per frame
-        # instead of two one-channel ones per sample (OpenCV 5.1's two-channel
-        # resize is also several times faster than two one-channel ones). The
-        # maps differ from resizing each sample's field by float32 rounding
-        # (about 1e-4 px).
-        size = (wd, h)
-        if n == 1:
-            q = (q0 + 0.5 * (q1 - q0)).astype(np.float32)
-            return [cv2.resize(q, size)], length
-        start = cv2.resize(q0.astype(np.float32), size)
-        sweep = cv2.resize((q1 - q0).astype(np.float32), size)
-        maps = [cv2.scaleAdd(sweep, (j + 0.5) / n, start) for j in range(n)]
+        maps = []
+        for j in range(n):
+            f = 0.5 if n == 1 else (j + 0.5) / n
+            # The whole map (lens distortion included) is smooth: upsampling it from
+            # the coarse grid is within 0.02 px of the exact one (16 px grid).
+            # Upsampled per sample (not start + f * sweep, nor as one two-channel
+            # map): either shortcut moves coordinates by float32 rounding, which
+            # flips remap's 1/32 px steps on a few edge pixels (up to 10 grey
+            # levels there), and neither measured faster on this machine.
+            q = (q0 + f * (q1 - q0)).astype(np.float32)
+            mx = cv2.resize(np.ascontiguousarray(q[..., 0]), (wd, h))  # bilinear
+            my = cv2.resize(np.ascontiguousarray(q[..., 1]), (wd, h))
+            maps.append((mx, my))
         return maps, length / n
 
     def _mix_rows(
@@ -978,17 +973,17 @@ def moved_pose(
     return R_t, t_t
 
 
-def _integrate(canvas: np.ndarray, maps: list[np.ndarray] | None) -> np.ndarray:
-    """The sensor image: the canvas remapped by each sub-exposure map (h, w, 2), averaged."""
+def _integrate(canvas: np.ndarray, maps: list[tuple[np.ndarray, np.ndarray]] | None) -> np.ndarray:
+    """The sensor image: the canvas remapped by each sub-exposure table, averaged."""
     if maps is None:
         return canvas
-    img = cv2.remap(canvas, maps[0], None, cv2.INTER_LINEAR)
+    img = cv2.remap(canvas, maps[0][0], maps[0][1], cv2.INTER_LINEAR)
     if len(maps) == 1:
         return img
-    buf = np.empty_like(img)
-    for m in maps[1:]:
-        cv2.remap(canvas, m, None, cv2.INTER_LINEAR, dst=buf)
-        cv2.add(img, buf, dst=img)
+    buf = np.empty_like(img)  # one scratch image for every further sample
+    for m1, m2 in maps[1:]:
+        cv2.remap(canvas, m1, m2, cv2.INTER_LINEAR, dst=buf)
+        img += buf
     img *= np.float32(1.0 / len(maps))
     return img
 

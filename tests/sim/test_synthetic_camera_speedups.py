@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -45,9 +46,6 @@ def test_canvas_maps_and_ground_are_cached_process_wide_and_equal_fresh_ones():
     assert cached.offset == fresh.offset and cached.size == fresh.size
     np.testing.assert_array_equal(cached.map1, fresh.map1)
     np.testing.assert_array_equal(cached.map2, fresh.map2)
-    # The interleaved map holds the same numbers.
-    np.testing.assert_array_equal(cached.map_xy[..., 0], fresh.map1)
-    np.testing.assert_array_equal(cached.map_xy[..., 1], fresh.map2)
     a = SyntheticCamera(cam, SCREEN, ground_texture_seed=3)
     b = SyntheticCamera(same_lens, SCREEN, ground_texture_seed=3)
     assert a._ground is b._ground and a._maps is b._maps
@@ -75,7 +73,8 @@ def test_motion_maps_match_the_exact_per_pixel_geometry(v_cam, w_cam, t_exp, rea
     to_canvas = np.array([[1.0, 0.0, -ox], [0.0, 1.0, -oy], [0.0, 0.0, 1.0]])
     G = to_canvas @ cam.K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
     v, w = np.array(v_cam), np.array(w_cam)
-    maps, residual = sc._motion_maps(G, T, v, w, t_exp, readout)
+    tables, residual = sc._motion_maps(G, T, v, w, t_exp, readout)
+    maps = [np.dstack(t) for t in tables]
     n = len(maps)
     assert maps[0].shape == (cam.height_px, cam.width_px, 2) and maps[0].dtype == np.float32
     if v_cam[2] == 0.05:
@@ -100,17 +99,29 @@ def test_motion_maps_match_the_exact_per_pixel_geometry(v_cam, w_cam, t_exp, rea
 
 
 def test_multi_sample_maps_are_evenly_spaced_along_the_sweep():
-    # start + f_j sweep (one upsampling per frame) against each sample upsampled
-    # alone: the same up to float32 rounding of coordinates of ~700 px.
+    # Over one exposure each pixel moves on a straight line: the samples are
+    # evenly spaced up to float32 rounding of coordinates of ~700 px.
     cam = preset("640x480")
     sc = SyntheticCamera(cam, SCREEN)
     T = viewing_T_cam_marker(1.0, tilt_rad=0.1, tilt_azimuth_rad=0.5, yaw_rad=0.0)
     ox, oy = sc._maps.offset
     to_canvas = np.array([[1.0, 0.0, -ox], [0.0, 1.0, -oy], [0.0, 0.0, 1.0]])
     G = to_canvas @ cam.K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
-    maps, _ = sc._motion_maps(G, T, np.array([0.5, 0.0, 0.8]), np.zeros(3), 0.016, 0.03)
+    tables, _ = sc._motion_maps(G, T, np.array([0.5, 0.0, 0.8]), np.zeros(3), 0.016, 0.03)
+    maps = [np.dstack(t) for t in tables]
     n = len(maps)
     assert n >= 4
     step = (maps[-1] - maps[0]) / (n - 1)
     for j in range(n):
         assert np.abs(maps[j] - (maps[0] + j * step)).max() < 2e-3
+
+
+def test_integrate_with_a_scratch_buffer_equals_the_plain_average():
+    rng = np.random.default_rng(3)
+    canvas = rng.random((120, 160), dtype=np.float32)
+    u, v = np.meshgrid(np.arange(150, dtype=np.float32), np.arange(100, dtype=np.float32))
+    maps = [(u + 0.3 * j, v + 0.2 * j) for j in range(4)]
+    plain = sum(cv2.remap(canvas, a, b, cv2.INTER_LINEAR) for a, b in maps) * np.float32(0.25)
+    np.testing.assert_array_equal(sc_mod._integrate(canvas, maps), plain.astype(np.float32))
+    one = sc_mod._integrate(canvas, maps[:1])
+    np.testing.assert_array_equal(one, cv2.remap(canvas, *maps[0], cv2.INTER_LINEAR))
