@@ -444,6 +444,13 @@ class MarkerController:
                 break
         return (max(cols, 1), max(rows, 1))
 
+    def largest_board_specs(self) -> tuple[ArucoBoard, ArucoBoard, BankKey]:
+        """(model, displayed, bank) of the largest board that fits the screen (ladder level 0).
+
+        The static-ArUco baseline shows it throughout; the benches size their sweeps by it.
+        """
+        return self._aruco_specs(0)
+
     def _aruco_specs(self, level: int) -> tuple[ArucoBoard, ArucoBoard, BankKey]:
         # Without id banks every board starts over at bank 0: the same ids each time.
         prev = self._last_bank["aruco_board"] if self.config.id_banks else None
