@@ -294,7 +294,7 @@ def c_frozen(o: Observed) -> tuple[bool, str]:
 
 async def freeze_agent(sim) -> dict:
     """SIGSTOP the agent for 3 s just before the WhyCon-to-board change (item 10)."""
-    agent = sim._agent
+    agent = sim.agent_process
     if agent is None:
         return {"client_error": "no agent process"}
     switch_m = sim.pipeline.controller.switch_distance_m
@@ -484,7 +484,7 @@ async def run_attack(name: str) -> dict:
             foreign_records=[
                 (r.display_id, r.d_ms_s) for r in link.hub.records if r.display_id != "headless-1"
             ],
-            agent_left_running=sim._agent is not None and sim._agent.poll() is None,
+            agent_left_running=sim.agent_process is not None and sim.agent_process.poll() is None,
         )
     finally:
         station_log.removeHandler(errors)
@@ -492,8 +492,8 @@ async def run_attack(name: str) -> dict:
             run.cancel()
             with contextlib.suppress(BaseException):
                 await run
-        if getattr(sim, "_agent", None) is not None and sim._agent.poll() is None:
-            sim._agent.kill()
+        if sim.agent_process is not None and sim.agent_process.poll() is None:
+            sim.agent_process.kill()
     return _judge(attack, observed, peak[0], wall0)
 
 

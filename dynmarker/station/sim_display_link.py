@@ -52,6 +52,10 @@ class StationLink:
         self._queue = None
         self._task: asyncio.Task | None = None
         self._specs: dict[int, MarkerSpec] = {}
+
+    def adopt_specs(self, other: StationLink) -> None:
+        """Know the configs ``other`` sent (a restarted server resends the current one)."""
+        self._specs = dict(other._specs)
         self.n_disconnects = 0
 
     async def start(self) -> None:

@@ -326,6 +326,11 @@ class RealtimeSim(SimBase):
 
     # --- the run -------------------------------------------------------------
 
+    @property
+    def agent_process(self) -> subprocess.Popen | None:
+        """The headless display agent this run started (None: an external display)."""
+        return self._agent
+
     async def run(self) -> SimResult:
         from dynmarker.station.sim_display_link import StationLink
 
@@ -558,7 +563,7 @@ class RealtimeSim(SimBase):
         new = StationLink(self.host, old.port, self._on_events, self.now)
         new.token = old.token
         new.app = make_app(new.hub, token=old.token)
-        new._specs = dict(old._specs)
+        new.adopt_specs(old)
         await new.start()
         self.link = new
         if self._relay is not None:

@@ -180,7 +180,9 @@ async def start_server(
     except OSError:
         await runner.cleanup()
         raise
-    actual = site._server.sockets[0].getsockname()[1] if site._server else port
+    # The runner's public list of bound (host, port, ...) tuples: port 0 becomes the real one.
+    bound = runner.addresses
+    actual = bound[0][1] if bound else port
     return runner, int(actual)
 
 

@@ -38,7 +38,7 @@ async def test_4_one_tokenless_x_frame_leaves_the_sim_running_to_its_summary():
     # A socket that never said hello is nobody's display: the display policy keeps
     # its errors out of the landing's record (before, they killed the event loop).
     assert [r for r in sim.log.of_type("display_error") if r.get("code") == "bad_json"] == []
-    assert sim._agent.poll() is not None  # the agent was stopped
+    assert sim.agent_process.poll() is not None  # the agent was stopped
 
 
 @pytest.mark.parametrize(
