@@ -810,6 +810,13 @@ class SyntheticCamera:
         # The nearest half-octave level: one warp (blending two levels cost a
         # second warp for a difference below the optical blur).
         level = l0 + 1 if frac >= 0.5 and l0 + 1 < n else l0
+        if roi.flags.c_contiguous:
+            # The box spans whole canvas rows (a near screen): OpenCV can warp
+            # into the canvas itself, no copy in and out.
+            warp(level, roi)
+            if light.active:
+                self._light_display_area(roi, G, (x0, y0), light)
+            return
         base = roi.copy()
         warp(level, base)
         if light.active:
@@ -850,7 +857,10 @@ class SyntheticCamera:
             full = cv2.resize(loss, (loss.shape[1] * step, loss.shape[0] * step))
             k = full[:h, :w] * m
             mid = np.float32(0.5 * (self.screen_black + self.screen_white))
-            roi -= k * (roi - mid)
+            # roi -= k (roi - mid), with one temporary instead of two.
+            t = roi - mid
+            t *= k
+            roi -= t
         if light.reflected > 0:
             roi += np.float32(light.reflected) * m
 

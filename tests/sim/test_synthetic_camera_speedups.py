@@ -125,3 +125,20 @@ def test_integrate_with_a_scratch_buffer_equals_the_plain_average():
     np.testing.assert_array_equal(sc_mod._integrate(canvas, maps), plain.astype(np.float32))
     one = sc_mod._integrate(canvas, maps[:1])
     np.testing.assert_array_equal(one, cv2.remap(canvas, *maps[0], cv2.INTER_LINEAR))
+
+
+def test_a_screen_filling_the_canvas_is_warped_in_place():
+    # So near, the screen's box spans whole canvas rows and is warped straight into
+    # the canvas (no copy): the screen must still be there, with its light.
+    cam = preset("320x240")
+    sc = SyntheticCamera(cam, SCREEN, blur_sigma_px=0.0)
+    ox, oy = sc._maps.offset
+    T = viewing_T_cam_marker(0.12, tilt_rad=0.0, tilt_azimuth_rad=0.0, yaw_rad=0.0)
+    white = np.full((SCREEN.height_px, SCREEN.width_px), 255, np.uint8)
+    img = sc.capture(white, T, noise=False, gamma=1.0)
+    # 0.9 linear white on 8 bits; the ground (mean 0.35) would be ~90.
+    assert abs(int(img[120, 160]) - round(0.9 * 255)) <= 1
+    lit = sc.capture(white, T, noise=False, gamma=1.0, viewing_angle_falloff=4.0)
+    # Contrast loss pulls white towards mid grey away from the axis, not at the centre.
+    assert abs(int(lit[120, 160]) - int(img[120, 160])) <= 1
+    assert int(lit[5, 5]) < int(img[5, 5]) - 3
