@@ -426,6 +426,19 @@ class ConfigPairing:
         self._whycon = None
         self._aruco = None
         self._models: dict[int, tuple[object, object]] = {}  # config id -> (spec, model)
+        #: The first config ever sent and when it was presented: before it the screen
+        #: was blank, and a blank screen's only "detections" are false ones.
+        self._first_config_id: int | None = None
+        self._first_tb_s: float | None = None
+
+    def screen_maybe_blank(self, t_capture_s: float) -> bool:
+        """Could the frame captured at ``t_capture_s`` show the blank screen from before
+        the first config? True until that config's presented time is known, and for
+        frames not surely captured after it (tb + margin): a bank tells two configs
+        apart, not a config from a blank screen."""
+        if self._first_tb_s is None:
+            return True
+        return t_capture_s < self._first_tb_s + self._margin_s
 
     @property
     def margin_s(self) -> float:
@@ -437,6 +450,8 @@ class ConfigPairing:
         self.timeline.margin_s = margin_s
 
     def commanded(self, cmd: MarkerCommand, t0_s: float) -> None:
+        if self._first_config_id is None:
+            self._first_config_id = cmd.config_id
         self.timeline.commanded(cmd.config_id, cmd.model_spec, t0_s, bank=cmd.bank)
         self._recent.append((cmd, t0_s))
         del self._recent[:-4]
@@ -447,6 +462,8 @@ class ConfigPairing:
     def display_event(self, event) -> None:
         if isinstance(event, ShowDisplayed):
             self._tb[event.config_id] = event.tb_s
+            if event.config_id == self._first_config_id and self._first_tb_s is None:
+                self._first_tb_s = event.tb_s
             try:
                 self.timeline.displayed(event.config_id, event.tb_s, event.tc_s)
             except ValueError:
@@ -473,6 +490,12 @@ class ConfigPairing:
             spec = lookup.model_spec
             det = self._detect(image, {lookup.config_id: spec}, t_capture_s)
             return det, (lookup if det is not None else None), (lookup.config_id,)
+        if self.config.timing != "none" and self.screen_maybe_blank(t_capture_s):
+            # The first config has no predecessor to be told apart from by its bank: the
+            # screen before it was blank, where a detection that "names" config 0 (a
+            # ring-like blob on the ground with the right ratio) is a false fix. Wait
+            # for its displayed-ack once per landing (a few tens of ms).
+            return None, None, ()
         # Configs sent by the capture time (within the margin) may be on the frame,
         # except those a later config surely replaced by then (its tb + margin <= t).
         live = [(c, t0) for c, t0 in self._recent if t0 <= t_capture_s + self._margin_s]

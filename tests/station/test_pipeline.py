@@ -74,10 +74,20 @@ def test_paired_pose_is_measured_and_flown_towards_the_marker():
 def test_id_banks_pair_a_frame_that_names_its_config_without_waiting():
     p, cmd = started(PipelineConfig(id_banks=True))
     img, _ = frame(cmd.displayed_spec, 0.0, 0.1, 2.0)
-    # No displayed-ack yet: the timeline alone could not pair, the detection's ratio can.
+    # Before the first config is known to be on screen the screen may still be blank,
+    # where a detection naming config 0 can only be a false fix: nothing is paired.
     res = p.process_frame(img, t_capture_s=0.1, now_s=0.22)
+    assert res.config_id is None and res.detection is None
+    p.on_display_event(displayed(cmd, 0, 0.0, tb=0.05))
+    # A frame not surely captured after that presentation is still not paired ...
+    margin = p.margin_s
+    res = p.process_frame(img, t_capture_s=0.05 + 0.5 * margin, now_s=0.25)
+    assert res.config_id is None
+    # ... one surely after it is, by the detection's ratio.
+    res = p.process_frame(img, t_capture_s=0.05 + margin + 0.01, now_s=0.26)
     assert res.config_id == cmd.config_id and res.by_bank
     assert not res.invalidated
+    assert p.pairing.screen_maybe_blank(0.05 + margin + 0.01) is False
 
 
 def test_stale_pose_is_not_flown():
