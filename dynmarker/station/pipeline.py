@@ -494,8 +494,11 @@ class ConfigPairing:
             # The first config has no predecessor to be told apart from by its bank: the
             # screen before it was blank, where a detection that "names" config 0 (a
             # ring-like blob on the ground with the right ratio) is a false fix. Wait
-            # for its displayed-ack once per landing (a few tens of ms).
-            return None, None, ()
+            # for its displayed-ack once per landing (a few tens of ms). The detection is
+            # still returned, unpaired: the latency estimator learns from when it came.
+            cands = {c.config_id: c.model_spec for c, _ in self._recent}
+            det = self._detect(image, cands, t_capture_s) if cands else None
+            return det, None, tuple(cands)
         # Configs sent by the capture time (within the margin) may be on the frame,
         # except those a later config surely replaced by then (its tb + margin <= t).
         live = [(c, t0) for c, t0 in self._recent if t0 <= t_capture_s + self._margin_s]

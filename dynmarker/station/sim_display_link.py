@@ -52,11 +52,11 @@ class StationLink:
         self._queue = None
         self._task: asyncio.Task | None = None
         self._specs: dict[int, MarkerSpec] = {}
+        self.n_disconnects = 0
 
     def adopt_specs(self, other: StationLink) -> None:
         """Know the configs ``other`` sent (a restarted server resends the current one)."""
         self._specs = dict(other._specs)
-        self.n_disconnects = 0
 
     async def start(self) -> None:
         self._queue = self.hub.subscribe(pipeline_only=True)

@@ -77,7 +77,9 @@ def test_id_banks_pair_a_frame_that_names_its_config_without_waiting():
     # Before the first config is known to be on screen the screen may still be blank,
     # where a detection naming config 0 can only be a false fix: nothing is paired.
     res = p.process_frame(img, t_capture_s=0.1, now_s=0.22)
-    assert res.config_id is None and res.detection is None
+    assert res.config_id is None and res.T_cam_marker is None
+    assert res.detection is not None  # seen (the latency estimate learns from it), not flown
+    assert np.all(res.v_body_mps == 0)
     p.on_display_event(displayed(cmd, 0, 0.0, tb=0.05))
     # A frame not surely captured after that presentation is still not paired ...
     margin = p.margin_s
