@@ -69,7 +69,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -85,6 +85,7 @@ from dynmarker.geometry.circle_pose import (
     sampson_distances,
 )
 from dynmarker.markers.specs import WhyConModel
+from dynmarker.vision import whycon_robust as robust
 from dynmarker.vision.results import Detection
 
 
@@ -162,6 +163,9 @@ class _Found:
     outer_semi_axes_px: tuple[float, float]  # major, minor; undistorted pixels
     outer_center_px: tuple[float, float]  # the outer ellipse's centre, undistorted pixels
     saturated: bool  # the white around or inside the ring is clipped at 255
+    outer_angle_rad: float = 0.0  # the outer ellipse's major axis, from the image x axis
+    inner_scale: float = 0.5  # sqrt of the inner/outer ellipse areas, image (not perspective-free)
+    occluded: bool = False  # found by the occlusion-tolerant fit (tracking only)
 
 
 class WhyConDetector:
@@ -252,6 +256,11 @@ class WhyConDetector:
         threshold_position: float = 0.4,
         blur_correction: float = 0.0,
         surround_min: float = 0.5,
+        track_effort: bool = True,
+        upsample: int = 3,
+        upsample_below_px: float = 16.0,
+        occlusion_min_px: float = 14.0,
+        cold_occlusion_tries: int = 3,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -287,6 +296,15 @@ class WhyConDetector:
         if not 0.0 <= surround_min <= 1.0:
             raise ValueError(f"surround_min must be in [0, 1], got {surround_min}")
         self.surround_min = float(surround_min)
+        self.track_effort = bool(track_effort)
+        if upsample not in (2, 3, 4):
+            raise ValueError(f"upsample must be 2, 3 or 4, got {upsample}")
+        self.upsample = int(upsample)
+        self.upsample_below_px = float(upsample_below_px)
+        self.occlusion_min_px = float(occlusion_min_px)
+        self.cold_occlusion_tries = int(cold_occlusion_tries)
+        self._img: np.ndarray | None = None
+        self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
         self._lin = ((np.arange(256) / 255.0) ** self.gamma).astype(np.float32)
@@ -307,6 +325,7 @@ class WhyConDetector:
         self._last_ok_threshold: int | None = None
         self._search_index = 0
         self._last_bbox: tuple[int, int, int, int] | None = None
+        self._last_found: _Found | None = None
         self._prev_normal: np.ndarray | None = None
         self._prev_t_s: float | None = None
 
@@ -329,32 +348,94 @@ class WhyConDetector:
 
         ``models``: config id -> WhyConModel; the measured diameter ratio
         picks one (``config_id``) and its outer diameter scales the position.
-        With ``track``, a window around the last detection is searched first.
+        With ``track``, a window around the last detection is searched first
+        (at more thresholds, upsampled for small rings, and occlusion-tolerant).
+
+        With several rings in view, a ring whose ratio names a model is
+        preferred over one that names none (a second, foreign ring never
+        lends its geometry to the expected model's pose): the search goes on
+        past an unnamed ring, a few candidates further.
         """
+        found = self._run(image, models, t_capture_s, track=track, want_all=False)
+        return found[0] if found else None
+
+    def detect_all(
+        self,
+        image: np.ndarray,
+        models: Mapping[int, WhyConModel],
+        t_capture_s: float,
+        *,
+        track: bool = True,
+    ) -> list[Detection]:
+        """Every WhyCon ring in ``image``, the one ``detect`` would return first.
+
+        The rest follow: rings naming a model before unnamed ones, larger
+        first. The whole frame is searched (at the first threshold that finds
+        a ring, up to ``max_candidates`` components), so this costs more than
+        ``detect``. The tracking state follows the first ring.
+        """
+        return self._run(image, models, t_capture_s, track=track, want_all=True)
+
+    def _run(
+        self,
+        image: np.ndarray,
+        models: Mapping[int, WhyConModel],
+        t_capture_s: float,
+        *,
+        track: bool,
+        want_all: bool,
+    ) -> list[Detection]:
         img = self._check_image(image)
         if not models:
             raise ValueError("models is empty: need at least one WhyConModel")
+        self._img = img  # for the occlusion-tolerant fit from inside a region's verification
+        self._robust_budget = self.cold_occlusion_tries
+        self._robust_tried: set[tuple[int, int, int]] = set()
         # Plain floats: a handful of models, compared a few times per frame.
         ratios = [float(m.diameter_ratio) for m in models.values()]
         ids = list(models)
-
-        found: _Found | None = None
-        if track and self._last_bbox is not None:
-            found = self._search_window(img, ratios)
-        if found is None:
-            found = self._search_frame(img, ratios)
-        if found is None:
+        dets: list[tuple[Detection, _Found]] = []
+        n_unnamed = 0
+        tracked = track and self._last_found is not None
+        sources = [self._iter_window(img, ratios)] if tracked else []
+        if want_all or not tracked:
+            sources.append(self._iter_frame(img, ratios))
+        for k, gen in enumerate(sources):
+            for f in gen:
+                if any(_same_ring(f, g) for _, g in dets):
+                    continue
+                d = self._make_detection(f, models, ids, ratios, t_capture_s)
+                if d is None:
+                    continue
+                dets.append((d, f))
+                if want_all:
+                    continue
+                if d.config_id is not None:
+                    break
+                n_unnamed += 1
+                if n_unnamed >= 3:
+                    break
+            if not want_all and dets and (dets[-1][0].config_id is not None or n_unnamed >= 3):
+                break
+            if not want_all and k == 0 and tracked and not dets:
+                # The tracked window had nothing: the whole frame, as cold.
+                sources.append(self._iter_frame(img, ratios))
+        if not dets:
             self._last_bbox = None
-            return None
-        det = self._make_detection(found, models, ids, ratios, t_capture_s)
-        if det is None:
-            self._last_bbox = None
-            return None
-        self._last_bbox = found.bbox
-        self._last_ok_threshold = found.threshold_used
-        self._threshold = found.threshold_next
+            self._last_found = None
+            return []
+        # Named first; among those (and among the unnamed) the tracked ring or
+        # the first found, which is the largest component: the search order.
+        dets.sort(key=lambda df: df[0].config_id is None)
+        first, f = dets[0]
+        self._last_bbox = f.bbox
+        self._last_found = f
+        self._last_ok_threshold = f.threshold_used
+        self._threshold = f.threshold_next
         self._search_index = 0
-        return det
+        self._prev_normal = np.asarray(first.extra["normal_cam"]).copy()
+        self._prev_t_s = float(t_capture_s)
+        return [d for d, _ in dets]
 
     # ------------------------------------------------------------------ search
 
@@ -367,37 +448,90 @@ class WhyConDetector:
             raise ValueError(f"image: expected shape {expect} (the camera's), got {img.shape}")
         return np.ascontiguousarray(img)
 
-    def _search_window(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
-        assert self._last_bbox is not None
+    def _iter_window(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
+        """Rings near the last one: the adapted threshold, then more effort.
+
+        The window is cheap, so when the adapted threshold finds nothing it is
+        searched again at finer thresholds (spread between the window's own
+        black and white), upsampled when the ring is small, and finally with
+        the occlusion-tolerant fit at each of those thresholds.
+        """
+        assert self._last_bbox is not None and self._last_found is not None
         x0, y0, x1, y1 = self._last_bbox
         m = max(8, int(math.ceil(self.track_margin * max(x1 - x0, y1 - y0))))
         H, W = img.shape
         wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
         wx1, wy1 = min(W, x1 + m), min(H, y1 + m)
-        return self._search_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios)
+        got = False
+        for f in self._iter_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios):
+            got = True
+            yield f
+        if got or not self.track_effort:
+            return
+        sub = img[wy0:wy1, wx0:wx1]
+        thresholds = self._window_thresholds(sub)
+        for t in thresholds:
+            for f in self._iter_region(img, wx0, wy0, wx1, wy1, t, ratios):
+                got = True
+                yield f
+            if got:
+                return
+        small = self._last_found.outer_px < self.upsample_below_px
+        if small:
+            for t in [self._threshold, *thresholds]:
+                f = self._search_upsampled(img, wx0, wy0, wx1, wy1, t, ratios)
+                if f is not None:
+                    yield f
+                    return
+        if self._last_found.outer_px >= self.occlusion_min_px:
+            for t in [self._threshold, *thresholds]:
+                f = self._verify_occluded(img, t, ratios)
+                if f is not None:
+                    yield f
+                    return
 
-    def _search_frame(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
+    def _window_thresholds(self, sub: np.ndarray) -> list[int]:
+        """Thresholds at 40, 25, 55, 15 and 70 % of the way from the window's black to its
+        white (2nd and 98th percentiles, linear light), the adapted one left out."""
+        hist = cv2.calcHist([sub], [0], None, [256], [0, 256]).ravel()
+        cum = np.cumsum(hist)
+        g_lo = int(np.searchsorted(cum, 0.02 * cum[-1]))
+        g_hi = int(np.searchsorted(cum, 0.98 * cum[-1]))
+        lo, hi = float(self._lin[g_lo]), float(self._lin[g_hi])
+        out: list[int] = []
+        for fr in (0.4, 0.25, 0.55, 0.15, 0.7):
+            t = min(max(int(round(self._enc(lo + fr * (hi - lo)))), 1), 254)
+            if t != self._threshold and t not in out:
+                out.append(t)
+        return out
+
+    def _iter_frame(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
         # Thresholds in order: the adapted one, the last one that worked, then
         # the bisection sequence, carrying on where the last frame stopped.
         # With nothing adapted yet (cold), the first cut is 40 % of the frame's
         # own white instead of 40 % of full scale: a dim frame (exposure 0.35
         # puts the screen's white at grey ~150) is then cut between ring and
-        # screen on the first try, not after most of the sequence.
+        # screen on the first try, not after most of the sequence. Once a
+        # threshold finds a ring, the next thresholds are not tried.
         first = self._threshold
         if self._last_ok_threshold is None:
             first = self._cold_threshold(img)
-        found = self._search_frame_at(img, first, ratios)
-        tried = {first}
-        tries = 1
+        order = [first]
         last_ok = self._last_ok_threshold
-        if found is None and last_ok is not None and last_ok not in tried:
-            if tries < self.thresholds_per_frame:
-                tried.add(last_ok)
-                tries += 1
-                found = self._search_frame_at(img, last_ok, ratios)
+        if last_ok is not None and last_ok != first and self.thresholds_per_frame > 1:
+            order.append(last_ok)
+        for t in order:
+            got = False
+            for f in self._iter_frame_at(img, t, ratios):
+                got = True
+                yield f
+            if got:
+                return
+        tried = set(order)
+        tries = len(order)
         seq = self._thresholds
         for _ in range(len(seq)):
-            if found is not None or tries >= self.thresholds_per_frame:
+            if tries >= self.thresholds_per_frame:
                 break
             t = seq[self._search_index % len(seq)]
             self._search_index += 1
@@ -405,21 +539,26 @@ class WhyConDetector:
                 continue
             tried.add(t)
             tries += 1
-            found = self._search_frame_at(img, t, ratios)
-            if found is None:
-                self._threshold = t
-        return found
+            got = False
+            for f in self._iter_frame_at(img, t, ratios):
+                got = True
+                yield f
+            if got:
+                return
+            self._threshold = t
 
-    def _search_frame_at(self, img: np.ndarray, thr: int, ratios: list[float]) -> _Found | None:
+    def _iter_frame_at(self, img: np.ndarray, thr: int, ratios: list[float]) -> Iterator[_Found]:
         """The whole frame at one threshold: half resolution first, then full."""
         H, W = img.shape
+        got = False
         if self.coarse:
-            found = self._search_coarse(img, thr, ratios)
-            if found is not None:
-                return found
-        return self._search_region(img, 0, 0, W, H, thr, ratios)
+            for f in self._iter_coarse(img, thr, ratios):
+                got = True
+                yield f
+        if not got:
+            yield from self._iter_region(img, 0, 0, W, H, thr, ratios)
 
-    def _search_coarse(self, img: np.ndarray, thr: int, ratios: list[float]) -> _Found | None:
+    def _iter_coarse(self, img: np.ndarray, thr: int, ratios: list[float]) -> Iterator[_Found]:
         """Candidates on a 2x downscaled frame, each verified in a full-resolution window.
 
         Labelling a quarter of the pixels is ~4x cheaper; rings from ~12 px
@@ -431,7 +570,7 @@ class WhyConDetector:
         _, dark = cv2.threshold(small, thr, 255, cv2.THRESH_BINARY_INV)
         n, _, stats, cents = cv2.connectedComponentsWithStats(dark, connectivity=8)
         if n <= 1:
-            return None
+            return
         st = stats[1:]
         bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
         hh, ww = small.shape
@@ -439,7 +578,7 @@ class WhyConDetector:
         ok &= area < 0.85 * bw * bh
         idx = np.flatnonzero(ok)
         if idx.size == 0:
-            return None
+            return
         c = cents[1:][idx]
         cxi = np.rint(c[:, 0]).astype(np.intp)
         cyi = np.rint(c[:, 1]).astype(np.intp)
@@ -447,7 +586,7 @@ class WhyConDetector:
         for i in idx[np.argsort(-area[idx], kind="stable")][: self.max_candidates]:
             x0, y0, w, h = 2 * int(bx[i]), 2 * int(by[i]), 2 * int(bw[i]), 2 * int(bh[i])
             m = max(6, int(math.ceil(0.25 * max(w, h))))
-            found = self._search_region(
+            for f in self._iter_region(
                 img,
                 max(0, x0 - m),
                 max(0, y0 - m),
@@ -455,38 +594,68 @@ class WhyConDetector:
                 min(H, y0 + h + m),
                 thr,
                 ratios,
-            )
-            if found is not None:
-                return found
-        return None
+            ):
+                yield f
+                break  # one ring per coarse component
 
     def _search_region(
         self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: list[float]
     ) -> _Found | None:
-        sub = img[y0:y1, x0:x1]
+        return next(self._iter_region(img, x0, y0, x1, y1, thr, ratios), None)
+
+    def _iter_region(
+        self,
+        img: np.ndarray,
+        x0: int,
+        y0: int,
+        x1: int,
+        y1: int,
+        thr: int,
+        ratios: list[float],
+        *,
+        scale: int = 1,
+    ) -> Iterator[_Found]:
+        """Verified rings in img[y0:y1, x0:x1] at ``thr``, largest component first.
+
+        ``scale`` > 1: ``img`` is an upsampled window (by that factor) whose
+        pixel (0, 0) lies at (x0, y0) of the frame; the rings are returned in
+        frame coordinates.
+        """
+        sub = img[y0:y1, x0:x1] if scale == 1 else img
         _, dark = cv2.threshold(sub, thr, 255, cv2.THRESH_BINARY_INV)
         n, labels, stats, cents = cv2.connectedComponentsWithStats(dark, connectivity=8)
         if n <= 1:
-            return None
+            return
         st = stats[1:]
         hh, ww = sub.shape
         if n <= 33:
-            idx = self._candidates_few(st, cents, dark, ww, hh)
+            idx = self._candidates_few(st, cents, dark, ww, hh, scale)
         else:
-            idx = self._candidates_many(st, cents, dark, ww, hh)
+            idx = self._candidates_many(st, cents, dark, ww, hh, scale)
         for i in idx[: self.max_candidates]:
-            f = self._verify(sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios)
+            f = self._verify(
+                sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios, scale
+            )
             if f is not None:
-                return f
-        return None
+                yield f
+
+    def _search_upsampled(
+        self, img: np.ndarray, x0: int, y0: int, x1: int, y1: int, thr: int, ratios: list[float]
+    ) -> _Found | None:
+        """The window upsampled (bilinear, x ``upsample``): a small ring's hole and band
+        span more pixels, so they survive the threshold as connected regions."""
+        s = self.upsample
+        sub = img[y0:y1, x0:x1]
+        up = cv2.resize(sub, (sub.shape[1] * s, sub.shape[0] * s), interpolation=cv2.INTER_LINEAR)
+        return next(self._iter_region(up, x0, y0, x1, y1, thr, ratios, scale=s), None)
 
     def _candidates_many(
-        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int
+        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int, scale: int = 1
     ) -> list[int]:
         """Indices into ``st`` of components that could be rings, largest first (vectorised)."""
         bx, by, bw, bh, area = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
-        lo = self.min_outer_px
-        ok = (bw >= lo) & (bh >= lo) & (area >= 8)
+        lo = self.min_outer_px * scale
+        ok = (bw >= lo) & (bh >= lo) & (area >= 8 * scale * scale)
         # A ring never touches the region's border: it is closed and has a quiet zone.
         m = _ROI_MARGIN
         ok &= (bx >= m) & (by >= m) & (bx + bw <= ww - m) & (by + bh <= hh - m)
@@ -507,17 +676,18 @@ class WhyConDetector:
         return idx[np.argsort(-area[idx], kind="stable")].tolist()
 
     def _candidates_few(
-        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int
+        self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int, scale: int = 1
     ) -> list[int]:
         """The same tests as ``_candidates_many`` in plain Python: faster for a few components
         (a tracking window)."""
-        lo = self.min_outer_px
+        lo = self.min_outer_px * scale
+        min_area = 8 * scale * scale
         m = _ROI_MARGIN
         out = []
         for i, ((bx, by, bw, bh, area), (cx, cy)) in enumerate(
             zip(st.tolist(), cents[1:].tolist(), strict=True)
         ):
-            if bw < lo or bh < lo or area < 8:
+            if bw < lo or bh < lo or area < min_area:
                 continue
             if bx < m or by < m or bx + bw > ww - m or by + bh > hh - m:
                 continue
@@ -542,6 +712,7 @@ class WhyConDetector:
         ox: int,
         oy: int,
         ratios: list[float],
+        scale: int = 1,
     ) -> _Found | None:
         bx, by, bw, bh, ring_area = (int(v) for v in st)
         # Is it a ring? ROI: the bounding box and 3 pixels around it (the
@@ -553,13 +724,30 @@ class WhyConDetector:
         cx, cy = float(cent[0]) - rx0, float(cent[1]) - ry0
         seg = _inner_disk(G, thr, cx, cy)
         if seg is None:
+            if scale == 1 and self._robust_budget > 0 and max(bw, bh) >= self.occlusion_min_px:
+                # The hole leaks out (a glare spot breaks the ring): try the
+                # occlusion-tolerant fit, its prior from the ring's convex hull
+                # if that is an ellipse with a bright middle.
+                prior = _hull_prior(ring, ring_area, G > thr, self.ratios_min_scale(ratios))
+                if prior is not None:
+                    (hx, hy), axes, ang, sc = prior
+                    key = (round((hx + rx0 + ox) / 3), round((hy + ry0 + oy) / 3), thr)
+                    if key not in self._robust_tried:
+                        self._robust_tried.add(key)
+                        self._robust_budget -= 1
+                        prior = ((hx + rx0 + ox, hy + ry0 + oy), axes, ang, sc)
+                        f = self._verify_occluded(self._img, thr, ratios, prior)
+                        if f is not None:
+                            return f
             return self._reject("inner")
         inner, (ix, iy, iw, ih, inner_area), (icx, icy) = seg
-        diam = math.sqrt(bw * bh)
+        # Sizes in frame pixels (an upsampled window's masks are ``scale`` x finer).
+        diam = math.sqrt(bw * bh) / scale
         # Concentricity of the ring's and the disk's centroids. Perspective
         # moves them apart by up to ~ f * alpha^2 (alpha: the ring's angular
         # radius), which matters for big, close, tilted rings.
-        if math.hypot(icx - cx, icy - cy) > 0.5 + 0.06 * diam + 0.5 * (diam / 2) ** 2 / self._f_px:
+        off_px = math.hypot(icx - cx, icy - cy) / scale
+        if off_px > 0.5 + 0.06 * diam + 0.5 * (diam / 2) ** 2 / self._f_px:
             return self._reject("concentric")
         # Area ratio, coarse: must be near some model's ratio.
         rho_bin = math.sqrt(inner_area / (inner_area + ring_area))
@@ -567,12 +755,17 @@ class WhyConDetector:
         if min(abs(r - rho_bin) for r in ratios) > slack:
             return self._reject("area_ratio")
         # Roundness, part 1 (as the original): an ellipse fills pi/4 of its
-        # bounding box, less when turned (down to ~0.63 at 60 degrees of tilt).
+        # bounding box when its axes are the box's; a thin ellipse turned in
+        # the image fills less, pi/4 sqrt(1 - c^2) with c the correlation of
+        # its second moments (0.48 at 70 degrees of tilt turned by 45), so the
+        # fill is compared with that (never below 0.4 of the box).
         lo, hi = 0.55 - 1.0 / diam, 0.86 + 1.0 / diam
-        if not lo < (ring_area + inner_area) / (bw * bh) < hi:
+        k_out = _fill_factor((ring | inner).view(np.uint8))
+        if not lo < (ring_area + inner_area) / (bw * bh * k_out) < hi:
             return self._reject("round_outer")
-        di = math.sqrt(iw * ih)
-        if not lo - 1.0 / di < inner_area / (iw * ih) < hi + 1.0 / di:
+        di = math.sqrt(iw * ih) / scale
+        k_in = _fill_factor(inner.view(np.uint8))
+        if not lo - 1.0 / di < inner_area / (iw * ih * k_in) < hi + 1.0 / di:
             return self._reject("round_inner")
         # Black and white levels in linear light, robust to noise and to blur
         # of small rings: a low percentile of the ring, a high one of the disk
@@ -594,17 +787,22 @@ class WhyConDetector:
             L, ring, inner, level, bright_min=level + self.surround_min * (w_out - level)
         )
         po = po_all[bright]
-        if len(po) < max(10.0, 1.5 * diam):
+        if len(po) < max(10.0, 1.5 * diam * scale):
             # Too much of the outline faces dim surroundings: use it all (the
             # fit is then biased a little outward there, but the ring is found).
             po = po_all
         # Enough of the outer boundary must be there (all of it gives ~4
         # points per pixel of diameter); where the ring touches other dark
         # areas there is none.
-        if len(po) < max(10.0, 1.5 * diam) or len(pi) < 6:
+        if len(po) < max(10.0, 1.5 * diam * scale) or len(pi) < 6:
             return self._reject("few_points")
-        po += (rx0 + ox, ry0 + oy)
-        pi += (rx0 + ox, ry0 + oy)
+        if scale == 1:
+            po += (rx0 + ox, ry0 + oy)
+            pi += (rx0 + ox, ry0 + oy)
+        else:
+            # Upsampled pixel u has its centre at (u + 0.5) / s - 0.5 of the window.
+            po = (po + (rx0 + 0.5, ry0 + 0.5)) / scale + (ox - 0.5, oy - 0.5)
+            pi = (pi + (rx0 + 0.5, ry0 + 0.5)) / scale + (ox - 0.5, oy - 0.5)
         try:
             # One undistortion call for both boundaries.
             both = self._undistort(np.concatenate([po, pi]))
@@ -618,9 +816,10 @@ class WhyConDetector:
             return self._reject("fit_rms")
         # Roundness, part 2: the pixel counts against the fitted ellipses' areas.
         tol = 0.1 + 2.0 / diam
-        if abs(math.pi * ao * bo / (ring_area + inner_area) - 1.0) > tol:
+        s2 = float(scale * scale)
+        if abs(math.pi * ao * bo * s2 / (ring_area + inner_area) - 1.0) > tol:
             return self._reject("area_outer")
-        if abs(math.pi * ai * bi / inner_area - 1.0) > tol + 2.0 / di:
+        if abs(math.pi * ai * bi * s2 / inner_area - 1.0) > tol + 2.0 / di:
             return self._reject("area_inner")
         if self.blur_correction > 0:
             # A blurred convex region's half-level contour lies ~sigma^2 / (2 R)
@@ -638,7 +837,15 @@ class WhyConDetector:
         Ci = self._K.T @ Ci_px @ self._K
         Co /= frobenius_norm(Co)
         Ci /= frobenius_norm(Ci)
-        bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
+        if scale == 1:
+            bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
+        else:
+            bbox = (
+                ox + bx // scale,
+                oy + by // scale,
+                ox + -(-(bx + bw) // scale),
+                oy + -(-(by + bh) // scale),
+            )
         # The next search threshold: between the ring's and the disk's grey
         # levels (the original takes the mean of their mean brightness).
         t_next = g_ring + self.threshold_position * (0.5 * (g_inner + g_out) - g_ring)
@@ -649,7 +856,167 @@ class WhyConDetector:
         # overexposure on the synthetic camera). Flagged, and quality halved.
         saturated = max(g_out, g_inner) >= 254
         return _Found(
-            bbox, Co, Ci, rms, t_next, thr, len(po), math.sqrt(bw * bh), semi, ctr_o, saturated
+            bbox,
+            Co,
+            Ci,
+            rms,
+            t_next,
+            thr,
+            len(po),
+            diam,
+            semi,
+            ctr_o,
+            saturated,
+            ang_o if ao >= bo else ang_o + math.pi / 2,  # the major axis's angle
+            math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
+        )
+
+    @staticmethod
+    def ratios_min_scale(ratios: list[float]) -> float:
+        """The inner/outer scale assumed for a ring with no history: the smallest model's."""
+        return min(ratios)
+
+    def _tracked_prior(self) -> tuple[tuple[float, float], tuple[float, float], float, float]:
+        """The last ring's outer ellipse in distorted frame pixels (centre, semi-axes major
+        and minor, major axis angle) and its inner/outer scale."""
+        last = self._last_found
+        assert last is not None
+        cx, cy = last.outer_center_px
+        if self._has_dist:
+            # The stored ellipse is undistorted; near the ring distortion is a shift.
+            ray = np.array(
+                [
+                    [
+                        (cx - self.camera.cx) / self.camera.fx,
+                        (cy - self.camera.cy) / self.camera.fy,
+                        1.0,
+                    ]
+                ]
+            )
+            d = self._to_px(ray)[0]
+            cx, cy = float(d[0]), float(d[1])
+        return (cx, cy), last.outer_semi_axes_px, last.outer_angle_rad, last.inner_scale
+
+    def _verify_occluded(
+        self,
+        img: np.ndarray,
+        thr: int,
+        ratios: list[float],
+        prior: tuple[tuple[float, float], tuple[float, float], float, float] | None = None,
+    ) -> _Found | None:
+        """The tracked ring, part of it hidden (glare, a landing leg, a shadow): robust fits.
+
+        Near the last ring's outer ellipse (grown by 35 % and 3 px: the motion
+        of one frame), the dark pixels are the ring (and whatever occludes it;
+        the dark beyond that radius is cut off), the bright ones inside the
+        middle of the last band its hole. Sub-pixel boundary points as in
+        ``_verify``; each ellipse is fitted by RANSAC (``whycon_robust``) so
+        the occluder's edges are outliers. The ring is kept only if both
+        fits cover >= 55 % of their outline, agree with the last ring's size
+        and centre, are concentric, have a ratio near a model's (checked on
+        the fitted ellipses, not on pixel counts), the band between them is
+        mostly dark and the disk inside mostly bright, and (in
+        ``_make_detection``) the ratio names a model.
+        """
+        if prior is None:
+            prior = self._tracked_prior()
+        (pcx, pcy), (pa, pb), pth, inner_scale = prior
+        a_max = max(pa, pb)
+        r_win = int(math.ceil(1.35 * a_max + 3 + _ROI_MARGIN))
+        H, W = img.shape
+        x0, y0 = max(0, int(pcx) - r_win), max(0, int(pcy) - r_win)
+        x1, y1 = min(W, int(pcx) + r_win + 1), min(H, int(pcy) + r_win + 1)
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return None
+        G = img[y0:y1, x0:x1]
+        prior_w = ((pcx - x0, pcy - y0), (pa, pb), pth)
+        rho = robust.elliptical_radius_map(G.shape, prior_w)
+        grow = 1.35 + 3.0 / max(min(pa, pb), 1.0)
+        mid = 0.5 * (1.0 + inner_scale)
+        dark = G <= thr
+        ring = dark & (rho < grow)
+        m = _ROI_MARGIN  # the edge search looks 2 px beyond a ring pixel
+        ring[:m] = ring[-m:] = False
+        ring[:, :m] = ring[:, -m:] = False
+        inner = ~dark & (rho < mid)
+        if not ring.any() or not inner.any():
+            return self._reject("occ_masks")
+        lin = self._lin
+        g_sorted_ring = np.sort(G[ring & (rho > 0.8 * inner_scale)], axis=None)
+        if g_sorted_ring.size < 8:
+            return self._reject("occ_masks")
+        g_ring = int(g_sorted_ring[int(0.1 * g_sorted_ring.size)])
+        bright = ~dark & (rho < grow)
+        gb = np.sort(G[bright], axis=None)
+        g_white = int(gb[int(0.6 * gb.size)])
+        black, white = float(lin[g_ring]), float(lin[g_white])
+        if self._enc(white) - self._enc(black) < self.min_contrast:
+            return self._reject("occ_contrast")
+        level = 0.5 * (black + white)
+        L = cv2.LUT(G, lin)
+        po, pi, _, _ = _edge_points(L, ring, inner, level)
+        inl_px = 0.45 + 0.01 * a_max
+        c0 = prior_w[0]
+        fo = robust.ransac_ellipse(po, c0, inlier_px=inl_px, seed=len(po))
+        fi = robust.ransac_ellipse(pi, c0, inlier_px=inl_px, seed=len(pi) + 1)
+        if fo is None or fi is None:
+            return self._reject("occ_fit")
+        (mo, eo), (mi, ei) = fo, fi
+        if robust.angular_coverage(po[mo], eo) < 0.55 or robust.angular_coverage(pi[mi], ei) < 0.55:
+            return self._reject("occ_coverage")
+        (ocx, ocy), (oa, ob), _ = eo
+        (icx, icy), (ia, ib), _ = ei
+        if not 0.75 < math.sqrt(oa * ob / max(pa * pb, 1e-9)) < 1.33:
+            return self._reject("occ_size")
+        if math.hypot(ocx - c0[0], ocy - c0[1]) > 0.5 * a_max + 4.0:
+            return self._reject("occ_moved")
+        if math.hypot(ocx - icx, ocy - icy) > 0.5 + 0.08 * max(oa, ob):
+            return self._reject("occ_concentric")
+        rho_img = math.sqrt(ia * ib / max(oa * ob, 1e-9))
+        if min(abs(r - rho_img) for r in ratios) > self.accept_ratio_tolerance:
+            return self._reject("occ_ratio")
+        band_dark, hole_bright, _ = robust.region_fractions(dark, eo, ei)
+        if band_dark < 0.6 or hole_bright < 0.6:
+            return self._reject("occ_regions")
+        # Pose from the inliers, undistorted, in frame pixels.
+        po_in = po[mo] + (x0, y0)
+        pi_in = pi[mi] + (x0, y0)
+        try:
+            both = self._undistort(np.concatenate([po_in, pi_in]))
+            Co_px, uo, (ao, bo), ctr_o, ang_o = self._fit_ellipse(both[: len(po_in)])
+            Ci_px, _, (ai, bi), _, _ = self._fit_ellipse(both[len(po_in) :])
+        except ValueError:
+            return self._reject("occ_fit")
+        res = sampson_distances(Co_px, uo)
+        rms = math.sqrt(float(res @ res) / res.size)
+        if rms > self.max_fit_rms_px + 0.01 * 2 * a_max:
+            return self._reject("occ_fit_rms")
+        Co = self._K.T @ Co_px @ self._K
+        Ci = self._K.T @ Ci_px @ self._K
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
+        ext = max(ao, bo) + 1.0
+        bbox = (
+            int(math.floor(ctr_o[0] - ext)),
+            int(math.floor(ctr_o[1] - ext)),
+            int(math.ceil(ctr_o[0] + ext)),
+            int(math.ceil(ctr_o[1] + ext)),
+        )
+        return _Found(
+            bbox,
+            Co,
+            Ci,
+            rms,
+            thr,  # the occluder biases the grey levels: keep the cut that worked
+            thr,
+            int(np.count_nonzero(mo)),
+            2.0 * math.sqrt(ao * bo),
+            (max(ao, bo), min(ao, bo)),
+            ctr_o,
+            g_white >= 254,
+            ang_o if ao >= bo else ang_o + math.pi / 2,
+            math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
+            True,
         )
 
     def _cold_threshold(self, img: np.ndarray) -> int:
@@ -809,8 +1176,9 @@ class WhyConDetector:
         if f.saturated:
             quality *= 0.5
 
-        self._prev_normal = n_p.copy()
-        self._prev_t_s = float(t_capture_s)
+        if f.occluded and config_id is None:
+            # The occlusion-tolerant fit is trusted only when its ratio names a model.
+            return self._reject("occluded_unnamed")
         return Detection(
             t_capture_s=float(t_capture_s),
             family="whycon",
@@ -839,8 +1207,68 @@ class WhyConDetector:
                 "minor_diameter_px": 2.0 * semi_minor,
                 "n_edge_points": f.n_outer_points,
                 "saturated": f.saturated,
+                "occluded": f.occluded,
             },
         )
+
+
+def _fill_factor(mask: np.ndarray) -> float:
+    """The bounding-box fill of the ellipse with this mask's second moments, over pi/4."""
+    mo = cv2.moments(mask, binaryImage=True)
+    den = mo["mu20"] * mo["mu02"]
+    if den <= 0:
+        return 1.0
+    c2 = mo["mu11"] * mo["mu11"] / den
+    return max(0.4 / (math.pi / 4), math.sqrt(max(0.0, 1.0 - c2)))
+
+
+def _hull_prior(
+    ring: np.ndarray, ring_area: int, bright: np.ndarray, inner_scale: float
+) -> tuple[tuple[float, float], tuple[float, float], float, float] | None:
+    """An outer-ellipse guess for a broken ring: the ellipse of its convex hull's moments.
+
+    None unless the hull looks like a ring's: its area within 12 % of that
+    ellipse's, the component fills 30-90 % of it (a ring with a gap), and the
+    middle is bright (the hole).
+    """
+    pts = cv2.findNonZero(ring.view(np.uint8))
+    if pts is None or len(pts) < 8:
+        return None
+    hull = cv2.convexHull(pts)
+    mo = cv2.moments(hull)
+    if mo["m00"] <= 4:
+        return None
+    cx, cy = mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]
+    cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / mo["m00"]
+    w, v = np.linalg.eigh(cov)
+    if w[0] <= 0:
+        return None
+    # A filled ellipse's variance along an axis is (semi-axis / 2)^2; the hull
+    # through pixel centres misses about half a pixel all round.
+    a, b = 2.0 * math.sqrt(w[1]), 2.0 * math.sqrt(w[0])
+    if abs(mo["m00"] / (math.pi * a * b) - 1.0) > 0.12:
+        return None
+    if not 0.3 < ring_area / mo["m00"] < 0.9:
+        return None
+    xi, yi = int(round(cx)), int(round(cy))
+    if not bright[yi, xi]:
+        return None
+    ang = math.atan2(v[1, 1], v[0, 1])
+    outer = ((cx, cy), (a + 0.5, b + 0.5), ang)
+    # The band a ring of the smallest model's ratio would have must be mostly
+    # dark, its middle mostly bright (ground blobs with a notch are not).
+    inner = ((cx, cy), (inner_scale * a, inner_scale * b), ang)
+    band_dark, hole_bright, _ = robust.region_fractions(~bright, outer, inner, margin_px=1.5)
+    if band_dark < 0.6 or hole_bright < 0.6:
+        return None
+    return (cx, cy), (a + 0.5, b + 0.5), ang, inner_scale
+
+
+def _same_ring(a: _Found, b: _Found) -> bool:
+    """Two finds of one ring (the coarse and the full-resolution search, or the window)."""
+    ax, ay = a.outer_center_px
+    bx, by = b.outer_center_px
+    return math.hypot(ax - bx, ay - by) < 0.5 * max(a.outer_semi_axes_px[1], 1.0)
 
 
 def _inner_disk(
