@@ -171,17 +171,44 @@ def _rate_at(rig: _Rig, size: float, deg, frames: int, seed: int, tracked: bool)
     return ok / n
 
 
+def _rate_kept(rig: _Rig, size: float, deg, frames: int, seed: int) -> float:
+    """Tracking keeps the ring at ``size``: acquired at twice the size (a cold fix where
+    those work), the camera backs away over 4 frames, then holds: only the frames at
+    ``size`` count, the first of them included."""
+    rng = np.random.default_rng(seed)
+    ok = n = 0
+    n_seq = max(1, int(math.ceil(frames / SEQ_LEN)))
+    for _ in range(n_seq):
+        T0 = sample_view(rng, rig.camera, MARKER_M, size, float(rng.uniform(0, 20)))
+        step = 0.003 * T0[2, 3]
+        rig.det.reset()
+        for k in range(4):
+            T = T0.copy()
+            T[:3, 3] *= size / (2.0 * size * (0.5 ** (k / 4.0)))  # 2x size -> size
+            rig.detect(rig.capture(T, rng, deg), 0.033 * k, True)
+        for k in range(SEQ_LEN):
+            T = _drift(T0, k, step)
+            img = rig.capture(T, rng, deg)
+            ok += judge(rig.detect(img, 0.033 * (k + 4), True), T, TRUE_ID).correct
+            n += 1
+    return ok / n
+
+
 def min_diameters(frames: int = 40, seed: int = 2, degs=MIN_SIZE_DEGS) -> dict:
     rig = _Rig()
     out: dict = {}
     for di, name in enumerate(degs):
         deg = DEGRADATIONS[name]
         row: dict = {"description": deg.description}
-        for mode in ("cold", "tracked"):
+        for mode in ("cold", "tracked", "kept"):
             rates: dict[float, float] = {}
             misses = 0
             for i, size in enumerate(sorted(SIZES_PX, reverse=True)):
-                r = _rate_at(rig, size, deg, frames, seed + 1000 * di + 31 * i, mode == "tracked")
+                sd = seed + 1000 * di + 31 * i
+                if mode == "kept":
+                    r = _rate_kept(rig, size, deg, frames, sd)
+                else:
+                    r = _rate_at(rig, size, deg, frames, sd, mode == "tracked")
                 rates[size] = round(r, 4)
                 misses += r < 0.95
                 if misses >= 2:
@@ -192,7 +219,9 @@ def min_diameters(frames: int = 40, seed: int = 2, degs=MIN_SIZE_DEGS) -> dict:
     return out
 
 
-def false_fixes(n_frames: int = 1000, seed: int = 2024, n_textures: int = 5) -> dict:
+def false_fixes(
+    n_frames: int = 1000, seed: int = 2024, n_textures: int = 5, detail: list | None = None
+) -> dict:
     """Detections on marker-free frames of moving textured ground (see the module doc)."""
     blank = render(Blank(), SCREEN)
     deg = DEGRADATIONS["realistic"]
@@ -225,7 +254,11 @@ def false_fixes(n_frames: int = 1000, seed: int = 2024, n_textures: int = 5) -> 
                     0.2,
                     float(rng.uniform(0, 2 * math.pi)),
                 )
-            count += rig.det.detect(img, rig.models, 0.033 * k, track=True) is not None
+            d = rig.det.detect(img, rig.models, 0.033 * k, track=True)
+            if d is not None:
+                count += 1
+                if detail is not None:
+                    detail.append((t, k, d, img))
             done += 1
     return {"frames": done, "false_fixes": count}
 

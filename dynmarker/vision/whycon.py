@@ -165,7 +165,8 @@ class _Found:
     saturated: bool  # the white around or inside the ring is clipped at 255
     outer_angle_rad: float = 0.0  # the outer ellipse's major axis, from the image x axis
     inner_scale: float = 0.5  # sqrt of the inner/outer ellipse areas, image (not perspective-free)
-    occluded: bool = False  # found by the occlusion-tolerant fit (tracking only)
+    occluded: bool = False  # found by the occlusion-tolerant fit
+    contrast_grey: float = 255.0  # white - black, encoded grey levels
 
 
 class WhyConDetector:
@@ -774,7 +775,8 @@ class WhyConDetector:
         g_out, g_ring, g_inner = _region_percentiles(G, ring, inner)
         black = float(lin[g_ring])
         white = 0.5 * float(lin[g_inner] + lin[g_out])
-        if self._enc(white) - self._enc(black) < self.min_contrast:
+        contrast = self._enc(white) - self._enc(black)
+        if contrast < self.min_contrast:
             return self._reject("contrast")
 
         # Sub-pixel edges where blur leaves them in place: half-way in linear
@@ -869,6 +871,8 @@ class WhyConDetector:
             saturated,
             ang_o if ao >= bo else ang_o + math.pi / 2,  # the major axis's angle
             math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
+            False,
+            contrast,
         )
 
     @staticmethod
@@ -918,6 +922,11 @@ class WhyConDetector:
         mostly dark and the disk inside mostly bright, and (in
         ``_make_detection``) the ratio names a model.
         """
+        # With no track (the prior is a broken ring's hull) the evidence must be
+        # stronger: twice the contrast, 60 % of both outlines, most points inliers.
+        cold = prior is not None
+        min_contrast = 2.0 * self.min_contrast if cold else self.min_contrast
+        min_cover = 0.6 if cold else 0.55
         if prior is None:
             prior = self._tracked_prior()
         (pcx, pcy), (pa, pb), pth, inner_scale = prior
@@ -950,7 +959,7 @@ class WhyConDetector:
         gb = np.sort(G[bright], axis=None)
         g_white = int(gb[int(0.6 * gb.size)])
         black, white = float(lin[g_ring]), float(lin[g_white])
-        if self._enc(white) - self._enc(black) < self.min_contrast:
+        if self._enc(white) - self._enc(black) < min_contrast:
             return self._reject("occ_contrast")
         level = 0.5 * (black + white)
         L = cv2.LUT(G, lin)
@@ -962,8 +971,13 @@ class WhyConDetector:
         if fo is None or fi is None:
             return self._reject("occ_fit")
         (mo, eo), (mi, ei) = fo, fi
-        if robust.angular_coverage(po[mo], eo) < 0.55 or robust.angular_coverage(pi[mi], ei) < 0.55:
+        if (
+            robust.angular_coverage(po[mo], eo) < min_cover
+            or robust.angular_coverage(pi[mi], ei) < min_cover
+        ):
             return self._reject("occ_coverage")
+        if cold and (np.count_nonzero(mo) < 0.6 * len(po) or np.count_nonzero(mi) < 0.6 * len(pi)):
+            return self._reject("occ_outliers")
         (ocx, ocy), (oa, ob), _ = eo
         (icx, icy), (ia, ib), _ = ei
         if not 0.75 < math.sqrt(oa * ob / max(pa * pb, 1e-9)) < 1.33:
@@ -1176,6 +1190,10 @@ class WhyConDetector:
         if f.saturated:
             quality *= 0.5
 
+        if config_id is None and f.contrast_grey < 2.0 * self.min_contrast:
+            # A ring that names no model and barely stands out is more likely
+            # ground texture (measured: a 12 px blob of ratio 0.36, contrast 22).
+            return self._reject("unnamed_contrast")
         if f.occluded and config_id is None:
             # The occlusion-tolerant fit is trusted only when its ratio names a model.
             return self._reject("occluded_unnamed")

@@ -308,7 +308,11 @@ def _drawn(shape: str) -> np.ndarray:
         cv2.circle(img, c, 10, 230, -1, cv2.LINE_AA)
     elif shape == "solid_disk":
         cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
-    elif shape == "open_ring":  # a C: the hole leaks out
+    elif shape == "open_ring":  # a C open over 44 % of its outline: too little is left
+        cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
+        cv2.circle(img, c, 20, 230, -1, cv2.LINE_AA)
+        cv2.ellipse(img, c, (44, 44), 0, -80, 80, 230, -1, cv2.LINE_AA)
+    elif shape == "slit_ring":  # a C with a narrow slit (a glare streak): still a ring
         cv2.circle(img, c, 40, 30, -1, cv2.LINE_AA)
         cv2.circle(img, c, 20, 230, -1, cv2.LINE_AA)
         cv2.rectangle(img, (315, 195), (325, 222), 230, -1)
@@ -333,3 +337,18 @@ def test_each_shape_test_rejects_a_non_whycon(shape):
     d = WhyConDetector(pinhole, gamma=1.0).detect(_drawn("good"), MODELS, 0.0)
     assert d is not None and d.config_id == 1
     assert d.outer_diameter_px == pytest.approx(81, abs=1.5)
+
+
+def test_a_ring_broken_by_a_slit_is_kept_by_the_robust_fit():
+    """The slit opens the hole to the outside (the pixel tests fail); the RANSAC fits to the
+    remaining boundary keep the ring, with the full ring's diameter and centre."""
+    pinhole = CameraModel(CAM.width_px, CAM.height_px, CAM.K, np.zeros(5))
+    det = WhyConDetector(pinhole, gamma=1.0)
+    d = det.detect(_drawn("slit_ring"), MODELS, 0.0, track=False)
+    assert d is not None and d.config_id == 1
+    assert d.extra["occluded"] is True
+    assert d.outer_diameter_px == pytest.approx(81, abs=1.5)
+    assert np.allclose(d.extra["ellipse_center_px"], (320, 240), atol=0.5)
+    # Without the occlusion-tolerant fit (no cold tries) the same drawing gives nothing.
+    strict = WhyConDetector(pinhole, gamma=1.0, cold_occlusion_tries=0)
+    assert strict.detect(_drawn("slit_ring"), MODELS, 0.0, track=False) is None
