@@ -737,9 +737,10 @@ class WhyConDetector:
                         self._robust_tried.add(key)
                         self._robust_budget -= 1
                         prior = ((hx + rx0 + ox, hy + ry0 + oy), axes, ang, sc)
-                        f = self._verify_occluded(self._img, thr, ratios, prior)
-                        if f is not None:
-                            return f
+                        for t in (thr, None):  # None: the local half-way cut
+                            f = self._verify_occluded(self._img, t, ratios, prior)
+                            if f is not None:
+                                return f
             return self._reject("inner")
         inner, (ix, iy, iw, ih, inner_area), (icx, icy) = seg
         # Sizes in frame pixels (an upsampled window's masks are ``scale`` x finer).
@@ -904,7 +905,7 @@ class WhyConDetector:
     def _verify_occluded(
         self,
         img: np.ndarray,
-        thr: int,
+        thr: int | None,
         ratios: list[float],
         prior: tuple[tuple[float, float], tuple[float, float], float, float] | None = None,
     ) -> _Found | None:
@@ -942,6 +943,13 @@ class WhyConDetector:
         rho = robust.elliptical_radius_map(G.shape, prior_w)
         grow = 1.35 + 3.0 / max(min(pa, pb), 1.0)
         mid = 0.5 * (1.0 + inner_scale)
+        if thr is None:
+            # The cut that found the broken ring may sit near its black (a ring seen
+            # at 70 deg loses contrast): cut half-way between the local black and
+            # white in linear light instead.
+            near = np.sort(G[rho < grow], axis=None)
+            g_lo, g_hi = int(near[int(0.05 * near.size)]), int(near[int(0.9 * near.size)])
+            thr = int(round(self._enc(0.5 * float(self._lin[g_lo] + self._lin[g_hi]))))
         dark = G <= thr
         ring = dark & (rho < grow)
         m = _ROI_MARGIN  # the edge search looks 2 px beyond a ring pixel
