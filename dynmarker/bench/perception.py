@@ -353,6 +353,13 @@ def run_all(
     whycon_ok = _whycon_detector_cls() is not None
     if not whycon_ok:
         result["notes"].append("dynmarker.vision.whycon not importable: WhyCon keys are null")
+    if only in ("all", "whycon") and whycon_ok:
+        from dynmarker.bench import whycon_limits
+
+        result.update(whycon_limits.run(frames, seed))
+    if only == "whycon":
+        result["loadavg_1min_end"] = round(os.getloadavg()[0], 2)
+        return result
     if only in ("all", "timing"):
         for res, cam_name in (("640", "640x480"), ("1280", "1280x720")):
             t = timing(preset(cam_name), timing_frames, seed)
@@ -450,10 +457,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--only",
-        choices=("all", "timing", "accuracy"),
+        choices=("all", "timing", "accuracy", "whycon"),
         default="all",
         help="'timing': only the per-frame times (quick, for re-measuring); "
-        "'accuracy': no timing, no degradation tables",
+        "'accuracy': no timing, no degradation tables; "
+        "'whycon': only WhyCon at its limit (occlusion, 70 deg, tiny rings, false fixes, cost)",
     )
     parser.add_argument(
         "--plot",

@@ -22,7 +22,9 @@ distractor config (another inner/outer ratio) searched for too.
   sequence counted, the first one's cold acquisition included).
 * ``whycon_false_fixes``: detections on marker-free frames of moving textured
   ground (5 textures, a blank screen in view in half the frames, dark bars
-  painted on half the frames: legs over the ground), tracking on.
+  painted on half the frames: legs over the ground), tracking on; each
+  texture's run starts by tracking the marker for 5 frames (not counted),
+  then the screen goes blank.
 * ``whycon_ms``: detect time per frame on a synthetic descent (tracking,
   cold, small rings).
 """
@@ -97,6 +99,7 @@ def occluded_rates(
         key = f"{round(100 * frac)}"
         hits = {"tracked": 0, "cold": 0}
         kinds = {k: 0 for k in KINDS}
+        kind_n = {k: 0 for k in KINDS}
         n = 0
         rng = np.random.default_rng(seed + 7 * fi)
         per_seq = SEQ_LEN - 1
@@ -124,13 +127,13 @@ def occluded_rates(
                 ok = judge(rig.detect(img, 0.033 * k, track=True), T, TRUE_ID).correct
                 hits["tracked"] += ok
                 kinds[kind] += ok
+                kind_n[kind] += 1
                 cold = WhyConDetector(rig.camera)
                 hits["cold"] += judge(cold.detect(img, rig.models, 0.0), T, TRUE_ID).correct
                 n += 1
         out["tracked"][key] = round(hits["tracked"] / n, 4)
         out["cold"][key] = round(hits["cold"] / n, 4)
-        per_kind = n / len(KINDS)
-        out["by_kind"][key] = {k: round(v / per_kind, 4) for k, v in kinds.items()}
+        out["by_kind"][key] = {k: round(v / max(kind_n[k], 1), 4) for k, v in kinds.items()}
         out["frames"] = n
     return out
 
@@ -234,6 +237,11 @@ def false_fixes(
         rig.det.reset()
         h = float(rng.uniform(0.6, 6.0))
         T = viewing_T_cam_marker(h, tilt_rad=math.radians(rng.uniform(0, 35)))
+        # First the marker is tracked (5 frames, not counted), then the screen goes
+        # blank: the tracking window and its occlusion-tolerant fit run on
+        # marker-free frames too.
+        for k in range(5):
+            rig.det.detect(rig.capture(T, rng, deg), rig.models, -0.033 * (5 - k), track=True)
         for k in range(per):
             if done == n_frames:
                 break
@@ -300,13 +308,14 @@ def cost_ms(frames: int = 120, seed: int = 3) -> dict:
 def run(frames: int = 40, seed: int = 0, false_fix_frames: int = 1000) -> dict:
     """Every key of this module (see the module doc)."""
     occ = occluded_rates(frames=max(30, frames * 3 // 2), seed=seed)
+    tilt = tilt70_rate(frames, seed + 1)
     return {
         "whycon_occluded_rate": occ["tracked"],
         "whycon_occluded_rate_cold": occ["cold"],
         "whycon_occluded_rate_by_kind": occ["by_kind"],
         "whycon_occluded_frames": occ["frames"],
-        "whycon_tilt70_rate": tilt70_rate(frames, seed + 1)["realistic"],
-        "whycon_tilt70_rate_clean": tilt70_rate(frames, seed + 1)["clean"],
+        "whycon_tilt70_rate": tilt["realistic"],
+        "whycon_tilt70_rate_clean": tilt["clean"],
         "whycon_min_diameter_px_by_degradation": min_diameters(frames, seed + 2),
         "whycon_false_fixes": false_fixes(false_fix_frames, seed + 2024),
         "whycon_ms": cost_ms(seed=seed + 3),

@@ -1142,6 +1142,11 @@ class WhyConDetector:
         # centre coincides with the outer's.
         disc_a = math.hypot(cia[0] - ca[0], cia[1] - ca[1]) * self._f_px
         disc_b = math.hypot(cib[0] - cb[0], cib[1] - cb[1]) * self._f_px
+        if f.occluded and min(disc_a, disc_b) > 0.6 + 0.005 * f.outer_px:
+            # A robust fit whose inner and outer ellipses agree on no plane is
+            # biased by what is left of the occluder (measured at 70 deg with
+            # glare: > 1 px here went with 6-9 % range errors, < 0.7 px with < 2.5 %).
+            return self._reject("occ_discrepancy")
         cos_ab = float(na @ nb)
         if cos_ab > math.cos(math.radians(0.05)):
             primary_a, rule = True, "none"
