@@ -167,6 +167,7 @@ class _Found:
     inner_scale: float = 0.5  # sqrt of the inner/outer ellipse areas, image (not perspective-free)
     occluded: bool = False  # found by the occlusion-tolerant fit
     contrast_grey: float = 255.0  # white - black, encoded grey levels
+    from_hull: bool = False  # occluded, and with no track: the prior was its convex hull
 
 
 class WhyConDetector:
@@ -967,7 +968,8 @@ class WhyConDetector:
         gb = np.sort(G[bright], axis=None)
         g_white = int(gb[int(0.6 * gb.size)])
         black, white = float(lin[g_ring]), float(lin[g_white])
-        if self._enc(white) - self._enc(black) < min_contrast:
+        white_grey, black_grey = self._enc(white), self._enc(black)
+        if white_grey - black_grey < min_contrast:
             return self._reject("occ_contrast")
         level = 0.5 * (black + white)
         L = cv2.LUT(G, lin)
@@ -1039,6 +1041,8 @@ class WhyConDetector:
             ang_o if ao >= bo else ang_o + math.pi / 2,
             math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
             True,
+            white_grey - black_grey,
+            cold,
         )
 
     def _cold_threshold(self, img: np.ndarray) -> int:
@@ -1142,10 +1146,11 @@ class WhyConDetector:
         # centre coincides with the outer's.
         disc_a = math.hypot(cia[0] - ca[0], cia[1] - ca[1]) * self._f_px
         disc_b = math.hypot(cib[0] - cb[0], cib[1] - cb[1]) * self._f_px
-        if f.occluded and min(disc_a, disc_b) > 0.6 + 0.005 * f.outer_px:
-            # A robust fit whose inner and outer ellipses agree on no plane is
-            # biased by what is left of the occluder (measured at 70 deg with
+        if f.from_hull and min(disc_a, disc_b) > 0.6 + 0.005 * f.outer_px:
+            # A cold robust fit whose inner and outer ellipses agree on no plane
+            # is biased by what is left of the occluder (measured at 70 deg with
             # glare: > 1 px here went with 6-9 % range errors, < 0.7 px with < 2.5 %).
+            # (Tracked, the prior pins the fit: 25 % occlusions keep < 2 % there.)
             return self._reject("occ_discrepancy")
         cos_ab = float(na @ nb)
         if cos_ab > math.cos(math.radians(0.05)):
