@@ -272,7 +272,19 @@ def false_fixes(
 
 
 def cost_ms(frames: int = 120, seed: int = 3) -> dict:
-    """Detect time per frame (p50, CPU-free wall time) on a synthetic descent, 640x480."""
+    """Detect time per frame on a synthetic descent, 640x480: CPU ms (p50, p95; OpenCV on
+    one thread, so a busy machine does not inflate it) and the wall-clock minimum."""
+    import cv2
+
+    n_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return _cost_ms(frames, seed)
+    finally:
+        cv2.setNumThreads(n_threads)
+
+
+def _cost_ms(frames: int, seed: int) -> dict:
     rig = _Rig()
     deg = DEGRADATIONS["realistic"]
     rng = np.random.default_rng(seed)
@@ -291,16 +303,19 @@ def cost_ms(frames: int = 120, seed: int = 3) -> dict:
         for mode in ("track", "cold"):
             det = WhyConDetector(rig.camera)
             det.detect(imgs[0], rig.models, 0.0)
-            ts, hits = [], 0
+            ts, cpu, hits = [], [], 0
             for k, img in enumerate(imgs):
                 if mode == "cold":
                     det.reset()
+                c0 = time.process_time()
                 t0 = time.perf_counter()
                 d = det.detect(img, rig.models, 0.033 * k, track=mode == "track")
                 ts.append(1000 * (time.perf_counter() - t0))
+                cpu.append(1000 * (time.process_time() - c0))
                 hits += d is not None
-            out[f"{label}_{mode}_ms_p50"] = round(float(np.median(ts)), 3)
-            out[f"{label}_{mode}_ms_min"] = round(float(np.min(ts)), 3)
+            out[f"{label}_{mode}_cpu_ms_p50"] = round(float(np.median(cpu)), 3)
+            out[f"{label}_{mode}_cpu_ms_p95"] = round(float(np.percentile(cpu, 95)), 3)
+            out[f"{label}_{mode}_wall_ms_min"] = round(float(np.min(ts)), 3)
             out[f"{label}_{mode}_detected"] = f"{hits}/{frames}"
     return out
 
