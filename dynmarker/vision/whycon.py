@@ -263,6 +263,7 @@ class WhyConDetector:
         upsample_below_px: float = 16.0,
         occlusion_min_px: float = 14.0,
         cold_occlusion_tries: int = 3,
+        track_coast_frames: int = 3,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -305,6 +306,7 @@ class WhyConDetector:
         self.upsample_below_px = float(upsample_below_px)
         self.occlusion_min_px = float(occlusion_min_px)
         self.cold_occlusion_tries = int(cold_occlusion_tries)
+        self.track_coast_frames = int(track_coast_frames)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
@@ -328,6 +330,7 @@ class WhyConDetector:
         self._search_index = 0
         self._last_bbox: tuple[int, int, int, int] | None = None
         self._last_found: _Found | None = None
+        self._misses = 0
         self._prev_normal: np.ndarray | None = None
         self._prev_t_s: float | None = None
 
@@ -423,9 +426,14 @@ class WhyConDetector:
                 # The tracked window had nothing: the whole frame, as cold.
                 sources.append(self._iter_frame(img, ratios))
         if not dets:
-            self._last_bbox = None
-            self._last_found = None
+            # The window stays where the ring was for a few frames (a leg or a
+            # glare flash can hide it for a frame); never its result.
+            self._misses += 1
+            if self._misses > self.track_coast_frames:
+                self._last_bbox = None
+                self._last_found = None
             return []
+        self._misses = 0
         # Named first; among those (and among the unnamed) the tracked ring or
         # the first found, which is the largest component: the search order.
         dets.sort(key=lambda df: df[0].config_id is None)
@@ -458,6 +466,15 @@ class WhyConDetector:
         black and white), upsampled when the ring is small, and finally with
         the occlusion-tolerant fit at each of those thresholds.
         """
+        # The hull-prior fit is for rings with no track: here the last ring is a
+        # better prior (the tracked occlusion-tolerant fit below).
+        budget, self._robust_budget = self._robust_budget, 0
+        try:
+            yield from self._iter_window_stages(img, ratios)
+        finally:
+            self._robust_budget = budget
+
+    def _iter_window_stages(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
         assert self._last_bbox is not None and self._last_found is not None
         x0, y0, x1, y1 = self._last_bbox
         m = max(8, int(math.ceil(self.track_margin * max(x1 - x0, y1 - y0))))
