@@ -396,6 +396,9 @@ class WhyConDetector:
         self._img = img  # for the occlusion-tolerant fit from inside a region's verification
         self._robust_budget = self.cold_occlusion_tries
         self._robust_tried: set[tuple[int, int, int]] = set()
+        # Rings accepted so far this call: the searches stop escalating (more
+        # thresholds, more effort) once one is, not merely once one is verified.
+        self._n_accepted = 0
         # Plain floats: a handful of models, compared a few times per frame.
         ratios = [float(m.diameter_ratio) for m in models.values()]
         ids = list(models)
@@ -413,6 +416,7 @@ class WhyConDetector:
                 if d is None:
                     continue
                 dets.append((d, f))
+                self._n_accepted += 1
                 if want_all:
                     continue
                 if d.config_id is not None:
@@ -481,19 +485,16 @@ class WhyConDetector:
         H, W = img.shape
         wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
         wx1, wy1 = min(W, x1 + m), min(H, y1 + m)
-        got = False
         for f in self._iter_region(img, wx0, wy0, wx1, wy1, self._threshold, ratios):
-            got = True
             yield f
-        if got or not self.track_effort:
+        if self._n_accepted or not self.track_effort:
             return
         sub = img[wy0:wy1, wx0:wx1]
         thresholds = self._window_thresholds(sub)
         for t in thresholds:
             for f in self._iter_region(img, wx0, wy0, wx1, wy1, t, ratios):
-                got = True
                 yield f
-            if got:
+            if self._n_accepted:
                 return
         small = self._last_found.outer_px < self.upsample_below_px
         if small:
@@ -540,11 +541,9 @@ class WhyConDetector:
         if last_ok is not None and last_ok != first and self.thresholds_per_frame > 1:
             order.append(last_ok)
         for t in order:
-            got = False
             for f in self._iter_frame_at(img, t, ratios):
-                got = True
                 yield f
-            if got:
+            if self._n_accepted:
                 return
         tried = set(order)
         tries = len(order)
@@ -558,23 +557,18 @@ class WhyConDetector:
                 continue
             tried.add(t)
             tries += 1
-            got = False
             for f in self._iter_frame_at(img, t, ratios):
-                got = True
                 yield f
-            if got:
+            if self._n_accepted:
                 return
             self._threshold = t
 
     def _iter_frame_at(self, img: np.ndarray, thr: int, ratios: list[float]) -> Iterator[_Found]:
         """The whole frame at one threshold: half resolution first, then full."""
         H, W = img.shape
-        got = False
         if self.coarse:
-            for f in self._iter_coarse(img, thr, ratios):
-                got = True
-                yield f
-        if not got:
+            yield from self._iter_coarse(img, thr, ratios)
+        if not self._n_accepted:
             yield from self._iter_region(img, 0, 0, W, H, thr, ratios)
 
     def _iter_coarse(self, img: np.ndarray, thr: int, ratios: list[float]) -> Iterator[_Found]:
