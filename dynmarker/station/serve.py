@@ -12,9 +12,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import math
 import signal
 import sys
 
+from dynmarker.markers.render import check_fits
 from dynmarker.markers.specs import ArucoBoard, WhyCon
 from dynmarker.protocol.events import ErrorReceived, ProtocolViolation
 from dynmarker.transports.access import check_bind, make_token
@@ -22,6 +24,7 @@ from dynmarker.transports.display_hub import (
     ChangeRecord,
     DisplayDisconnected,
     DisplayHub,
+    ShowRejectedError,
 )
 from dynmarker.transports.server import display_ws_url, make_app, start_server
 
@@ -233,24 +236,74 @@ async def _start_agent(
     return proc
 
 
+def _fitting_demo_specs(info) -> list[int]:
+    """Indices of the demo specs that fit ``info``'s screen (the controlling display's)."""
+    out = []
+    for k, spec in enumerate(DEMO_SPECS):
+        try:
+            check_fits(spec, info.screen)
+        except ValueError:
+            continue
+        out.append(k)
+    return out
+
+
+def _controlling(hub: DisplayHub):
+    return next((d for d in hub.displays() if d.controlling), None)
+
+
+async def _wait_for_fitting_display(hub: DisplayHub, said: set) -> None:
+    """Wait (without spinning) until the controlling display can show a demo marker.
+
+    Says so once per screen: a display too small for every demo marker is told
+    about once, not once per attempt (issue 19: 4.4 million lines in 30 s).
+    """
+
+    def ready():
+        info = _controlling(hub)
+        return info if info is not None and _fitting_demo_specs(info) else None
+
+    info = _controlling(hub)
+    if info is not None and not _fitting_demo_specs(info):
+        key = (info.display_id, info.screen)
+        if key not in said:
+            said.add(key)
+            w_mm, h_mm = info.screen.size_mm
+            print(
+                f"station: no demo marker fits display {info.display_id}'s screen "
+                f"({info.screen.width_px}x{info.screen.height_px} px, {w_mm:.1f} x {h_mm:.1f} mm);"
+                " waiting for a display with a larger screen",
+                flush=True,
+            )
+    await hub.wait_until(ready, timeout_s=math.inf, what="a display a demo marker fits")
+
+
 async def _cycle(hub: DisplayHub, args: argparse.Namespace) -> None:
     info = await hub.wait_for_display(timeout_s=30.0)
     print(
         f"station: display {info.display_id} ({info.agent}, {info.screen.width_px}x"
         f"{info.screen.height_px} px) connected"
     )
+    said: set = set()  # (display id, screen) already told that nothing fits
     k = 0
     while args.changes == 0 or k < args.changes:
-        spec = DEMO_SPECS[k % len(DEMO_SPECS)]
+        info = _controlling(hub)
+        if info is None or not _fitting_demo_specs(info):
+            await _wait_for_fitting_display(hub, said)
+            continue
+        fitting = _fitting_demo_specs(info)
+        spec = DEMO_SPECS[fitting[k % len(fitting)]]
         try:
             config_id = hub.show(spec)
-        except ValueError as exc:  # does not fit this display's screen
-            print(f"station: skipping a {spec.kind}: {exc}")
-            k += 1
+        except ValueError as exc:  # the screen changed between the check and the show
+            print(f"station: not shown: {exc}", flush=True)
+            await asyncio.sleep(args.interval_s)
             continue
         try:
             rec = await hub.wait_displayed(config_id, timeout_s=10.0)
             print(format_change(rec))
+        except ShowRejectedError as exc:  # the display refused it (spec_does_not_fit): next one
+            print(f"station: config {config_id} refused by the display: {exc}", flush=True)
         except TimeoutError:
             print(
                 f"station: config {config_id} not displayed within 10 s (is a display connected?)"

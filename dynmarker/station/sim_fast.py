@@ -160,6 +160,9 @@ class LandingRecorder:
             return
         self.metrics.marker_changes_displayed += 1
         if ch is not None:
+            # t0 as the protocol defines it (the show's first transmission, the session's
+            # clock), so the summary's delay statistics are those of the "change" records.
+            ch.t0_s = ev.t0_s - off
             ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s - off, ev.tc_s - off, tb_true
         self.log.write(
             "change",

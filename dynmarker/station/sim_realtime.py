@@ -368,12 +368,8 @@ class RealtimeSim(SimBase):
             )
             await self._relay.start()
         try:
+            # The flight's time origin is set in there, just before the first show.
             await self._connect_display(link)
-            # The flight starts now: station times in the log count from here, like
-            # the vehicle's clock (the initial show went out just before).
-            self._t0 = self.now()
-            self.recorder.t_offset_s = self._t0
-            self.vehicle.t_s = 0.0
             tasks = [
                 asyncio.create_task(self._physics(), name="sim-physics"),
                 asyncio.create_task(self._camera(), name="sim-camera"),
@@ -492,6 +488,13 @@ class RealtimeSim(SimBase):
             self.recorder.rig = self.rig
         self.history = DisplayHistory(screen)
         self._started = False
+        # The flight starts now: station times in the log count from here, like the
+        # vehicle's clock. Before the first show, so every change's t0, tb and tc are
+        # on one origin (issue 19: the first t0 was on the origin from before the
+        # display connected, and the summary's delay means were off by that wait).
+        self._t0 = self.now()
+        self.recorder.t_offset_s = self._t0
+        self.vehicle.t_s = 0.0
         await self._send_shows_async(await self._pipe(self.pipeline.start, self.now()))
 
     def _agent_url(self) -> str:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from dynmarker.protocol.events import (
     DisplayDisconnected,
     ShowDisplayed,
     ShowNotShown,
+    ShowRejected,
 )
 from dynmarker.protocol.ratelimit import TokenBucket
 from dynmarker.protocol.station_session import StationSession, StationTimings
@@ -42,6 +44,15 @@ from dynmarker.transports.access import token_matches
 from dynmarker.transports.display_connection import CloseSocket, DisplayConnection, SendText
 
 log = logging.getLogger("dynmarker.station")
+
+
+class ShowRejectedError(ValueError):
+    """The display refused the show with an ``error`` (e.g. ``spec_does_not_fit``)."""
+
+    def __init__(self, config_id: int, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.config_id = config_id
+        self.code = code
 
 #: Per-connection inbound limit. A display sends two acks per show and a pong
 #: per ping; 10 000/s is far above any honest display and bounds a flood.
@@ -274,6 +285,9 @@ class DisplayHub:
     ) -> ChangeRecord:
         """Wait for the record of ``config_id`` on screen (newest first); TimeoutError otherwise.
 
+        Raises ShowRejectedError at once when the display refuses the show (an
+        ``error`` naming its seq, e.g. ``spec_does_not_fit``): nothing will come.
+
         Config ids allocated by ``show`` are unique; with ids of your own, a
         repeated id may return the record of its earlier showing.
         """
@@ -296,6 +310,15 @@ class DisplayHub:
                 if not waiters:
                     del self._displayed_waiters[key]
 
+    async def wait_until(
+        self, predicate: Callable[[], Any], timeout_s: float = 10.0, what: str = "a condition"
+    ) -> Any:
+        """Wait until ``predicate()`` (re-checked at every display event) is not None.
+
+        ``timeout_s`` may be ``math.inf``. Raises TimeoutError naming ``what``.
+        """
+        return await self._wait(predicate, timeout_s, what)
+
     def subscribe(
         self, maxsize: int | None = None, *, pipeline_only: bool = False
     ) -> asyncio.Queue[HubEvent]:
@@ -316,6 +339,8 @@ class DisplayHub:
         if t_heard is not None:
             self.policy.handle(dp.FrameHeard(sid), t_heard)
         for event in events:
+            if isinstance(event, ShowRejected):
+                self._reject_waiters(conn, event)
             if isinstance(event, DisplayConnected):
                 fed = dp.HelloReceived(sid, event, self._auth_error(conn, event))
             else:
@@ -422,6 +447,16 @@ class DisplayHub:
                 if not fut.done():
                     fut.set_result(record)
 
+    def _reject_waiters(self, conn: DisplayConnection, ev: ShowRejected) -> None:
+        """The display refused config ``ev.config_id``: its waiters fail now, not at timeout."""
+        keys = [(ev.config_id, conn.display_id)]
+        if self.policy.is_controlling(conn.session_id):
+            keys.append((ev.config_id, None))
+        for key in keys:
+            for fut in self._displayed_waiters.pop(key, []):
+                if not fut.done():
+                    fut.set_exception(ShowRejectedError(ev.config_id, ev.code, ev.message))
+
     def _publish(self, conn: DisplayConnection | None, event: Any, *, to_pipeline: bool) -> None:
         if conn is not None:
             hub_event = HubEvent(conn.display_id, conn.session_id, event, to_pipeline)
@@ -453,6 +488,8 @@ class DisplayHub:
             if remaining <= 0:
                 raise TimeoutError(f"timed out after {timeout_s:g} s waiting for {what}")
             try:
-                await asyncio.wait_for(self._changed.wait(), remaining)
+                await asyncio.wait_for(
+                    self._changed.wait(), None if math.isinf(remaining) else remaining
+                )
             except TimeoutError:
                 pass

@@ -6,6 +6,9 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+import pytest
+
 from dynmarker.station.runlog import read_log
 
 
@@ -52,3 +55,14 @@ def test_realtime_landing_with_the_headless_agent(tmp_path):
     assert all(d < 0.03 for d in diffs)
     assert max(diffs) > 1e-6
     assert (out / "landing.png").stat().st_size > 10_000
+    # The summary's delay statistics are those of the per-change records (issue 19: the
+    # first change's t0 was on the time origin from before the display connected).
+    delays = s["delays_ms"]
+    for key in ("d_ms", "d_mu"):
+        per_change = [1000 * c[f"{key}_s"] for c in changes]
+        assert delays[f"{key}_mean"] == pytest.approx(np.mean(per_change), abs=0.011), key
+        assert delays[f"{key}_max"] == pytest.approx(max(per_change), abs=0.011), key
+    shows = {r["config_id"]: r for r in read_log(out) if r["type"] == "show"}
+    for c in changes:
+        # The pipeline's send instant and the session's t0 are one call apart.
+        assert shows[c["config_id"]]["t_s"] == pytest.approx(c["t0_s"], abs=0.005)
