@@ -54,6 +54,7 @@ class ShowRejectedError(ValueError):
         self.config_id = config_id
         self.code = code
 
+
 #: Per-connection inbound limit. A display sends two acks per show and a pong
 #: per ping; 10 000/s is far above any honest display and bounds a flood.
 RATE_PER_S = 10_000.0

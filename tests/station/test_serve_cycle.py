@@ -47,7 +47,8 @@ class Lines:
 
 def agent(url: str, screen: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "dynmarker.transports.display_agent_cli", "--url", url,
-           "--screen", screen, "--ppmm", "4", "--refresh-hz", "0", "--display-id", "pad"]  # fmt: skip
+           "--screen", screen, "--ppmm", "4", "--refresh-hz", "0",
+           "--display-id", "pad"]  # fmt: skip
     return subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ)
     )
@@ -55,8 +56,18 @@ def agent(url: str, screen: str) -> subprocess.Popen:
 
 def test_cycle_waits_once_when_nothing_fits_then_resumes_on_a_larger_screen():
     station = subprocess.Popen(
-        [sys.executable, "-c", SERVE, "serve", "--port", "0", "--cycle", "--no-qr",
-         "--interval-s", "0"],  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            SERVE,
+            "serve",
+            "--port",
+            "0",
+            "--cycle",
+            "--no-qr",
+            "--interval-s",
+            "0",
+        ],  # fmt: skip
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
