@@ -9,11 +9,11 @@ export const STORAGE_KEY = "dynmarker.px_per_mm";
 const MIN_PPMM = 0.5;
 const MAX_PPMM = 100.0;
 
-/** A px_per_mm the station accepts (ScreenGeometry: 0.5 < ppmm <= 100), else null. */
+/** A px_per_mm the station accepts (ScreenGeometry: 0.5 <= ppmm <= 100), else null. */
 export function validPpmm(value) {
   // Number(), not parseFloat(): "10abc" is a typo, not 10.
   const v = typeof value === "number" ? value : value ? Number(value) : NaN;
-  return Number.isFinite(v) && v > MIN_PPMM && v <= MAX_PPMM ? v : null;
+  return Number.isFinite(v) && v >= MIN_PPMM && v <= MAX_PPMM ? v : null;
 }
 
 /**

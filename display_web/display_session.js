@@ -117,6 +117,11 @@ export class DisplaySession {
     this[handler](msg, now);
   }
 
+  /** A binary frame arrived: never parsed, answered with bad_message (PROTOCOL.md). */
+  receiveBinary(now) {
+    this.refuse(new P.ProtocolError("bad_message", "binary frames are not part of the protocol"), now);
+  }
+
   textsToSend() {
     const out = this.outbox;
     this.outbox = [];

@@ -242,7 +242,7 @@ function connect() {
     if (ws !== sock) return;
     const now = nowS();
     if (typeof ev.data !== "string") {
-      s.refuse({ code: "bad_message", message: "binary frames are not part of the protocol", seq: null }, now);
+      s.receiveBinary(now);
     } else {
       s.receiveText(ev.data, now);
     }

@@ -356,7 +356,7 @@ const markerSpec = taggedUnion("kind", { whycon, aruco_board: arucoBoard, blank 
 const screenGeometry = model([
   ["width_px", int({ ge: 16, le: 16384 })],
   ["height_px", int({ ge: 16, le: 16384 })],
-  ["px_per_mm", float({ gt: 0.5, le: 100.0 })],
+  ["px_per_mm", float({ ge: 0.5, le: 100.0 })],
 ]);
 
 const seqInt = () => int({ ge: 0, le: MAX_SEQ });
@@ -420,6 +420,14 @@ const MESSAGE_MODELS = {
 
 const utf8 = new TextEncoder();
 
+/** A received value as JSON text for an error message ("(missing)" when absent). */
+function jsonText(v) {
+  if (v === undefined) return "(missing)";
+  if (v instanceof JNum) return v.text;
+  const text = JSON.stringify(v, (k, x) => (x instanceof JNum ? Number(x.text) : x));
+  return text.length <= 80 ? text : `${text.slice(0, 77)}...`;
+}
+
 /**
  * Parse one text frame into a message (a plain object with every default
  * filled in, numbers as JS numbers), or throw ProtocolError saying why.
@@ -453,7 +461,7 @@ export function parseMessage(text) {
   const versionOk =
     version instanceof JNum && SUPPORTED_VERSIONS.includes(Number(version.text));
   if (!versionOk) {
-    const shown = version instanceof JNum ? version.text : JSON.stringify(version ?? null);
+    const shown = jsonText(version);
     throw new ProtocolError(
       "unsupported_version",
       `protocol version ${shown} is not supported; supported: ${SUPPORTED_VERSIONS.join(", ")}`,
@@ -464,7 +472,7 @@ export function parseMessage(text) {
   if (typeof type !== "string" || !MESSAGE_TYPES.includes(type)) {
     throw new ProtocolError(
       "unknown_type",
-      `unknown message type ${JSON.stringify(type ?? null)}; known: ${MESSAGE_TYPES.join(", ")}`,
+      `unknown message type ${jsonText(type)}; known: ${MESSAGE_TYPES.join(", ")}`,
       seq,
     );
   }

@@ -16,7 +16,7 @@ class ScreenGeometry(BaseModel):
 
     width_px: int = Field(ge=16, le=16384)
     height_px: int = Field(ge=16, le=16384)
-    px_per_mm: float = Field(gt=0.5, le=100.0)
+    px_per_mm: float = Field(ge=0.5, le=100.0)
 
     @property
     def width_mm(self) -> float:

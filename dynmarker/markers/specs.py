@@ -109,7 +109,7 @@ class ArucoBoard(_Spec):
     def _consistent(self) -> ArucoBoard:
         if self.dictionary not in ARUCO_DICTIONARIES:
             raise ValueError(
-                f"unknown ArUco dictionary {self.dictionary!r}; "
+                f'unknown ArUco dictionary "{self.dictionary}"; '
                 f"known: {', '.join(sorted(ARUCO_DICTIONARIES))}"
             )
         if len(self.ids) != self.cols * self.rows:

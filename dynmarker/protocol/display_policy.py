@@ -299,7 +299,7 @@ class DisplayPolicy:
             if silent_s <= self.config.stale_after_s:
                 d.state = _State.REFUSED
                 msg = (
-                    f"display id {hello.display_id!r} is already connected and controlling; "
+                    f'display id "{hello.display_id}" is already connected and controlling; '
                     "close it first or use another --display-id"
                 )
                 self._emit(

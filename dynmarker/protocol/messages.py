@@ -156,19 +156,19 @@ def parse_message(text: str | bytes) -> Message:
     # Only a seq the error message can carry back (an Error's seq is 0..2**53).
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= 2**53:
         seq = None
-    version = obj.get("version")
+    version = obj.get("version", _MISSING)
     if version not in SUPPORTED_VERSIONS or isinstance(version, bool):
         raise ProtocolError(
             "unsupported_version",
-            f"protocol version {version!r} is not supported; supported: "
+            f"protocol version {_json_text(version)} is not supported; supported: "
             f"{', '.join(map(str, SUPPORTED_VERSIONS))}",
             seq,
         )
-    msg_type = obj.get("type")
-    if msg_type not in MESSAGE_TYPES:
+    msg_type = obj.get("type", _MISSING)
+    if not isinstance(msg_type, str) or msg_type not in MESSAGE_TYPES:
         raise ProtocolError(
             "unknown_type",
-            f"unknown message type {msg_type!r}; known: {', '.join(MESSAGE_TYPES)}",
+            f"unknown message type {_json_text(msg_type)}; known: {', '.join(MESSAGE_TYPES)}",
             seq,
         )
     try:
@@ -176,6 +176,24 @@ def parse_message(text: str | bytes) -> Message:
         return _MESSAGE_ADAPTER.validate_json(text, strict=True)
     except ValidationError as exc:
         raise ProtocolError("bad_message", _describe(msg_type, exc), seq) from None
+
+
+_MISSING = object()
+
+
+def _json_text(value: object) -> str:
+    """A received value as JSON text (``true``, ``"2"``, ``null``), never a Python repr.
+
+    Error messages are read by implementers of other languages: "version True" would
+    send them looking for a Python bug in their display.
+    """
+    if value is _MISSING:
+        return "(missing)"
+    try:
+        text = json.dumps(value, ensure_ascii=False)
+    except (TypeError, ValueError):  # not reachable from parsed JSON; be safe anyway
+        text = str(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _refuse_constant(name: str) -> float:

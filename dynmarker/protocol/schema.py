@@ -3,9 +3,10 @@
     python -m dynmarker.protocol.schema          # regenerate
     python -m dynmarker.protocol.schema --check  # exit 1 when the committed file is stale
 
-The models give ``version`` and ``type`` defaults so Python code can build
-messages without repeating them; on the wire both are required
-(``parse_message`` refuses a frame without them), so the document says so.
+The models give ``version``, ``type`` and a spec's ``kind`` defaults so Python
+code can build messages without repeating them; on the wire all three are
+required (``parse_message`` refuses a frame or spec without them), so the
+document says so and carries no default for them.
 """
 
 from __future__ import annotations
@@ -27,10 +28,16 @@ def schema_document() -> dict:
     for definition in schema["$defs"].values():
         props = definition.get("properties", {})
         if "type" in props and props["type"].get("const") in MESSAGE_TYPES:
-            required = definition.setdefault("required", [])
-            for key in ("type", "version"):
-                if key not in required:
-                    required.insert(0, key)
+            _require(definition, ("type", "version"))
+        if "kind" in props:
+            # The discriminator of a marker spec: required on the wire (parse_message
+            # refuses a spec without it), or "{}" would read as a Blank to a validator.
+            _require(definition, ("kind",))
+            props["kind"].pop("default", None)
+        if "type" in props:
+            props["type"].pop("default", None)
+        if "version" in props:
+            props["version"].pop("default", None)
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": "https://dynmarker.invalid/protocol/messages.schema.json",
@@ -39,6 +46,13 @@ def schema_document() -> dict:
         "`python -m dynmarker.protocol.schema`; do not edit by hand.",
         **schema,
     }
+
+
+def _require(definition: dict, keys: tuple[str, ...]) -> None:
+    required = definition.setdefault("required", [])
+    for key in keys:
+        if key not in required:
+            required.insert(0, key)
 
 
 def render_schema() -> str:

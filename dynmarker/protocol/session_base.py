@@ -89,6 +89,21 @@ class SessionBase:
             return
         getattr(self, handler)(msg, now)
 
+    def receive_binary(self, now: float) -> None:
+        """A binary frame arrived: not part of the protocol, never parsed.
+
+        Answered with ``bad_message``; the state does not change. (The station's
+        transport closes its socket with 1003 instead; a browser display cannot send
+        1003, so displays answer with an error and stay connected.)
+        """
+        if self.close_code is not None:
+            return
+        self.n_received += 1
+        self.t_last_received_s = now
+        self._refuse(
+            ProtocolError("bad_message", "binary frames are not part of the protocol"), now
+        )
+
     def texts_to_send(self) -> list[str]:
         """Texts to write to the peer, in order; the queue is emptied."""
         out, self._outbox = self._outbox, []

@@ -15,6 +15,7 @@ estimate; events that need the mapping wait until the first pong.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -68,6 +69,9 @@ class StationTimings:
     ping_burst: int = 5
     ping_burst_interval_s: float = 0.02
     hello_timeout_s: float = 10.0
+    #: No pong at all this long after the welcome: the display does not answer pings
+    #: (mandatory: without a clock no tb can be mapped), so it is closed, not kept silent.
+    first_pong_timeout_s: float = 5.0
     clock_window: int = 16
 
 
@@ -82,6 +86,10 @@ class _PendingShow:
     deadline_s: float
     retransmits: int = 0
     t_received_display_s: float | None = None
+
+
+def _screen_text(screen) -> str:
+    return f"{screen.width_px}x{screen.height_px} px at {screen.px_per_mm:g} px/mm"
 
 
 _MAX_PENDING = 256
@@ -131,6 +139,8 @@ class StationSession(SessionBase):
         self._pings: OrderedDict[int, float] = OrderedDict()
         self._pings_sent = 0
         self._next_ping_s: float | None = None
+        self.n_pongs = 0
+        self._pong_deadline_s: float | None = None
         # Acks that arrived before the clock was synced: replayed after the first pong.
         self._unsynced: list[tuple[str, _PendingShow, float, float]] = []
 
@@ -152,6 +162,7 @@ class StationSession(SessionBase):
         self.read_only = read_only
         self._send(self._welcome(read_only))
         self._next_ping_s = now
+        self._pong_deadline_s = now + self.timings.first_pong_timeout_s
 
     def refuse(self, code: str, message: str, close_code: int) -> None:
         """Refuse the display: queue an error text and ask the host to close."""
@@ -194,6 +205,8 @@ class StationSession(SessionBase):
         if self.state is not StationState.OPEN:
             return None
         timers = [self._next_ping_s] if self._next_ping_s is not None else []
+        if self._pong_deadline_s is not None and self.n_pongs == 0:
+            timers.append(self._pong_deadline_s)
         if self._pending:
             timers.append(next(reversed(self._pending.values())).deadline_s)
         return min(timers) if timers else None
@@ -209,6 +222,14 @@ class StationSession(SessionBase):
                 self._request_close(close_codes.HELLO_TIMEOUT, f"no hello within {t:g} s")
             return
         if self.state is not StationState.OPEN:
+            return
+        if self.n_pongs == 0 and self._pong_deadline_s is not None and now >= self._pong_deadline_s:
+            t = self.timings.first_pong_timeout_s
+            self.refuse(
+                "protocol_violation",
+                f"no pong within {t:g} s of the welcome: a display must answer every ping",
+                close_codes.HELLO_TIMEOUT,
+            )
             return
         if self._next_ping_s is not None and now >= self._next_ping_s:
             self._send_ping(now)
@@ -239,8 +260,10 @@ class StationSession(SessionBase):
             self._refuse(
                 ProtocolError(
                     "protocol_violation",
-                    f"second hello as {msg.display_id!r} on a session opened as "
-                    f"{self.hello.display_id!r}; open a new connection instead",
+                    f"second hello as {json.dumps(msg.display_id)} (screen "
+                    f"{_screen_text(msg.screen)}) on a session opened as "
+                    f"{json.dumps(self.hello.display_id)} (screen "
+                    f"{_screen_text(self.hello.screen)}); open a new connection instead",
                 ),
                 now,
             )
@@ -287,14 +310,21 @@ class StationSession(SessionBase):
         self._timed("displayed", pending, msg.t_display_s, now)
 
     def _on_pong(self, msg: Pong, now: float) -> None:
+        if msg.ping_id >= self._next_ping_id:
+            self._refuse(
+                ProtocolError("protocol_violation", f"pong for ping {msg.ping_id}, never sent"),
+                now,
+            )
+            return
         t1 = self._pings.pop(msg.ping_id, None)
         if t1 is None:
             return  # duplicate or very late pong: harmless
+        self.n_pongs += 1
         if t1 != msg.t1_station_s:
             self._refuse(
                 ProtocolError(
                     "protocol_violation",
-                    f"pong {msg.ping_id} echoes t1 {msg.t1_station_s!r}, the ping carried {t1!r}",
+                    f"pong {msg.ping_id} echoes t1 {msg.t1_station_s}, the ping carried {t1}",
                 ),
                 now,
             )
@@ -363,7 +393,7 @@ class StationSession(SessionBase):
             self._refuse(
                 ProtocolError(
                     "protocol_violation",
-                    f"displayed time {t_display_s!r} of seq {pending.seq} is not a finite "
+                    f"displayed time {t_display_s} of seq {pending.seq} is not a finite "
                     "station time",
                     pending.seq,
                 ),

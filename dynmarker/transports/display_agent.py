@@ -212,7 +212,10 @@ class DisplayAgent:
 
     async def data_received(self, ws: ClientConnection, text: str | bytes) -> None:
         assert self.session is not None
-        self.session.receive_text(text, self.now())
+        if isinstance(text, bytes):  # a binary frame: refused, never parsed (PROTOCOL.md)
+            self.session.receive_binary(self.now())
+        else:
+            self.session.receive_text(text, self.now())
         events = self.session.events_received()
         for event in events:
             self._handle(event)  # may present at once: its ack goes out with this flush

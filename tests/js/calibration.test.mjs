@@ -17,12 +17,13 @@ test("the URL wins, then the stored calibration, then the 96 dpi guess", () => {
 });
 
 test("values the station would refuse are ignored, not sent", () => {
-  for (const bad of ["abc", "10abc", "0.5", "0", "-3", "100.5", "NaN", "Infinity", ""]) {
+  for (const bad of ["abc", "10abc", "0.49", "0", "-3", "100.5", "NaN", "Infinity", ""]) {
     assert.equal(validPpmm(bad), null, bad);
     assert.equal(currentPpmm(`?ppmm=${bad}`, storage(bad), 1).source, "guess", bad);
   }
   assert.equal(validPpmm("100"), 100);
   assert.equal(validPpmm(0.51), 0.51);
+  assert.equal(validPpmm("0.5"), 0.5); // the bound is inclusive, as in the schema
 });
 
 test("the card is ID-1 sized", () => {

@@ -55,3 +55,39 @@ def test_invalid_example_is_refused_with_its_code(name, code):
         parse_message((EXAMPLES / "invalid" / name).read_text())
     assert info.value.code == code
     assert info.value.message  # a reason a person can read
+
+
+def test_a_spec_kind_is_required_and_has_no_default_in_the_schema():
+    """Issue 19: with a default ``kind``, a schema validator read ``{}`` as a Blank."""
+    schema = json.loads(render_schema())
+    for name in ("WhyCon", "ArucoBoard", "Blank"):
+        d = schema["$defs"][name]
+        assert "kind" in d["required"], name
+        assert "default" not in d["properties"]["kind"], name
+    with pytest.raises(ProtocolError) as info:
+        parse_message((EXAMPLES / "invalid" / "show_spec_without_kind.json").read_text())
+    assert "kind" in info.value.message
+
+
+def test_px_per_mm_bounds_are_inclusive_in_schema_and_parser():
+    screen = json.loads(render_schema())["$defs"]["ScreenGeometry"]["properties"]["px_per_mm"]
+    assert screen["minimum"] == 0.5 and screen["maximum"] == 100.0
+    assert "exclusiveMinimum" not in screen
+    assert parse_message((EXAMPLES / "valid" / "hello_smallest_px_per_mm.json").read_text())
+
+
+@pytest.mark.parametrize(("name", "code"), sorted(EXPECTED.items()))
+def test_error_messages_show_json_values_not_python_reprs(name, code):
+    with pytest.raises(ProtocolError) as info:
+        parse_message((EXAMPLES / "invalid" / name).read_text())
+    for python_only in ("True", "False", "None", "<class"):
+        assert python_only not in info.value.message, info.value.message
+
+
+def test_a_bool_version_is_named_as_json():
+    with pytest.raises(ProtocolError) as info:
+        parse_message('{"version": true, "type": "ping", "ping_id": 1, "t1_station_s": 0}')
+    assert "version true is not supported" in info.value.message
+    with pytest.raises(ProtocolError) as info:
+        parse_message('{"type": "ping"}')
+    assert "version (missing)" in info.value.message

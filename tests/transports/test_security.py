@@ -106,10 +106,9 @@ async def test_message_flood_is_rate_limited_and_the_session_survives():
             await ws.send(hello())
             assert json.loads(await asyncio.wait_for(ws.recv(), 5.0))["type"] == "welcome"
             for _ in range(40):
-                await ws.send(
-                    '{"version":1,"type":"pong","ping_id":99999,"t1_station_s":0,'
-                    '"t2_display_s":0,"t3_display_s":0}'
-                )
+                # A repeated identical hello: harmless (answered with the welcome again).
+                # An unsolicited pong is no longer harmless: it is a protocol_violation.
+                await ws.send(hello())
             codes = []
             try:
                 while True:
