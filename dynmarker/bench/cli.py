@@ -14,6 +14,10 @@ BENCHES = {
     "faults": ("dynmarker.bench.faults", "landings under injected faults"),
     "hil": ("dynmarker.bench.hil", "landings through run over MAVLink (separate vehicle process)"),
     "attacks": ("dynmarker.bench.attacks", "red-team attacks during real-time landings"),
+    "conformance": (
+        "dynmarker.bench.conformance",
+        "check a display or a station against PROTOCOL.md",
+    ),
 }
 
 
