@@ -94,8 +94,14 @@ class KitServer:
 
 
 def _show(seq: int, config_id: int, spec: dict, t_sent: float = 100.0) -> dict:
-    return {"version": 1, "type": "show", "seq": seq, "config_id": config_id,
-            "spec": spec, "t_sent_station_s": t_sent}  # fmt: skip
+    return {
+        "version": 1,
+        "type": "show",
+        "seq": seq,
+        "config_id": config_id,
+        "spec": spec,
+        "t_sent_station_s": t_sent,
+    }
 
 
 def _ping(ping_id: int, t1: float) -> dict:
@@ -103,8 +109,13 @@ def _ping(ping_id: int, t1: float) -> dict:
 
 
 def _welcome(display_id: str) -> dict:
-    return {"version": 1, "type": "welcome", "session_id": "kit-1", "display_id": display_id,
-            "read_only": False}  # fmt: skip
+    return {
+        "version": 1,
+        "type": "welcome",
+        "session_id": "kit-1",
+        "display_id": display_id,
+        "read_only": False,
+    }
 
 
 def specs_for(screen: ScreenGeometry) -> dict[str, dict]:
@@ -117,7 +128,7 @@ def specs_for(screen: ScreenGeometry) -> dict[str, dict]:
             "outer_diameter_mm": 0.5 * m,
             "inner_diameter_mm": 0.25 * m,
             "center_offset_mm": [0.0, 0.0],
-        },  # fmt: skip
+        },
         "board": {
             "kind": "aruco_board",
             "dictionary": "DICT_4X4_50",
@@ -128,7 +139,7 @@ def specs_for(screen: ScreenGeometry) -> dict[str, dict]:
             "separation_mm": 0.0,
             "rotation_deg": 0.0,
             "center_offset_mm": [0.0, 0.0],
-        },  # fmt: skip
+        },
         "board2x2": {
             "kind": "aruco_board",
             "dictionary": "DICT_4X4_100",
@@ -139,7 +150,7 @@ def specs_for(screen: ScreenGeometry) -> dict[str, dict]:
             "separation_mm": 0.05 * m,
             "rotation_deg": 90.0,
             "center_offset_mm": [0.05 * m, -0.05 * m],
-        },  # fmt: skip
+        },
         "blank": {"kind": "blank", "center_offset_mm": [0.0, 0.0]},
         # Outer diameter alone as wide as the screen: with the quiet zone it cannot fit.
         "unfit": {
@@ -147,7 +158,7 @@ def specs_for(screen: ScreenGeometry) -> dict[str, dict]:
             "outer_diameter_mm": min(10_000.0, max(w, h)),
             "inner_diameter_mm": min(10_000.0, max(w, h)) / 2,
             "center_offset_mm": [0.0, 0.0],
-        },  # fmt: skip
+        },
     }
 
 
@@ -198,8 +209,9 @@ class DisplayKit:
         received = displayed = None
         deadline = now() + timeout_s
         while (received is None or displayed is None) and (left := deadline - now()) > 0:
-            f = await peer.expect(lambda f: f.msg is not None and f.msg.type in ("ack", "error"),
-                                  left)  # fmt: skip
+            f = await peer.expect(
+                lambda f: f.msg is not None and f.msg.type in ("ack", "error"), left
+            )
             if f is None:
                 break
             m = f.msg
@@ -214,8 +226,9 @@ class DisplayKit:
     async def _refused_with(self, peer: Peer, text: str, code: str, name: str, seq=None) -> None:
         """Send ``text``; check that the answer is an error of ``code`` (and seq)."""
         await peer.send(text)
-        f = await peer.expect(lambda f: f.msg is not None and f.msg.type in ("error", "ack"),
-                              REPLY_S)  # fmt: skip
+        f = await peer.expect(
+            lambda f: f.msg is not None and f.msg.type in ("error", "ack"), REPLY_S
+        )
         ok = f is not None and f.msg.type == "error" and f.msg.code == code
         if ok and seq is not None:
             ok = f.msg.seq == seq
@@ -240,8 +253,11 @@ class DisplayKit:
     async def _hello(self, peer: Peer) -> ScreenGeometry | None:
         r = self.r
         first = await peer.next(3.0)
-        r.check("hello_first", first is not None and first.obj is not None
-                and first.obj.get("type") == "hello", describe([first]) if first else "nothing")  # fmt: skip
+        r.check(
+            "hello_first",
+            first is not None and first.obj is not None and first.obj.get("type") == "hello",
+            describe([first]) if first else "nothing",
+        )
         if first is None or first.msg is None or first.msg.type != "hello":
             r.check("hello_valid", False, first.error if first else "no hello")
             return None
@@ -253,18 +269,25 @@ class DisplayKit:
         repeats = [f for f in await peer.collect(2.6) if f.kind == "text"]
         hellos = [f for f in repeats if f.msg is not None and f.msg.type == "hello"]
         gaps = [b.t_s - a.t_s for a, b in zip([first, *hellos], hellos, strict=False)]
-        r.check("hello_resent_while_unanswered", len(hellos) >= 2
-                and all(0.5 <= g <= 1.6 for g in gaps), f"{len(hellos)} resent, gaps {gaps}")  # fmt: skip
-        r.check("hello_resent_identical", bool(hellos) and all(h.msg == hello for h in hellos),
-                describe(hellos[:1]))  # fmt: skip
+        r.check(
+            "hello_resent_while_unanswered",
+            len(hellos) >= 2 and all(0.5 <= g <= 1.6 for g in gaps),
+            f"{len(hellos)} resent, gaps {gaps}",
+        )
+        r.check(
+            "hello_resent_identical",
+            bool(hellos) and all(h.msg == hello for h in hellos),
+            describe(hellos[:1]),
+        )
         await peer.send(_welcome(hello.display_id))
         later = await peer.collect(1.4)
         more = [f for f in later if f.msg is not None and f.msg.type == "hello"]
         r.check("hello_stops_after_welcome", not more, f"{len(more)} hellos after the welcome")
         await peer.send(_welcome(hello.display_id))  # a repeated welcome: nothing to say
         extra = await peer.collect(QUIET_S)
-        r.check("repeated_welcome_ignored", not [f for f in extra if f.kind == "text"],
-                describe(extra))  # fmt: skip
+        r.check(
+            "repeated_welcome_ignored", not [f for f in extra if f.kind == "text"], describe(extra)
+        )
         return hello.screen
 
     async def _clock(self, peer: Peer) -> None:
@@ -276,8 +299,11 @@ class DisplayKit:
         r.check("pong_answers_ping", f is not None, describe([f]) if f else "no pong within 1 s")
         if f is not None:
             m = f.msg
-            r.check("pong_echoes_ping_id_and_t1", m.ping_id == self._ping_id - 1
-                    and m.t1_station_s == 4321.125, f.text[:200])  # fmt: skip
+            r.check(
+                "pong_echoes_ping_id_and_t1",
+                m.ping_id == self._ping_id - 1 and m.t1_station_s == 4321.125,
+                f.text[:200],
+            )
             r.check("pong_t3_not_before_t2", m.t3_display_s >= m.t2_display_s, f.text[:200])
             r.check("pong_prompt", f.t_s - t1 < 0.25, f"{(f.t_s - t1) * 1000:.1f} ms")
         # A burst like the station's: every ping gets its own pong.
@@ -289,40 +315,66 @@ class DisplayKit:
             await peer.send(_ping(pid, now()))
             await asyncio.sleep(0.02)
         got = [x for x in await peer.collect(REPLY_S) if x.msg is not None and x.msg.type == "pong"]
-        r.check("pong_every_ping", sorted(p.msg.ping_id for p in got) == ids,
-                f"pings {ids}, pongs {[p.msg.ping_id for p in got]}")  # fmt: skip
+        r.check(
+            "pong_every_ping",
+            sorted(p.msg.ping_id for p in got) == ids,
+            f"pings {ids}, pongs {[p.msg.ping_id for p in got]}",
+        )
         t2s = ([] if f is None else [f.msg.t2_display_s]) + [p.msg.t2_display_s for p in got]
         self._pong_t2 = []
         for _ in range(3):
             await self._ping(peer)
         t2s += self._pong_t2  # in the order the pings were sent
-        r.check("display_clock_monotonic", all(b >= a for a, b in zip(t2s, t2s[1:], strict=False))
-                and len(t2s) >= 3, f"t2 {t2s[:8]}")  # fmt: skip
+        r.check(
+            "display_clock_monotonic",
+            all(b >= a for a, b in zip(t2s, t2s[1:], strict=False)) and len(t2s) >= 3,
+            f"t2 {t2s[:8]}",
+        )
 
     async def _shows(self, peer: Peer, screen: ScreenGeometry) -> dict:
         r = self.r
         specs = specs_for(screen)
         t0 = await peer.send(_show(0, 100, specs["whycon"], 7.5))
         received, displayed = await self._acks(peer, 0, DISPLAYED_S)
-        r.check("show_acked_received", received is not None
-                and received.t_s - t0 < REPLY_S, describe([received]) if received else "none")  # fmt: skip
-        r.check("ack_names_the_show", received is not None and received.msg.config_id == 100
-                and (displayed is None or displayed.msg.config_id == 100), "config_id 100")  # fmt: skip
-        r.check("show_acked_displayed", displayed is not None,
-                describe([displayed]) if displayed else f"none within {DISPLAYED_S:g} s")  # fmt: skip
+        r.check(
+            "show_acked_received",
+            received is not None and received.t_s - t0 < REPLY_S,
+            describe([received]) if received else "none",
+        )
+        r.check(
+            "ack_names_the_show",
+            received is not None
+            and received.msg.config_id == 100
+            and (displayed is None or displayed.msg.config_id == 100),
+            "config_id 100",
+        )
+        r.check(
+            "show_acked_displayed",
+            displayed is not None,
+            describe([displayed]) if displayed else f"none within {DISPLAYED_S:g} s",
+        )
         slack = (self.rtt_s if math.isfinite(self.rtt_s) else 0.05) + 0.005
         if received is not None:
             t_rx = self._kit_time(received.msg.t_display_s)
-            r.check("received_time_is_arrival", t0 - slack <= t_rx <= received.t_s + slack,
-                    f"{(t_rx - t0) * 1000:+.2f} ms after the send (slack {slack * 1000:.1f})")  # fmt: skip
+            r.check(
+                "received_time_is_arrival",
+                t0 - slack <= t_rx <= received.t_s + slack,
+                f"{(t_rx - t0) * 1000:+.2f} ms after the send (slack {slack * 1000:.1f})",
+            )
         if received is not None and displayed is not None:
-            r.check("received_before_displayed", received.t_s <= displayed.t_s
-                    and received.msg.t_display_s <= displayed.msg.t_display_s,
-                    f"{received.msg.t_display_s} then {displayed.msg.t_display_s}")  # fmt: skip
+            r.check(
+                "received_before_displayed",
+                received.t_s <= displayed.t_s
+                and received.msg.t_display_s <= displayed.msg.t_display_s,
+                f"{received.msg.t_display_s} then {displayed.msg.t_display_s}",
+            )
             tb = self._kit_time(displayed.msg.t_display_s)
-            r.check("displayed_time_plausible", t0 - slack <= tb <= displayed.t_s + slack,
-                    f"tb {(tb - t0) * 1000:+.2f} ms after the send, ack at "
-                    f"{(displayed.t_s - t0) * 1000:.2f} ms")  # fmt: skip
+            r.check(
+                "displayed_time_plausible",
+                t0 - slack <= tb <= displayed.t_s + slack,
+                f"tb {(tb - t0) * 1000:+.2f} ms after the send, ack at "
+                f"{(displayed.t_s - t0) * 1000:.2f} ms",
+            )
         # A retransmission: the same acks with the original times, nothing else.
         await asyncio.sleep(0.05)
         peer.drain()
@@ -330,9 +382,12 @@ class DisplayKit:
         again = [f for f in await peer.collect(0.6) if f.kind == "text"]
         acks = [f.msg for f in again if f.msg is not None and f.msg.type == "ack"]
         want = [x.msg for x in (received, displayed) if x is not None]
-        r.check("retransmission_reacked_with_original_times",
-                len(want) == 2 and sorted(acks, key=lambda a: a.stage) ==
-                sorted(want, key=lambda a: a.stage), describe(again))  # fmt: skip
+        r.check(
+            "retransmission_reacked_with_original_times",
+            len(want) == 2
+            and sorted(acks, key=lambda a: a.stage) == sorted(want, key=lambda a: a.stage),
+            describe(again),
+        )
         r.check("retransmission_no_other_reply", len(again) == len(acks), describe(again))
         # New shows: higher seq, of every kind; a gap in seq is fine.
         ok_kinds = {}
@@ -353,61 +408,123 @@ class DisplayKit:
         replies = [f for f in await peer.collect(0.6) if f.kind == "text"]
         errs = [f.msg for f in replies if f.msg is not None and f.msg.type == "error"]
         acked = [f.msg for f in replies if f.msg is not None and f.msg.type == "ack"]
-        r.check("unfit_refused_spec_does_not_fit",
-                [(e.code, e.seq) for e in errs] == [("spec_does_not_fit", 10)], describe(replies))  # fmt: skip
+        r.check(
+            "unfit_refused_spec_does_not_fit",
+            [(e.code, e.seq) for e in errs] == [("spec_does_not_fit", 10)],
+            describe(replies),
+        )
         r.check("unfit_no_ack", not acked, describe(replies))
         numbers = re.findall(r"\d+(?:\.\d+)?", errs[0].message) if errs else []
-        r.check("unfit_message_names_sizes", len(numbers) >= 4,
-                errs[0].message if errs else "no error")  # fmt: skip
+        r.check(
+            "unfit_message_names_sizes", len(numbers) >= 4, errs[0].message if errs else "no error"
+        )
         await peer.send(_show(10, 110, unfit))
         again = await peer.expect(error_frame(), REPLY_S)
-        r.check("unfit_retransmission_refused_again", again is not None
-                and again.msg.code == "spec_does_not_fit" and again.msg.seq == 10,
-                describe([again]) if again else "no answer")  # fmt: skip
+        r.check(
+            "unfit_retransmission_refused_again",
+            again is not None and again.msg.code == "spec_does_not_fit" and again.msg.seq == 10,
+            describe([again]) if again else "no answer",
+        )
         # The refused seq was not accepted: the same seq with a spec that fits is new.
         await peer.send(_show(10, 111, specs["whycon"]))
         rx, dx = await self._acks(peer, 10, DISPLAYED_S)
-        r.check("refused_seq_not_accepted", rx is not None and dx is not None
-                and rx.msg.config_id == 111, "seq 10 as config 111 after the refusal")  # fmt: skip
+        r.check(
+            "refused_seq_not_accepted",
+            rx is not None and dx is not None and rx.msg.config_id == 111,
+            "seq 10 as config 111 after the refusal",
+        )
         return {"last": (10, 111, specs["whycon"], rx, dx), "specs": specs}
 
     async def _bad_input(self, peer: Peer, state: dict) -> None:
         r = self.r
         seq_spec = {"kind": "hexagon", "side_mm": 10}
-        await self._refused_with(peer, _json(_show(11, 112, seq_spec)), "bad_message",
-                                 "unknown_spec_kind_refused", seq=11)  # fmt: skip
+        await self._refused_with(
+            peer,
+            _json(_show(11, 112, seq_spec)),
+            "bad_message",
+            "unknown_spec_kind_refused",
+            seq=11,
+        )
         cases = [
             ("bad_json_refused", "{not json", "bad_json"),
-            ("nan_refused", '{"version":1,"type":"ping","ping_id":1,"t1_station_s":NaN}', "bad_json"),
+            (
+                "nan_refused",
+                '{"version":1,"type":"ping","ping_id":1,"t1_station_s":NaN}',
+                "bad_json",
+            ),
             ("not_object_refused", "[1, 2, 3]", "bad_message"),
             ("unknown_type_refused", '{"version":1,"type":"dance"}', "unknown_type"),
             ("missing_type_refused", '{"version":1}', "unknown_type"),
-            ("other_version_refused", '{"version":2,"type":"ping","ping_id":1,"t1_station_s":1}',
-             "unsupported_version"),
-            ("bool_version_refused", '{"version":true,"type":"ping","ping_id":1,"t1_station_s":1}',
-             "unsupported_version"),
+            (
+                "other_version_refused",
+                '{"version":2,"type":"ping","ping_id":1,"t1_station_s":1}',
+                "unsupported_version",
+            ),
+            (
+                "bool_version_refused",
+                '{"version":true,"type":"ping","ping_id":1,"t1_station_s":1}',
+                "unsupported_version",
+            ),
             ("extra_field_refused", _json({**_ping(90, 1.0), "colour": "red"}), "bad_message"),
             ("integer_as_float_refused", _json({**_ping(90, 1.0), "ping_id": 90.0}), "bad_message"),
             ("string_number_refused", _json({**_ping(90, 1.0), "ping_id": "90"}), "bad_message"),
-            ("missing_field_refused", _json({"version": 1, "type": "ping", "ping_id": 91}),
-             "bad_message"),
-            ("ack_to_display_refused", _json({"version": 1, "type": "ack", "seq": 0,
-             "config_id": 100, "stage": "received", "t_display_s": 1.0}), "protocol_violation"),
+            (
+                "missing_field_refused",
+                _json({"version": 1, "type": "ping", "ping_id": 91}),
+                "bad_message",
+            ),
+            (
+                "ack_to_display_refused",
+                _json(
+                    {
+                        "version": 1,
+                        "type": "ack",
+                        "seq": 0,
+                        "config_id": 100,
+                        "stage": "received",
+                        "t_display_s": 1.0,
+                    }
+                ),
+                "protocol_violation",
+            ),
             ("hello_to_display_refused", self.hello_text, "protocol_violation"),
-            ("pong_to_display_refused", _json({"version": 1, "type": "pong", "ping_id": 0,
-             "t1_station_s": 1.0, "t2_display_s": 1.0, "t3_display_s": 1.0}),
-             "protocol_violation"),
-        ]  # fmt: skip
+            (
+                "pong_to_display_refused",
+                _json(
+                    {
+                        "version": 1,
+                        "type": "pong",
+                        "ping_id": 0,
+                        "t1_station_s": 1.0,
+                        "t2_display_s": 1.0,
+                        "t3_display_s": 1.0,
+                    }
+                ),
+                "protocol_violation",
+            ),
+        ]
         for name, text, code in cases:
             await self._refused_with(peer, text, code, name)
         # The version error names the supported versions.
         await peer.send('{"version":7,"type":"ping","ping_id":1,"t1_station_s":1}')
         f = await peer.expect(error_frame("unsupported_version"), REPLY_S)
-        r.check("version_error_names_supported", f is not None and "1" in f.msg.message,
-                describe([f]) if f else "no answer")  # fmt: skip
+        r.check(
+            "version_error_names_supported",
+            f is not None and "1" in f.msg.message,
+            describe([f]) if f else "no answer",
+        )
         # An error is never answered.
-        await peer.send(_json({"version": 1, "type": "error", "code": "internal",
-                               "message": "kit test", "seq": None}))  # fmt: skip
+        await peer.send(
+            _json(
+                {
+                    "version": 1,
+                    "type": "error",
+                    "code": "internal",
+                    "message": "kit test",
+                    "seq": None,
+                }
+            )
+        )
         quiet = [x for x in await peer.collect(QUIET_S) if x.kind == "text"]
         r.check("error_not_answered", not quiet, describe(quiet))
         # Too large: too_large (not a close).
@@ -419,57 +536,79 @@ class DisplayKit:
         pongs = [x for x in replies if x.msg is not None and x.msg.type == "pong"]
         errs = [x for x in replies if x.msg is not None and x.msg.type == "error"]
         r.check("binary_frame_not_parsed", not pongs, describe(replies))
-        r.check("binary_frame_refused_bad_message", [e.msg.code for e in errs] == ["bad_message"]
-                and peer.closed is None, describe(replies))  # fmt: skip
+        r.check(
+            "binary_frame_refused_bad_message",
+            [e.msg.code for e in errs] == ["bad_message"] and peer.closed is None,
+            describe(replies),
+        )
         # Bad input changed nothing: the last show is re-acked with its original times.
         seq, cid, spec, rx, dx = state["last"]
         peer.drain()
         await peer.send(_show(seq, cid, spec))
         again = [x.msg for x in await peer.collect(0.6) if x.msg is not None]
         want = [x.msg for x in (rx, dx) if x is not None]
-        r.check("bad_input_leaves_state_unchanged", len(want) == 2
-                and sorted(again, key=lambda a: a.stage) == sorted(want, key=lambda a: a.stage),
-                f"{len(again)} acks")  # fmt: skip
+        r.check(
+            "bad_input_leaves_state_unchanged",
+            len(want) == 2
+            and sorted(again, key=lambda a: a.stage) == sorted(want, key=lambda a: a.stage),
+            f"{len(again)} acks",
+        )
         pong = await self._ping(peer)
-        r.check("connection_alive_after_bad_input", pong is not None and peer.closed is None,
-                "a ping is still answered")  # fmt: skip
+        r.check(
+            "connection_alive_after_bad_input",
+            pong is not None and peer.closed is None,
+            "a ping is still answered",
+        )
 
     async def _reconnect(self, old: Peer, screen: ScreenGeometry) -> None:
         r = self.r
         await old.close(1001, "station stops")
         t_closed = now()
         peer = await self._connection(15.0)
-        r.check("reconnects_after_going_away", peer is not None,
-                f"after {now() - t_closed:.2f} s" if peer else "no new connection in 15 s")  # fmt: skip
+        r.check(
+            "reconnects_after_going_away",
+            peer is not None,
+            f"after {now() - t_closed:.2f} s" if peer else "no new connection in 15 s",
+        )
         if peer is None:
             return
         first = await peer.next(3.0)
         hello = first.msg if first is not None else None
-        r.check("hello_first_on_reconnect", hello is not None and hello.type == "hello"
-                and hello.display_id == self.display_id, describe([first]) if first else "none")  # fmt: skip
+        r.check(
+            "hello_first_on_reconnect",
+            hello is not None and hello.type == "hello" and hello.display_id == self.display_id,
+            describe([first]) if first else "none",
+        )
         # Pings and shows are accepted before the welcome.
         f = await self._ping(peer)
         r.check("ping_before_welcome_answered", f is not None, "pong before any welcome")
         specs = specs_for(screen)
         await peer.send(_show(0, 200, specs["board"]))
         rx, dx = await self._acks(peer, 0, DISPLAYED_S)
-        r.check("seq_restarts_at_0_on_reconnect", rx is not None and dx is not None,
-                "seq 0 on the new connection acked received and displayed")  # fmt: skip
+        r.check(
+            "seq_restarts_at_0_on_reconnect",
+            rx is not None and dx is not None,
+            "seq 0 on the new connection acked received and displayed",
+        )
         await peer.send(_welcome(self.display_id))
         await asyncio.sleep(0.1)
         # A permanent refusal: the display must stop, not reconnect.
         await peer.close(4401, "unauthorized: conformance kit")
         late = await self._connection(3.0)
-        r.check("no_reconnect_after_4401", late is None,
-                "reconnected within 3 s" if late else "stayed away for 3 s")  # fmt: skip
+        r.check(
+            "no_reconnect_after_4401",
+            late is None,
+            "reconnected within 3 s" if late else "stayed away for 3 s",
+        )
         if late is not None:
             with contextlib.suppress(Exception):
                 await late.close(4401, "unauthorized: conformance kit")
 
     async def _all_valid(self) -> None:
         bad = [f for p in self.peers for f in p.invalid]
-        self.r.check("every_message_valid", not bad,
-                     [f"{f.error}: {f.text[:120]}" for f in bad[:4]])  # fmt: skip
+        self.r.check(
+            "every_message_valid", not bad, [f"{f.error}: {f.text[:120]}" for f in bad[:4]]
+        )
         binary = [f for p in self.peers for f in p.frames if f.kind == "binary"]
         self.r.check("text_frames_only", not binary, f"{len(binary)} binary frames")
 
