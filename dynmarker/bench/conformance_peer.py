@@ -55,6 +55,8 @@ class Peer:
         self.invalid: list[Frame] = []  # text frames the reference parser refused
         self._queue: asyncio.Queue[Frame] = asyncio.Queue()
         self.closed: Frame | None = None
+        self.n_send_failed = 0
+        self.last_send_error = ""
 
     # --- transport side -------------------------------------------------------
 
@@ -85,12 +87,20 @@ class Peer:
         """Send a message (dict as compact JSON, or raw text); returns the send instant."""
         text = obj if isinstance(obj, str) else json.dumps(obj, separators=(",", ":"))
         t = now()
-        await self._send_text(text)
+        try:
+            await self._send_text(text)
+        except Exception as exc:  # the peer closed: the checks see the close frame
+            self.n_send_failed += 1
+            self.last_send_error = f"{type(exc).__name__}: {exc}"
         return t
 
     async def send_binary(self, data: bytes) -> float:
         t = now()
-        await self._send_bytes(data)
+        try:
+            await self._send_bytes(data)
+        except Exception as exc:
+            self.n_send_failed += 1
+            self.last_send_error = f"{type(exc).__name__}: {exc}"
         return t
 
     async def close(self, code: int, reason: str = "") -> None:
@@ -157,11 +167,13 @@ def error_frame(code: str | None = None) -> Callable[[Frame], bool]:
     return pred
 
 
-def describe(frames: list[Frame], limit: int = 4) -> list[str]:
+def describe(frames: list[Frame | None], limit: int = 4) -> list[str]:
     """Short text of some frames, for a check's detail."""
     out = []
     for f in frames[:limit]:
-        if f.kind == "text":
+        if f is None:
+            out.append("(nothing)")
+        elif f.kind == "text":
             out.append(f.text[:160])
         elif f.kind == "close":
             out.append(f"close {f.close_code} {f.close_reason}")
