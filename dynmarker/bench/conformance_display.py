@@ -47,9 +47,18 @@ class KitServer:
         app = web.Application()
         if self.web_pages:
             # The station's own page and dictionary routes, so a browser can load the display.
-            from dynmarker.transports.web_routes import add_web_routes
+            from dynmarker.transports.web_routes import access_policy, add_web_routes
 
             add_web_routes(app)
+            # Displays elsewhere name this machine in their Host header: allow its addresses.
+            hosts = [self.host]
+            try:
+                from dynmarker.transports.tls import station_addresses
+
+                hosts += station_addresses(self.host)
+            except ImportError:
+                pass
+            access_policy(app).allow_hosts(hosts)
         app.router.add_get("/ws/display", self._handler)
         self.runner = web.AppRunner(app, handle_signals=False)
         await self.runner.setup()

@@ -70,3 +70,12 @@ test("reconnect delays grow, are jittered and capped", () => {
   const high = backoffDelaysS({ random: () => 0.999999 }).next().value;
   assert.ok(low >= 0.15 && high < 0.25 && low < high);
 });
+
+test("a binary frame is refused with bad_message and never parsed (PROTOCOL.md 1)", () => {
+  const s = new DisplaySession({ displayId: "tab", screen, now: 0.0 });
+  s.textsToSend();
+  s.receiveBinary(0.5);
+  const sent = s.textsToSend().map((t) => JSON.parse(t));
+  assert.deepEqual(sent.map((m) => [m.type, m.code, m.seq]), [["error", "bad_message", null]]);
+  assert.equal(s.state, "awaiting_welcome");
+});

@@ -108,3 +108,13 @@ test("messages larger than the limit are too_large before parsing", () => {
   const big = JSON.stringify({ version: 1, type: "error", code: "internal", message: "é".repeat(140000) });
   assert.throws(() => P.parseMessage(big), (e) => e.code === "too_large");
 });
+
+test("error messages quote received values as JSON, never as another language would", () => {
+  for (const [text, shown] of [
+    ['{"version":true,"type":"ping"}', "version true is not supported"],
+    ['{"type":"ping"}', "version (missing) is not supported"],
+    ['{"version":1,"type":"Ping"}', 'type "Ping"'],
+  ]) {
+    assert.throws(() => P.parseMessage(text), (e) => e.message.includes(shown), text);
+  }
+});

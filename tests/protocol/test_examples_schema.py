@@ -91,3 +91,24 @@ def test_a_bool_version_is_named_as_json():
     with pytest.raises(ProtocolError) as info:
         parse_message('{"type": "ping"}')
     assert "version (missing)" in info.value.message
+
+
+def test_protocol_md_names_every_error_code_close_code_and_dictionary():
+    """The prose and the implementation agree on the lists (issue 19: DICT_4X4_100 was missing)."""
+    from dynmarker.markers.dictionaries import PREDEFINED
+    from dynmarker.protocol import close_codes
+
+    text = (EXAMPLES.parent / "PROTOCOL.md").read_text(encoding="utf-8")
+    schema = json.loads(render_schema())
+    for code in schema["$defs"]["Error"]["properties"]["code"]["enum"]:
+        assert f"| `{code}` |" in text, code
+    for name in dir(close_codes):
+        value = getattr(close_codes, name)
+        if isinstance(value, int) and name.isupper():
+            assert f"| {value} |" in text, name
+    for code in (1003, 1007, 1009, 1011):
+        assert f"| {code} |" in text
+    for dictionary in PREDEFINED:
+        assert f"| {dictionary} |" in text, dictionary
+    for word in ("MUST", "SHOULD", "RFC 2119"):
+        assert word in text
