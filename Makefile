@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# The dynamic marker lands in real time; the static markers fly the same start alongside
+# (the start: dynmarker/station/demo.py DEMO_START).
 demo: $(STAMP)
-	$(BIN)/dynmarker-station sim
+	$(BIN)/dynmarker-station demo
 
 test: $(STAMP)
 	$(BIN)/ruff check dynmarker tests

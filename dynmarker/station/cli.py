@@ -10,7 +10,11 @@ import sys
 
 STATION_COMMANDS = {
     "serve": ("dynmarker.station.serve", "serve displays and print each marker change"),
-    "sim": ("dynmarker.station.sim_cli", "simulated landing, no hardware (the demo)"),
+    "sim": ("dynmarker.station.sim_cli", "simulated landing, no hardware"),
+    "demo": (
+        "dynmarker.station.demo",
+        "the demo: a landing only the dynamic marker makes, beside the static markers",
+    ),
     "run": ("dynmarker.station.run", "real camera, display and vehicle"),
     "print-marker": (
         "dynmarker.station.print_marker",
