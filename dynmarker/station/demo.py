@@ -364,7 +364,7 @@ def _run_dynamic(sc: Scenario, mode: str, run_dir: Path, *, quiet: bool) -> int 
         from dynmarker.station.sim_realtime import RealtimeError, run_realtime
 
         try:
-            result = run_realtime(sc, options, print_qr=False)
+            result = run_realtime(sc, options)
         except (RealtimeError, OSError) as exc:
             if progress is not None:
                 progress.done()

@@ -231,3 +231,53 @@ def test_static_aruco_never_acquires_from_the_demo_start(tmp_path):
     assert not any(f["detected"] for f in frames)
     o = outcome_from_records("static_aruco", records)
     assert o.why.startswith("never acquired") and not o.landed
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--start-height-m", "inf"], "--start-height-m must be a finite number"),
+        (["--start-height-m", "0"], "--start-height-m must be > 0"),
+        (["--start-yaw-deg", "nan"], "--start-yaw-deg must be a finite number"),
+        (["--start-offset-m", "50"], "--start-offset-m must be in"),
+        (["--scenario", "moon"], "--scenario"),
+        (["--mode", "slow"], "--mode"),
+    ],
+)
+def test_demo_cli_bad_options_are_one_line_errors(argv, message, capsys, tmp_path):
+    from dynmarker.station.cli import station_main
+
+    try:
+        code = station_main(["demo", "--out", str(tmp_path / "run"), *argv])
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()  # nothing ran
+
+
+def test_demo_in_fast_mode_prints_the_lines_its_runs_recorded(tmp_path, capsys):
+    """The whole demo, all three landings in fast mode: what it prints is what the logs say."""
+    args = argparse.Namespace(
+        mode="fast",
+        scenario=DEMO_START.scenario,
+        start_height_m=DEMO_START.start_height_m,
+        start_offset_m=DEMO_START.start_offset_m,
+        start_yaw_deg=DEMO_START.start_yaw_deg,
+        seed=DEMO_START.seed,
+        out=tmp_path,
+        quiet=True,
+    )
+    code = demo.run(args)
+    out = capsys.readouterr().out
+    outcomes = {s: outcome_from_records(s, read_log(tmp_path / s)) for s in demo.STRATEGIES}
+    for o in outcomes.values():
+        assert format_outcome(o) in out.splitlines()
+    assert outcomes["dynamic"].on_target and code == 0
+    assert outcomes["static_aruco"].why.startswith("never acquired")
+    assert outcomes["static_whycon"].why.startswith("yaw left at")
+    assert "Only the dynamic marker landed on target" in out
+    assert (tmp_path / "comparison.png").stat().st_size > 10_000
+    saved = json.loads((tmp_path / "comparison.json").read_text())
+    assert [o["strategy"] for o in saved["outcomes"]] == list(demo.STRATEGIES)
+    assert saved["start"]["start_height_m"] == DEMO_START.start_height_m
