@@ -310,20 +310,6 @@ class StationKit:
             ("other_version_refused", '{"version":2,"type":"ack"}', "unsupported_version"),
             ("extra_field_refused", _ack(0, 0, "received")[:-1] + ',"x":1}', "bad_message"),
             ("ack_unsent_seq_refused", _ack(10**9, 1, "received"), "protocol_violation"),
-            (
-                "pong_unsent_ping_refused",
-                json.dumps(
-                    {
-                        "version": 1,
-                        "type": "pong",
-                        "ping_id": 10**9,
-                        "t1_station_s": 1.0,
-                        "t2_display_s": 1.0,
-                        "t3_display_s": 1.0,
-                    }
-                ),
-                "protocol_violation",
-            ),
             ("ping_to_station_refused", ping, "protocol_violation"),
             (
                 "welcome_to_station_refused",
@@ -335,6 +321,22 @@ class StationKit:
             cases.append(("show_to_station_refused", show.text, "protocol_violation"))
         for name, text, code in cases:
             await self._refused(p, text, code, name)
+        # A pong for a ping never sent: ignored, not an error (PROTOCOL.md section 3).
+        unsent = {
+            "version": 1,
+            "type": "pong",
+            "ping_id": 10**9,
+            "t1_station_s": 1.0,
+            "t2_display_s": 1.0,
+            "t3_display_s": 1.0,
+        }
+        await p.send(json.dumps(unsent))
+        f = await p.expect(error_frame(), 0.6)
+        self.r.check(
+            "pong_unsent_ping_ignored",
+            f is None and p.closed is None,
+            describe([f]) if f else "no error",
+        )
         # A pong that changes t1: wait for a ping without answering it.
         a.auto_pong = False
         f = await p.expect(of_type("ping"), 2.5)

@@ -140,6 +140,7 @@ class StationSession(SessionBase):
         self._pings_sent = 0
         self._next_ping_s: float | None = None
         self.n_pongs = 0
+        self.n_unsolicited_pongs = 0
         self._pong_deadline_s: float | None = None
         # Acks that arrived before the clock was synced: replayed after the first pong.
         self._unsynced: list[tuple[str, _PendingShow, float, float]] = []
@@ -311,10 +312,9 @@ class StationSession(SessionBase):
 
     def _on_pong(self, msg: Pong, now: float) -> None:
         if msg.ping_id >= self._next_ping_id:
-            self._refuse(
-                ProtocolError("protocol_violation", f"pong for ping {msg.ping_id}, never sent"),
-                now,
-            )
+            # Never sent on this connection: ignored and counted, not refused (a pong of an
+            # earlier connection still in flight is harmless; PROTOCOL.md section 3).
+            self.n_unsolicited_pongs += 1
             return
         t1 = self._pings.pop(msg.ping_id, None)
         if t1 is None:

@@ -46,7 +46,7 @@ def test_one_pong_is_enough_to_stay_open():
     assert not st.closing
 
 
-def test_a_pong_for_a_ping_never_sent_is_a_violation_a_late_duplicate_is_not():
+def test_a_pong_for_a_ping_never_sent_or_a_duplicate_is_ignored_and_counted():
     st, dp = pair()
     pump(st, dp, 0.0)
     st.handle_timer(0.0)
@@ -59,8 +59,8 @@ def test_a_pong_for_a_ping_never_sent_is_a_violation_a_late_duplicate_is_not():
     st.receive_text(json.dumps(pong), 0.002)  # duplicate: ignored
     assert st.texts_to_send() == [] and st.n_violations == 0
     st.receive_text(json.dumps({**pong, "ping_id": 777}), 0.003)
-    err = parse_message(st.texts_to_send()[0])
-    assert err.code == "protocol_violation" and "777" in err.message
+    assert st.texts_to_send() == [] and st.n_violations == 0
+    assert st.n_unsolicited_pongs == 1 and st.n_pongs == 1
     assert st.is_open
 
 
