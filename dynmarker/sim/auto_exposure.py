@@ -49,15 +49,31 @@ class AutoExposure:
     def meter(self, image: np.ndarray) -> None:
         """Meter the frame just captured (uint8 (h, w)) and command the next exposure."""
         s = self.settings
+        err = self._log_error(image)
+        lo = math.log(s.exposure_min_s)
+        self._log_ev = min(max(self._log_ev + s.ae_gain * err, lo), self.log_ev_max)
+        self._applied.popleft()
+        self._applied.append(self._log_ev)
+        self.n_frames += 1
+
+    def settle_step(self, image: np.ndarray) -> float:
+        """One full step towards the exposure the loop settles at for the view of
+        ``image`` (metered at the current exposure), applied at once: the state of
+        a camera that has been streaming this view for a while. Returns the log
+        error that was corrected (0 once settled)."""
+        s = self.settings
+        err = self._log_error(image)
+        lo = math.log(s.exposure_min_s)
+        self._log_ev = min(max(self._log_ev + err, lo), self.log_ev_max)
+        self._applied = deque([self._log_ev] * len(self._applied))
+        return err
+
+    def _log_error(self, image: np.ndarray) -> float:
+        """log(target / metered) in radiance terms, for a uint8 (h, w) image."""
         h, w = image.shape
         # Centre-weighted: the middle half of the image counts twice.
         grey = float(image[::8, ::8].mean()) + float(
             image[h // 4 : 3 * h // 4 : 8, w // 4 : 3 * w // 4 : 8].mean()
         )
         grey = max(grey / 2.0, 1.0)
-        err = _GAMMA * math.log(s.ae_target_grey / grey)
-        lo = math.log(s.exposure_min_s)
-        self._log_ev = min(max(self._log_ev + s.ae_gain * err, lo), self.log_ev_max)
-        self._applied.popleft()
-        self._applied.append(self._log_ev)
-        self.n_frames += 1
+        return _GAMMA * math.log(self.settings.ae_target_grey / grey)

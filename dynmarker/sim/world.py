@@ -224,6 +224,26 @@ class CameraRig:
         )
         self._sun_down_marker = self.T_world_marker[:3, :3].T @ sun_down_world
         self._ae = AutoExposure(s, link.exposure_s) if s.auto_exposure else None
+        #: The camera streamed before the run began: its auto-exposure has settled on
+        #: the first view (done at the first frame, whose pose only then is known).
+        self._ae_settled = False
+
+    def _settle_exposure(self, T_cam_marker: np.ndarray, scene: dict, steps: int = 4) -> None:
+        """Bring the auto-exposure to where it settles for this view (a few noiseless
+        renders, no random draws): a run starts with a camera that has been streaming,
+        not one that was just switched on. Hunting after a change of light stays."""
+        for _ in range(steps):
+            t_exp, gain = self._exposure()
+            image = self.synthetic.capture(
+                None,
+                T_cam_marker,
+                exposure_time_s=t_exp,
+                exposure=t_exp * gain / self.link.exposure_s,
+                noise=False,
+                **scene,
+            )
+            if abs(self._ae.settle_step(image)) < 0.02:
+                break
 
     def T_cam_marker(self, T_world_cam: np.ndarray) -> np.ndarray:
         """Ground truth: the marker (screen) frame in the camera frame, (4, 4)."""
@@ -332,24 +352,30 @@ class CameraRig:
         R_mid, t_mid = moved_pose(T_end, v, w, np.array([dt_mid_s]))
         T_mid = np.eye(4)
         T_mid[:3, :3], T_mid[:3, 3] = R_mid[0], t_mid[0]
-        t_exp, gain = self._exposure()
         t_mid_s = math.nan if t_end_s is None else t_end_s + dt_mid_s
         s = self.sensor
-        image = self.synthetic.capture(
-            None,
-            T_mid,
+        scene = dict(
             screen_frames=frames,
-            rng=self._rng,
             velocity_cam_mps=v,
             angular_velocity_cam_radps=w,
-            exposure_time_s=t_exp,
             readout_s=self.readout_s,
-            exposure=t_exp * gain / self.link.exposure_s,
             glare=self.glare(T_mid),
             illumination=self.illumination(None if t_end_s is None else t_mid_s),
             screen_reflectance=s.screen_reflectance,
             viewing_angle_falloff=s.viewing_angle_falloff,
+        )
+        if self._ae is not None and not self._ae_settled:
+            self._ae_settled = True
+            self._settle_exposure(T_mid, scene)
+        t_exp, gain = self._exposure()
+        image = self.synthetic.capture(
+            None,
+            T_mid,
+            rng=self._rng,
+            exposure_time_s=t_exp,
+            exposure=t_exp * gain / self.link.exposure_s,
             jpeg_quality=self.link.jpeg_quality,
+            **scene,
         )
         if self._ae is not None:
             self._ae.meter(image)

@@ -47,7 +47,9 @@ screen), body (FLU: x forward, y left, z up), ``T_body_cam`` the mount.
 
 from __future__ import annotations
 
+import copy
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -143,6 +145,10 @@ class PipelineConfig:
     #: Hold descent while a commanded change is overdue (not confirmed displayed in
     #: the display policy's bound) unless a detection names it (issue 15).
     hold_unconfirmed: bool = True
+    #: When a config is first named, the undetected frames just before are searched
+    #: again (at most this many) with the detector state that found it: the frames
+    #: of the change a cold search missed. The latency is timed from the earliest.
+    resight_frames: int = 8
 
     def __post_init__(self) -> None:
         if self.attitude not in ("telemetry", "none"):
@@ -185,6 +191,11 @@ class StepResult:
     T_levelled_cam_marker: np.ndarray | None = None
     #: The descent was held because the attitude was missing or stale.
     attitude_hold: bool = False
+    #: The first detection naming its config: the capture time (as stamped) of the
+    #: earliest frame of the run of undetected frames just before it that shows the
+    #: same config when searched again (``ConfigPairing.resight``); this frame's when
+    #: none does. None when the detection names nothing or its config was named before.
+    first_sighting_t_capture_s: float | None = None
 
 
 class StationPipeline:
@@ -215,6 +226,11 @@ class StationPipeline:
         self._started = False
         self.n_frames = 0
         self.n_invalidated = 0
+        # The frames since the last detection (image, stamped capture time), newest last.
+        self._undetected: deque[tuple[np.ndarray, float]] = deque(
+            maxlen=max(1, self.config.resight_frames)
+        )
+        self._named: set[int] = set()
         #: The autopilot's attitude stream (the host feeds it; see the module docstring).
         self.attitude = self.pilot.attitude
 
@@ -296,6 +312,16 @@ class StationPipeline:
         res = StepResult(t_capture_s=t_capture_s, t_s=now_s)
         det, lookup, cands = self.pairing.perceive(image, t_capture_s, now_s)
         res.detection = det
+        if det is None:
+            self._undetected.append((image, t_capture_s))
+        else:
+            if det.config_id is not None and det.config_id not in self._named:
+                self._named.add(det.config_id)
+                earlier = []
+                if self.config.resight_frames > 0:
+                    earlier = self.pairing.resight(list(reversed(self._undetected)), det)
+                res.first_sighting_t_capture_s = earlier[-1] if earlier else t_capture_s
+            self._undetected.clear()
         res.candidates = tuple(cands)
         res.lookup_reason = lookup.reason if lookup is not None else "no detection"
         if lookup is not None and lookup.ambiguous:
@@ -550,6 +576,40 @@ class ConfigPairing:
         if len(self._models) > 8:  # only the last few configs are ever searched for
             del self._models[next(iter(self._models))]
         return model
+
+    def resight(self, frames_newest_first, det: Detection) -> list[float]:
+        """The capture times of the frames, newest first, that show ``det``'s config at
+        ``det``'s place, searched again with a copy of the detector state that found it.
+
+        ``frames_newest_first``: (image, t_capture_s) of the frames just before
+        ``det``'s, each of which gave no detection. A cold search sweeps its
+        thresholds over several frames (a far, dim or blurred marker), so the
+        first detection after a change can come frames after the change was
+        first in view; a latency timed from it is late by as many frames, for
+        as long as no other change comes (a whole hover). Stops at the first
+        frame that does not show it. The detectors' own state is not touched.
+        """
+        k = det.config_id
+        spec = next((c.model_spec for c, _ in reversed(self._recent) if c.config_id == k), None)
+        detector = self._whycon if det.family == "whycon" else self._aruco
+        if k is None or spec is None or detector is None or det.image_points_px is None:
+            return []
+        probe = copy.copy(detector)
+        models = {k: self._model_3d(k, spec)}
+        pts = np.asarray(det.image_points_px, dtype=np.float64).reshape(-1, 2)
+        centre = pts.mean(axis=0)
+        # The marker moves little between frames; a ring elsewhere is another blob.
+        tol_px = max(8.0, 0.5 * float(np.ptp(pts, axis=0).max()))
+        out: list[float] = []
+        for image, t_capture_s in frames_newest_first:
+            d = probe.detect(image, models, t_capture_s)
+            if d is None or d.config_id != k or d.image_points_px is None:
+                break
+            c = np.asarray(d.image_points_px, dtype=np.float64).reshape(-1, 2).mean(axis=0)
+            if float(np.hypot(*(c - centre))) > tol_px:
+                break
+            out.append(t_capture_s)
+        return out
 
     def _detect(self, image, specs: dict, t_capture_s: float) -> Detection | None:
         whycon = {k: self._model_3d(k, s) for k, s in specs.items() if isinstance(s, WhyCon)}

@@ -376,7 +376,7 @@ class SimBase:
         stamp = vt.stamp(frame.t_arrive_s)
         res = self.pipeline.process_frame(frame.image, stamp.t_capture_s, now_s)
         if res.detection is not None:
-            vt.on_named_detection(stamp, res.detection.config_id)
+            vt.on_named_detection(stamp, res.detection.config_id, res.first_sighting_t_capture_s)
         self.pipeline.set_timing_errors(vt.capture_time_error_s(), vt.clock_sync_error_s())
         return res, stamp
 

@@ -873,7 +873,9 @@ class RealtimeSim(SimBase):
             raise exc
         res = fut.result()
         if res.detection is not None and stamp is not None:
-            self.video_timing.on_named_detection(stamp, res.detection.config_id)
+            self.video_timing.on_named_detection(
+                stamp, res.detection.config_id, res.first_sighting_t_capture_s
+            )
         self._send_shows(res.shows)
         frame = self.recorder.on_frame(
             res,

@@ -23,6 +23,7 @@ driver build it from operator configuration only. Pure: times are arguments.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from dynmarker.cameras.frame_timing import ArrivalBacklog
@@ -69,6 +70,7 @@ class VideoTiming:
         self.backlog = ArrivalBacklog(frame_period_s)
         self._refresh_hz: float | None = None
         self._clock_rtt_s: float | None = None
+        self._recent: deque[FrameStamp] = deque(maxlen=32)  # the last stamps, newest last
 
     # --- inputs ---------------------------------------------------------------
 
@@ -84,10 +86,27 @@ class VideoTiming:
         """A frame arrived: its capture time as the station believes it."""
         b = self.backlog.on_arrival(t_arrive_s)
         lat = self.latency_s
-        return FrameStamp(t_arrive_s, t_arrive_s - b - lat, lat, b)
+        out = FrameStamp(t_arrive_s, t_arrive_s - b - lat, lat, b)
+        self._recent.append(out)
+        return out
 
-    def on_named_detection(self, stamp: FrameStamp, config_id: int | None) -> None:
-        """The frame of ``stamp`` gave a detection that names ``config_id`` (or None)."""
+    def on_named_detection(
+        self,
+        stamp: FrameStamp,
+        config_id: int | None,
+        first_sighting_t_capture_s: float | None = None,
+    ) -> None:
+        """The frame of ``stamp`` gave a detection that names ``config_id`` (or None).
+
+        ``first_sighting_t_capture_s``: the stamped capture time of an earlier frame
+        that, searched again, shows the same config (``StepResult``): the change is
+        timed from that frame's arrival instead.
+        """
+        if first_sighting_t_capture_s is not None:
+            for s in self._recent:
+                if s.t_capture_s == first_sighting_t_capture_s:
+                    stamp = s
+                    break
         # The backlog-corrected arrival: a frame a stall held is not a latency sample.
         self.latency.on_named_detection(config_id, stamp.t_arrive_s - stamp.backlog_s)
 

@@ -137,6 +137,44 @@ def test_auto_exposure_overshoots_then_settles():
     assert evs[-1] == pytest.approx(target, rel=0.03)  # then settles
 
 
+def test_auto_exposure_settle_jumps_to_where_the_loop_settles():
+    s = SensorSettings(ae_target_grey=110.0, exposure_max_s=0.05, gain_max=8.0)
+    radiance = 0.3
+
+    def frame(ae) -> np.ndarray:
+        t, g = ae.current()
+        lin = min(radiance * t * g / 0.008, 1.0)
+        return np.full((48, 64), round(255 * lin ** (1 / 2.2)), np.uint8)
+
+    looped = AutoExposure(s, 0.030)  # far too long: the first frames are washed out
+    for _ in range(200):
+        looped.meter(frame(looped))
+    settled = AutoExposure(s, 0.030)
+    errs = [settled.settle_step(frame(settled)) for _ in range(4)]
+    assert abs(errs[0]) > 0.5 and abs(errs[-1]) < 0.02
+    ev = settled.current()[0] * settled.current()[1]
+    assert ev == pytest.approx(looped.current()[0] * looped.current()[1], rel=0.03)
+    # Every register holds it: the next frames are exposed alike (no delayed step).
+    for _ in range(3):
+        settled.meter(frame(settled))
+        assert settled.current()[0] * settled.current()[1] == pytest.approx(ev, rel=0.02)
+
+
+def test_rig_starts_with_the_exposure_settled_on_its_first_view(white_fb):
+    cam = preset("640x480")
+    link = ImageLink(exposure_s=0.030)  # the nominal exposure is far from right here
+    T_world_cam = make_T(R_BODY_CAM_DOWN, np.array([0.05, -0.03, 1.5]))
+    rig = CameraRig(cam, SCREEN, screen_pose(), link, seed=3)
+    first = rig.capture(T_world_cam, white_fb)
+    assert rig._ae is not None and rig._ae_settled
+    assert abs(rig._ae._log_error(first)) < 0.1  # metered at the target already
+    assert rig._exposure()[0] < 0.5 * link.exposure_s
+    # Without settling, the same first frame is washed out.
+    raw = CameraRig(cam, SCREEN, screen_pose(), link, seed=3)
+    raw._ae_settled = True
+    assert raw._ae._log_error(raw.capture(T_world_cam, white_fb)) < -0.5
+
+
 def test_rig_glare_sits_at_the_mirror_point():
     cam = preset("640x480")
     screen = SCREEN

@@ -128,3 +128,36 @@ def test_a_biased_latency_belief_with_a_too_small_margin_pairs_the_wrong_model(h
     else:
         assert look.config_id == 0
         assert m.wrong_model_poses == 1
+
+
+def test_a_change_is_timed_from_its_first_sighting_not_its_first_detection():
+    """A cold search finds a change's marker four frames late; searched again, the
+    frames it missed show the marker: the latency sample comes from the earliest."""
+    latency = 0.131
+    late = VideoTiming(T)
+    resighted = VideoTiming(T)
+    tb = 0.023
+    for vt in (late, resighted):
+        vt.on_display_event(displayed(0, tb))
+    stamps = {}
+    for i in range(12):
+        t_cap = i * T
+        for name, vt in (("late", late), ("resighted", resighted)):
+            stamps[name, i] = vt.stamp(t_cap + latency)
+    first_in_view = 1  # frame 1 (captured at 33 ms) is the first to show config 0
+    detected = 5
+    late.on_named_detection(stamps["late", detected], 0)
+    resighted.on_named_detection(
+        stamps["resighted", detected], 0, stamps["resighted", first_in_view].t_capture_s
+    )
+    truth_sample = first_in_view * T + latency - tb
+    assert resighted.latency.samples_s() == [pytest.approx(truth_sample)]
+    assert late.latency.samples_s() == [pytest.approx(truth_sample + 4 * T)]
+    assert abs(resighted.latency_s - latency) < T
+    assert late.latency_s - latency > 3 * T  # four frames late, for the whole hover
+    # A capture time that matches no recent stamp leaves the frame's own arrival.
+    other = VideoTiming(T)
+    other.on_display_event(displayed(0, tb))
+    s = other.stamp(detected * T + latency)
+    other.on_named_detection(s, 0, first_sighting_t_capture_s=-123.0)
+    assert other.latency.samples_s() == [pytest.approx(detected * T + latency - tb)]
