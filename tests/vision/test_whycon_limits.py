@@ -195,3 +195,23 @@ def test_a_larger_foreign_ring_never_lends_its_geometry(sc):
         # detect_all sees both; the foreign one is unnamed and listed after.
         dets = WhyConDetector(CAM).detect_all(img, {1: ma}, 0.0)
         assert [x.config_id for x in dets] == [1, None]
+
+
+def test_unnamed_ring_needs_contrast():
+    """A ring whose ratio (0.36) names no model is returned (config None) only when it
+    stands out by twice ``min_contrast``: 55 grey levels pass 2 x 20, not 2 x 30."""
+    import cv2
+
+    from dynmarker.geometry.camera import CameraModel
+
+    img = np.full((480, 640), 155, np.uint8)
+    cv2.circle(img, (320, 240), 40, 100, -1, cv2.LINE_AA)
+    cv2.circle(img, (320, 240), 14, 155, -1, cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    pinhole = CameraModel(CAM.width_px, CAM.height_px, CAM.K, np.zeros(5))
+    d = WhyConDetector(pinhole, gamma=1.0).detect(img, MODELS, 0.0, track=False)
+    assert d is not None and d.config_id is None
+    assert d.diameter_ratio == pytest.approx(0.35, abs=0.03)
+    strict = WhyConDetector(pinhole, gamma=1.0, min_contrast=30.0)
+    assert strict.detect(img, MODELS, 0.0, track=False) is None
+    assert strict.rejections["unnamed_contrast"] >= 1
