@@ -216,6 +216,17 @@ class WhyConDetector:
       within +-0.1 %, but over-corrects heavy blur (sigma 1.5 px plus motion:
       ~-0.4 %) and small rings seen head-on (-1 % at 14 px), because the
       small ring's measured black (not the true black) biases the other way.
+    * ``track_effort``: when the tracking window finds nothing at the adapted
+      threshold, search it again at five thresholds spread between its own
+      black and white, upsampled (``upsample`` x, bilinear) when the last
+      ring was under ``upsample_below_px``, and with the occlusion-tolerant
+      fit (``whycon_robust``: RANSAC ellipses to the remaining boundary,
+      checks on the fitted ellipses) when it was at least ``occlusion_min_px``.
+    * ``cold_occlusion_tries``: with no track, how many broken rings (the
+      hole leaks out) per call get the occlusion-tolerant fit, its prior the
+      ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
+      the two ellipses agreeing on a plane). 0 disables it.
+    * ``track_coast_frames``: missed frames the tracking window stays put.
 
     The result (``dynmarker.vision.results.Detection``, family "whycon"):
     ``T_cam_marker`` / ``T_cam_marker_alt`` for the two normals,
