@@ -171,7 +171,7 @@ class _Found:
 
 
 class WhyConDetector:
-    """Finds one WhyCon circle per frame and measures its 3D position.
+    """Finds WhyCon circles (``detect``: one, ``detect_all``: every one) and their 3D positions.
 
     ``camera``: the intrinsics and distortion of the images given to
     ``detect`` (their size must match). Keyword options (all have defaults):
