@@ -106,9 +106,11 @@ def one_landing(
     camera: str | None = None,
     variant: str = "main",
     attitude: str = "telemetry",
+    overrides: dict | None = None,
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs. ``camera``: a camera
-    preset in place of the scenario's."""
+    preset in place of the scenario's; ``overrides``: scenario fields set on the seed's
+    instance (``dynmarker-bench study`` conditions)."""
     from dynmarker.sim.scenarios import scenario
     from dynmarker.station.pipeline import PipelineConfig
     from dynmarker.station.sim_fast import SimOptions, run_fast
@@ -116,6 +118,8 @@ def one_landing(
     sc = scenario(scenario_name).sample(seed)
     if camera is not None:
         sc = sc.with_overrides(camera=camera)
+    if overrides:
+        sc = sc.with_overrides(**overrides)
     opt = SimOptions(
         pipeline=PipelineConfig(
             strategy=strategy, timing=timing, id_banks=id_banks, attitude=attitude
