@@ -72,6 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="start a Dask LocalCluster of N single-threaded worker processes",
     )
+    parser.add_argument(
+        "--connect-timeout-s",
+        type=float,
+        default=20.0,
+        help="--scheduler: how long to wait for the scheduler and its first worker",
+    )
     parser.add_argument("--success-radius-m", type=float, default=0.10)
     parser.add_argument("--no-plot", action="store_true", help="write no PNGs")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -79,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _executor(args: argparse.Namespace):
     if args.scheduler is not None:
-        return DaskExecutor(scheduler=args.scheduler)
+        return DaskExecutor(scheduler=args.scheduler, connect_timeout_s=args.connect_timeout_s)
     if args.local_cluster is not None:
         return DaskExecutor(local_cluster=args.local_cluster)
     return LocalExecutor(args.jobs if args.jobs is not None else (os.cpu_count() or 1))
@@ -89,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.runs < 1:
             raise ValueError(f"--runs must be >= 1, got {args.runs}")
+        if not args.connect_timeout_s > 0:
+            raise ValueError(f"--connect-timeout-s must be > 0, got {args.connect_timeout_s}")
         if args.first_seed < 0:
             raise ValueError(f"--first-seed must be >= 0, got {args.first_seed}")
         if not 0 < args.success_radius_m < 10:

@@ -137,7 +137,7 @@ class DaskExecutor:
 
         futures = [self.client.submit(fn, payload, key=tid, pure=False) for tid, payload in items]
         try:
-            for fut in distributed.as_completed(futures):
+            for fut in distributed.as_completed(futures, loop=self.client.loop):
                 tid = fut.key
                 try:
                     result = fut.result()
