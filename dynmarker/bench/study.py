@@ -141,6 +141,7 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
     from dynmarker.bench.study_task import run_task
 
     t_start = time.perf_counter()
+    load_start = _load_1m()
     where: dict[str, tuple[dict, int]] = {}
     items = []
     for c in conds:
@@ -205,11 +206,21 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
         "overhead_per_task_s": round((run_wall * executor.workers - task_wall) / n_run, 4)
         if n_run
         else None,
+        # The machine's 1-minute load average before and after: the speed figures
+        # depend on it (the rows do not).
+        "load_average_1m": [load_start, _load_1m()],
         "out": str(store.dir),
         "files": files,
     }
     (store.dir / "summary.json").write_text(json.dumps(out, indent=2) + "\n")
     return out
+
+
+def _load_1m() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:  # not on every platform
+        return None
 
 
 def _write_outputs(args, out_dir: Path, grid, keys, table, rows) -> dict:

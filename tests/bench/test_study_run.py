@@ -98,6 +98,7 @@ def _free_port() -> int:
 
 def test_an_existing_scheduler_runs_the_tasks_and_counts_a_failed_one(capsys, tmp_path):
     import distributed  # a test dependency (pyproject's test extra): missing is a failure
+
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
