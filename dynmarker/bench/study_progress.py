@@ -44,6 +44,7 @@ class StudyProgress:
         self.errors = 0
         self.line_period_s = line_period_s
         self.width = width
+        self._last_text = ""
         self.t0 = clock()
         self._last_line = self.t0
         self._write(
@@ -79,8 +80,11 @@ class StudyProgress:
     def close(self) -> None:
         if self.tty:
             self._write("", newline=True)
-        self._write("study: " + self.text(), newline=True)
+        line = "study: " + self.text()
+        if line != self._last_text:  # the last minute's line may already say it
+            self._write(line, newline=True)
 
     def _write(self, text: str, newline: bool) -> None:
+        self._last_text = text
         self.stream.write(text + ("\n" if newline else ""))
         self.stream.flush()

@@ -52,3 +52,14 @@ def test_the_eta_counts_only_this_invocations_pace():
     clock.t += 10.0
     p.update(failed=False, error=False)
     assert p.eta_s() == 90.0  # 9 left at 10 s each, not 80 done "instantly"
+
+
+def test_the_closing_line_is_not_repeated():
+    out, clock = io.StringIO(), Clock()
+    p = StudyProgress(total=1, skipped=0, workers=1, stream=out, clock=clock, tty=False)
+    clock.t += 61.0
+    p.update(failed=False, error=False)
+    p.close()
+    assert out.getvalue().splitlines()[1:] == [
+        "study: 1/1 done  failed 0  errors 0  elapsed 1m01s  ETA 0s"
+    ]
