@@ -153,8 +153,7 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
     total = len(conds) * len(seeds)
     skipped = total - len(items)
     run_wall = startup = 0.0
-    task_wall = 0.0
-    failed = 0
+    stats = {"task_wall_s": 0.0, "failed": 0}
     if items:
         t0 = time.perf_counter()
         executor.start()
@@ -162,26 +161,16 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
             startup = time.perf_counter() - t0
             progress = StudyProgress(total, skipped, executor.workers)
             t1 = time.perf_counter()
-            for tid, result, error in executor.run(run_task, items):
-                c, s = where[tid]
-                row = {"condition": c, "seed": s}
-                if error is None:
-                    row.update(result)
-                    row["seed"] = s
-                    task_wall += result["wall_s"]
-                else:
-                    row["error"] = error
-                    failed += 1
-                store.append(row)
-                progress.update(
-                    failed=error is None and not is_success(row, args.success_radius_m),
-                    error=error is not None,
-                )
+            outcomes = executor.run(run_task, items)
+            with progress.ticking():
+                _collect(args, outcomes, where, store, progress, stats)
             run_wall = time.perf_counter() - t1
             progress.close()
         finally:
             executor.close()
+    task_wall, failed = stats["task_wall_s"], stats["failed"]
     rows = store.rows_for(conds, seeds)
+
     table = condition_table(conds, rows, args.success_radius_m)
     keys = list(grid)
     files = _write_outputs(args, store.dir, grid, keys, table, rows)
@@ -214,6 +203,25 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
     }
     (store.dir / "summary.json").write_text(json.dumps(out, indent=2) + "\n")
     return out
+
+
+def _collect(args, outcomes, where, store: ResultsStore, progress, stats: dict) -> None:
+    """Store each finished task's row at once, and count it."""
+    for tid, result, error in outcomes:
+        c, s = where[tid]
+        row = {"condition": c, "seed": s}
+        if error is None:
+            row.update(result)
+            row["seed"] = s
+            stats["task_wall_s"] += result["wall_s"]
+        else:
+            row["error"] = error
+            stats["failed"] += 1
+        store.append(row)
+        progress.update(
+            failed=error is None and not is_success(row, args.success_radius_m),
+            error=error is not None,
+        )
 
 
 def _load_1m() -> float | None:

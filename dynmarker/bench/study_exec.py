@@ -55,15 +55,24 @@ class LocalExecutor:
 
     def run(self, fn: Callable[[dict], dict], items: list[Item]) -> Iterator[Outcome]:
         if self._pool is None:
-            for tid, payload in items:
-                try:
-                    result = fn(payload)
-                except Exception as exc:  # a failed task is a row, not the study's end
-                    yield tid, None, _error_text(exc)
-                else:
-                    yield tid, result, None
-            return
+            return self._inline(fn, items)
+        # Submitted (and the workers forked) now, before the caller starts its
+        # progress thread: a fork copies no thread, but it copies held locks.
         futures = {self._pool.submit(fn, payload): tid for tid, payload in items}
+        return self._collect(futures)
+
+    @staticmethod
+    def _inline(fn: Callable[[dict], dict], items: list[Item]) -> Iterator[Outcome]:
+        for tid, payload in items:
+            try:
+                result = fn(payload)
+            except Exception as exc:  # a failed task is a row, not the study's end
+                yield tid, None, _error_text(exc)
+            else:
+                yield tid, result, None
+
+    @staticmethod
+    def _collect(futures: dict) -> Iterator[Outcome]:
         try:
             for fut in as_completed(futures):
                 exc = fut.exception()
@@ -133,9 +142,12 @@ class DaskExecutor:
         self.workers = len(self.client.scheduler_info(n_workers=-1)["workers"])
 
     def run(self, fn: Callable[[dict], dict], items: list[Item]) -> Iterator[Outcome]:
+        futures = [self.client.submit(fn, payload, key=tid, pure=False) for tid, payload in items]
+        return self._collect(futures)
+
+    def _collect(self, futures: list) -> Iterator[Outcome]:
         import distributed
 
-        futures = [self.client.submit(fn, payload, key=tid, pure=False) for tid, payload in items]
         try:
             for fut in distributed.as_completed(futures, loop=self.client.loop):
                 tid = fut.key

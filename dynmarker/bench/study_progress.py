@@ -3,13 +3,20 @@
 Shown: tasks done (those found in the store count as done) of the total, failed
 landings (no success within the radius), task errors, and the ETA from this
 invocation's own pace. ``clock`` is an argument so the tests can drive it.
+
+``update`` is called as each task finishes; ``tick`` whenever time passes (the
+study runs :meth:`StudyProgress.ticking`, a thread calling it every second), so
+the bar's clock moves and the minute's line comes even while no task finishes
+(one landing may take minutes on a loaded machine).
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 
 def _duration(s: float | None) -> str:
@@ -45,6 +52,7 @@ class StudyProgress:
         self.line_period_s = line_period_s
         self.width = width
         self._last_text = ""
+        self._lock = threading.Lock()
         self.t0 = clock()
         self._last_line = self.t0
         self._write(
@@ -66,9 +74,33 @@ class StudyProgress:
         )
 
     def update(self, failed: bool, error: bool) -> None:
-        self.done += 1
-        self.failed += bool(failed)
-        self.errors += bool(error)
+        with self._lock:
+            self.done += 1
+            self.failed += bool(failed)
+            self.errors += bool(error)
+            self._show()
+
+    def tick(self) -> None:
+        with self._lock:
+            self._show()
+
+    @contextlib.contextmanager
+    def ticking(self, period_s: float = 1.0) -> Iterator[StudyProgress]:
+        stop = threading.Event()
+
+        def loop() -> None:
+            while not stop.wait(period_s):
+                self.tick()
+
+        t = threading.Thread(target=loop, name="study-progress", daemon=True)
+        t.start()
+        try:
+            yield self
+        finally:
+            stop.set()
+            t.join()
+
+    def _show(self) -> None:
         if self.tty:
             filled = int(self.width * self.done / self.total) if self.total else self.width
             bar = "#" * filled + "." * (self.width - filled)
@@ -78,11 +110,12 @@ class StudyProgress:
             self._write("study: " + self.text(), newline=True)
 
     def close(self) -> None:
-        if self.tty:
-            self._write("", newline=True)
-        line = "study: " + self.text()
-        if line != self._last_text:  # the last minute's line may already say it
-            self._write(line, newline=True)
+        with self._lock:
+            if self.tty:
+                self._write("", newline=True)
+            line = "study: " + self.text()
+            if line != self._last_text:  # the last minute's line may already say it
+                self._write(line, newline=True)
 
     def _write(self, text: str, newline: bool) -> None:
         self._last_text = text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 
 from dynmarker.bench.study_progress import StudyProgress
 
@@ -63,3 +64,26 @@ def test_the_closing_line_is_not_repeated():
     assert out.getvalue().splitlines()[1:] == [
         "study: 1/1 done  failed 0  errors 0  elapsed 1m01s  ETA 0s"
     ]
+
+
+def test_the_minute_line_comes_while_no_task_finishes():
+    out, clock = io.StringIO(), Clock()
+    p = StudyProgress(total=3, skipped=0, workers=2, stream=out, clock=clock, tty=False)
+    clock.t += 30.0
+    p.tick()
+    assert len(out.getvalue().splitlines()) == 1
+    clock.t += 31.0
+    p.tick()
+    assert out.getvalue().splitlines()[1] == (
+        "study: 0/3 done  failed 0  errors 0  elapsed 1m01s  ETA ?"
+    )
+
+
+def test_the_ticking_thread_redraws_the_bar():
+    out = io.StringIO()
+    p = StudyProgress(total=2, skipped=0, workers=1, stream=out, tty=True, width=4)
+    with p.ticking(period_s=0.01):
+        deadline = time.monotonic() + 30
+        while out.getvalue().count("\r") < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert out.getvalue().count("\r[....] 0/2 done") >= 3
