@@ -27,6 +27,9 @@ on local processes or a Dask cluster.
   the tasks' own wall times) / tasks run: what each task cost beyond its landing
   (scheduling, transfer, imports on a fresh worker, and idle workers at the end).
 
+``--report-only`` runs nothing and tabulates what the store holds (``tasks_missing``:
+the tasks without a row), e.g. while the study runs elsewhere.
+
 Exit status: 0 when every task has a row, 1 when some task raised (its error is in
 the store and the task runs again next time), 2 for a bad grid or DIR.
 """
@@ -80,6 +83,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--success-radius-m", type=float, default=0.10)
     parser.add_argument("--no-plot", action="store_true", help="write no PNGs")
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: the table and plots of what the store holds (tasks_missing: the rest)",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -108,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         seeds = range(args.first_seed, args.first_seed + args.runs)
         study_grid.check_conditions(conds, args.first_seed)
         executor = _executor(args)
-        store = ResultsStore(args.out, grid, seeds)
+        store = ResultsStore(args.out, grid, seeds, read_only=args.report_only)
     except (ValueError, StoreError) as exc:
         print(f"dynmarker-bench study: {exc}", file=sys.stderr)
         return 2
@@ -121,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print(
                 f"dynmarker-bench study: interrupted; {len(store.rows)} rows are in"
-                f" {store.rows_path}, the same command resumes",
+                f" {store.rows_path}: the same command resumes, --report-only tabulates them",
                 file=sys.stderr,
             )
             raise
@@ -152,6 +160,9 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
                 items.append((tid, study_grid.make_task(c, s)))
     total = len(conds) * len(seeds)
     skipped = total - len(items)
+    missing = 0
+    if args.report_only:
+        items, missing = [], len(items)
     run_wall = startup = 0.0
     stats = {"task_wall_s": 0.0, "failed": 0}
     if items:
@@ -181,6 +192,7 @@ def _run_study(args, grid, conds, seeds, executor, store: ResultsStore) -> dict:
         "tasks": total,
         "tasks_skipped": skipped,
         "tasks_run": n_run,
+        "tasks_missing": missing,
         "tasks_failed": failed,
         "runs": args.runs,
         "first_seed": args.first_seed,

@@ -41,15 +41,21 @@ def row_key(row: dict) -> tuple[str, int]:
 
 
 class ResultsStore:
-    def __init__(self, out_dir: Path, grid: dict[str, list], seeds: Iterable[int]):
+    def __init__(
+        self, out_dir: Path, grid: dict[str, list], seeds: Iterable[int], read_only: bool = False
+    ):
+        """``read_only``: change nothing on disk (a study may be writing the DIR right now:
+        its half-written last line is skipped, not cut)."""
         self.dir = Path(out_dir)
         self.meta_path = self.dir / META
         self.rows_path = self.dir / ROWS
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self.read_only = read_only
+        if not read_only:
+            self.dir.mkdir(parents=True, exist_ok=True)
         self._check_and_write_meta(grid, list(seeds))
         self.rows: dict[tuple[str, int], dict] = {}
         self.dropped_partial_line = self._load()
-        self._fh = open(self.rows_path, "a", encoding="utf-8")  # noqa: SIM115 (closed by close())
+        self._fh = None if read_only else open(self.rows_path, "a", encoding="utf-8")  # noqa: SIM115
 
     def _check_and_write_meta(self, grid: dict[str, list], seeds: list[int]) -> None:
         keys = sorted(grid)
@@ -73,6 +79,8 @@ class ResultsStore:
             for k, values in old["grid"].items():
                 meta["grid"][k] = list(values) + [v for v in grid[k] if v not in values]
             meta["seeds"] = sorted(set(old.get("seeds", [])) | set(seeds))
+        if self.read_only:
+            return
         tmp = self.meta_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(meta, indent=2) + "\n")
         os.replace(tmp, self.meta_path)
@@ -84,7 +92,7 @@ class ResultsStore:
         data = self.rows_path.read_bytes()
         end = data.rfind(b"\n") + 1
         dropped = end < len(data)
-        if dropped:
+        if dropped and not self.read_only:
             # Appending after the fragment would glue the next row onto it.
             with open(self.rows_path, "r+b") as fh:
                 fh.truncate(end)
@@ -109,6 +117,8 @@ class ResultsStore:
 
     def append(self, row: dict) -> None:
         """Write one row and make it durable before returning."""
+        if self._fh is None:
+            raise StoreError(f"{self.dir} is open read-only")
         self._fh.write(json.dumps(_finite(row), allow_nan=False, default=_plain) + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
@@ -126,7 +136,8 @@ class ResultsStore:
         return out
 
     def close(self) -> None:
-        self._fh.close()
+        if self._fh is not None:
+            self._fh.close()
 
     def __enter__(self) -> ResultsStore:
         return self

@@ -196,3 +196,20 @@ def test_a_study_killed_mid_way_loses_only_its_running_tasks(capsys, tmp_path):
     assert res["tasks_skipped"] == kept and res["tasks_run"] == 6 - kept
     assert len(rows_of(tmp_path)) == 6
     assert [c["runs"] for c in res["conditions"]] == [3, 3]
+
+
+def test_report_only_tabulates_the_store_and_runs_nothing(local_study, capsys):
+    out, _ = local_study
+    before = (out / "results.jsonl").read_bytes()
+    capsys.readouterr()
+    argv = ["study", *GRID, "--runs", "3", "--out", str(out), "--report-only", "--json"]
+    assert main([*argv, "--no-plot"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert (res["tasks"], res["tasks_skipped"], res["tasks_missing"], res["tasks_run"]) == (
+        6,
+        4,
+        2,
+        0,
+    )
+    assert [c["runs"] for c in res["conditions"]] == [2, 2]
+    assert (out / "results.jsonl").read_bytes() == before

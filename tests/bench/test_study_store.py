@@ -79,3 +79,18 @@ def test_a_corrupt_store_gets_a_clear_error(tmp_path):
     (tmp_path / "results.jsonl").write_text('{"seed": 1}\n')
     with pytest.raises(StoreError, match="results.jsonl:1: not a study row"):
         ResultsStore(tmp_path, GRID, range(1))
+
+
+def test_read_only_changes_nothing_while_a_study_writes(tmp_path):
+    with ResultsStore(tmp_path, GRID, range(3)) as st:
+        st.append(ok(A, 0))
+    path = tmp_path / "results.jsonl"
+    torn = path.read_bytes() + b'{"condition": {"start_he'  # a row being written now
+    path.write_bytes(torn)
+    meta = (tmp_path / "study.json").read_text()
+    ro = ResultsStore(tmp_path, {"start_height_m": [9.0], "strategy": ["dynamic"]}, [5], True)
+    assert ro.done(A, 0) and ro.dropped_partial_line
+    with pytest.raises(StoreError, match="read-only"):
+        ro.append(ok(A, 1))
+    ro.close()
+    assert path.read_bytes() == torn and (tmp_path / "study.json").read_text() == meta
