@@ -50,6 +50,8 @@ class ResultsStore:
         self.meta_path = self.dir / META
         self.rows_path = self.dir / ROWS
         self.read_only = read_only
+        if read_only and not self.meta_path.exists():
+            raise StoreError(f"{self.dir} holds no study (no {META})")
         if not read_only:
             self.dir.mkdir(parents=True, exist_ok=True)
         self._check_and_write_meta(grid, list(seeds))

@@ -88,6 +88,8 @@ def test_read_only_changes_nothing_while_a_study_writes(tmp_path):
     torn = path.read_bytes() + b'{"condition": {"start_he'  # a row being written now
     path.write_bytes(torn)
     meta = (tmp_path / "study.json").read_text()
+    with pytest.raises(StoreError, match="holds no study"):
+        ResultsStore(tmp_path / "none", GRID, [0], read_only=True)
     ro = ResultsStore(tmp_path, {"start_height_m": [9.0], "strategy": ["dynamic"]}, [5], True)
     assert ro.done(A, 0) and ro.dropped_partial_line
     with pytest.raises(StoreError, match="read-only"):
