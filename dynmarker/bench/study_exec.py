@@ -140,6 +140,11 @@ class DaskExecutor:
             where = self.scheduler or "a LocalCluster"
             raise ExecutorError(f"cannot start on {where}: {_error_text(exc)}") from None
         self.workers = len(self.client.scheduler_info(n_workers=-1)["workers"])
+        from dynmarker.bench.study_task import warm_up
+
+        # Every worker imports the simulator now (part of startup_s), not in its first
+        # task (which would count as per-task overhead). A worker joining later still can.
+        self.client.run(warm_up)
 
     def run(self, fn: Callable[[dict], dict], items: list[Item]) -> Iterator[Outcome]:
         futures = [self.client.submit(fn, payload, key=tid, pure=False) for tid, payload in items]

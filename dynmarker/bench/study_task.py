@@ -11,6 +11,17 @@ from __future__ import annotations
 WALL_FIELDS = ("wall_s",)
 
 
+def warm_up() -> None:
+    """Import the simulator and set one OpenCV thread: what a fresh worker's first task
+    would otherwise spend, done once per worker when the executor starts."""
+    import cv2
+
+    import dynmarker.bench.landing  # noqa: F401
+    import dynmarker.station.sim_fast  # noqa: F401
+
+    cv2.setNumThreads(1)
+
+
 def run_task(task: dict) -> dict:
     """The landing bench's summary of one landing (``task`` from ``study_grid.make_task``)."""
     import cv2
