@@ -213,3 +213,21 @@ def test_report_only_tabulates_the_store_and_runs_nothing(local_study, capsys):
     )
     assert [c["runs"] for c in res["conditions"]] == [2, 2]
     assert (out / "results.jsonl").read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    "extra, expect",
+    [
+        (["--runs", "0"], "--runs must be >= 1"),
+        (["--first-seed", "-1"], "--first-seed must be >= 0"),
+        (["--success-radius-m", "0"], "--success-radius-m must be in"),
+        (["--connect-timeout-s", "0"], "--connect-timeout-s must be > 0"),
+        (["--grid", "hover_height_m=99"], "hover-height-m must be in"),
+        (["--grid", "screen=giant"], "bad value 'giant'"),
+    ],
+)
+def test_bad_arguments_are_clear_errors(extra, expect, capsys, tmp_path):
+    rc = main(["study", "--out", str(tmp_path / "s"), "--jobs", "1", *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and expect in err and "Traceback" not in err
+    assert not (tmp_path / "s").exists()  # nothing written for a refused study
