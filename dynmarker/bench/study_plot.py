@@ -83,7 +83,7 @@ def success_figure(
             marker="o",
             capsize=4,
             color=colour,
-            label=f"{name} (n={pts[0][1]['runs']})",
+            label=f"{name} ({_runs_label([p[1]['runs'] for p in pts])})",
         )
     if xk:
         ax.set_xlabel({"start_height_m": "start height [m]"}.get(xk, xk))
@@ -100,6 +100,11 @@ def success_figure(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def _runs_label(runs: list[int]) -> str:
+    lo, hi = min(runs), max(runs)
+    return f"n={lo}" if lo == hi else f"n={lo}-{hi} per point"
 
 
 def _legend(ax) -> None:
