@@ -160,6 +160,9 @@ class LandingRecorder:
             return
         self.metrics.marker_changes_displayed += 1
         if ch is not None:
+            # t0 as the protocol defines it (the show's first transmission, the session's
+            # clock), so the summary's delay statistics are those of the "change" records.
+            ch.t0_s = ev.t0_s - off
             ch.tb_s, ch.tc_s, ch.tb_true_s = ev.tb_s - off, ev.tc_s - off, tb_true
         self.log.write(
             "change",
@@ -376,7 +379,7 @@ class SimBase:
         stamp = vt.stamp(frame.t_arrive_s)
         res = self.pipeline.process_frame(frame.image, stamp.t_capture_s, now_s)
         if res.detection is not None:
-            vt.on_named_detection(stamp, res.detection.config_id)
+            vt.on_named_detection(stamp, res.detection.config_id, res.first_sighting_t_capture_s)
         self.pipeline.set_timing_errors(vt.capture_time_error_s(), vt.clock_sync_error_s())
         return res, stamp
 
