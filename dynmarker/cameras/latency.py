@@ -65,6 +65,8 @@ class VideoLatencyEstimator:
         self._samples: deque[float] = deque(maxlen=window)
         self._lower: deque[float] = deque(maxlen=window)
         self._prev_named: tuple[int, float] | None = None
+        #: First naming frames dropped as late detections (above ``max_sample_s``).
+        self.n_late_dropped = 0
 
     def on_displayed(self, config_id: int, tb_s: float) -> None:
         """Config ``config_id`` went on screen at ``tb_s`` (station time)."""
@@ -72,9 +74,16 @@ class VideoLatencyEstimator:
             raise ValueError(f"tb_s is not finite: {tb_s}")
         self._tb[config_id] = tb_s
 
-    def on_named_detection(self, config_id: int | None, t_arrival_s: float) -> float | None:
+    def on_named_detection(
+        self, config_id: int | None, t_arrival_s: float, *, max_sample_s: float | None = None
+    ) -> float | None:
         """A frame that arrived at ``t_arrival_s`` named ``config_id``. Returns the new
-        sample (s) when this was the first such frame after that config went on screen."""
+        sample (s) when this was the first such frame after that config went on screen.
+
+        ``max_sample_s``: the caller could not verify that the detector was seeing the
+        marker just before (far away, a marker is found in a fraction of the frames, so
+        its first naming frame may come long after tb); a sample above this bound is
+        then not a latency but a late detection, and is dropped."""
         if config_id is None:
             return None
         prev, self._prev_named = self._prev_named, (config_id, t_arrival_s)
@@ -83,6 +92,9 @@ class VideoLatencyEstimator:
         self._seen.add(config_id)
         tb = self._tb[config_id]
         sample = t_arrival_s - tb
+        if max_sample_s is not None and 0.0 <= max_sample_s < sample <= self.max_latency_s:
+            self.n_late_dropped += 1
+            return None
         if not 0.0 <= sample <= self.max_latency_s:
             return None  # a clock glitch or a stale config: not a latency
         self._samples.append(sample)

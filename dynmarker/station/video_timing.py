@@ -69,6 +69,10 @@ class VideoTiming:
         self.backlog = ArrivalBacklog(frame_period_s)
         self._refresh_hz: float | None = None
         self._clock_rtt_s: float | None = None
+        #: The config the frame stamped before the current one named (None: it named
+        #: none), and the current one's so far: see ``on_named_detection``.
+        self._prev_frame_named: int | None = None
+        self._this_frame_named: int | None = None
 
     # --- inputs ---------------------------------------------------------------
 
@@ -83,13 +87,37 @@ class VideoTiming:
     def stamp(self, t_arrive_s: float) -> FrameStamp:
         """A frame arrived: its capture time as the station believes it."""
         b = self.backlog.on_arrival(t_arrive_s)
+        self._prev_frame_named, self._this_frame_named = self._this_frame_named, None
         lat = self.latency_s
         return FrameStamp(t_arrive_s, t_arrive_s - b - lat, lat, b)
 
     def on_named_detection(self, stamp: FrameStamp, config_id: int | None) -> None:
-        """The frame of ``stamp`` gave a detection that names ``config_id`` (or None)."""
+        """The frame of ``stamp`` (the last one stamped) gave a detection that names
+        ``config_id`` (or None).
+
+        A latency sample is the first naming frame's arrival minus tb: honest only if
+        the detector would have named the config in its first frame. When the frame
+        before named an older config, it would have (the marker was in view and its
+        name readable: the change is what it saw). When it did not (the screen was
+        blank before the first config, or the marker is far and named in few frames:
+        at 10 m a WhyCon's ratio reads in a fraction of them) the sample may be a late
+        detection seconds after tb: it is only kept within a few frame periods of the
+        current belief, so one late first naming does not make every later frame look
+        a second old (and every pose stale).
+        """
+        prev = self._prev_frame_named
+        verified = prev is not None and config_id is not None and prev < config_id
+        if config_id is not None:
+            self._this_frame_named = config_id
+        bound = None if verified else self.latency_s + 3.0 * self.frame_period_s
         # The backlog-corrected arrival: a frame a stall held is not a latency sample.
-        self.latency.on_named_detection(config_id, stamp.t_arrive_s - stamp.backlog_s)
+        t = stamp.t_arrive_s - stamp.backlog_s
+        self.latency.on_named_detection(config_id, t, max_sample_s=bound)
+
+    @property
+    def n_late_samples_dropped(self) -> int:
+        """First naming frames dropped as late detections, not latency samples."""
+        return self.latency.n_late_dropped
 
     # --- beliefs ----------------------------------------------------------------
 
