@@ -7,7 +7,12 @@ States and what they command:
   landing is requested and the camera is centred, go to DESCEND.
 * DESCEND: PBVS laterally and in yaw; along the marker normal a constant
   ``descent_speed_mps`` while centred within tolerance, zero when off-centre
-  (stop descending, re-centre, go on). Below ``touchdown_height_m``: TOUCHDOWN.
+  (stop descending, re-centre, go on). With a ``schedule``
+  (``dynmarker.control.descent``) the speed is scheduled instead by the
+  height, the fix rate and the estimate's horizontal uncertainty that the
+  pose carries (``PoseInput.fix_rate_hz``, ``sigma_xy_m``): the vehicle comes
+  down on intermittent fixes through the predictor, slower the less it knows.
+  Below ``touchdown_height_m``: TOUCHDOWN.
 * TOUCHDOWN: terminal — ``land`` is True, zero velocity (the vehicle's own
   landing mode takes over).
 * LOST: no fresh pose for ``lost_timeout_s`` — stop descending and hold for
@@ -15,8 +20,11 @@ States and what they command:
   then hold) to bring the marker back into view; a fresh pose returns to TRACK
   (and, with the landing still requested, to DESCEND again).
 
-Never acts on a pose older than ``stale_after_s`` (capture time vs ``now``)
-or on an ambiguous frame: such steps command zero velocity and no descent.
+Never acts on a pose older than ``stale_after_s`` (capture time vs ``now``;
+for a predicted pose, the capture time of its newest fix) or on an ambiguous
+frame: such steps command zero velocity and no descent. With a schedule a
+predicted pose is flown on (laterally) while its newest fix is at most
+``predict_timeout_s`` old, and descended on only as the schedule allows.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from dynmarker.control.descent import DescentSchedule
 from dynmarker.control.pbvs import (
     T_BODY_CAM_DOWN_FRD,
     CameraTwist,
@@ -63,8 +72,19 @@ class LandingConfig:
     hold_s: float = 2.0
     climb_speed_mps: float = 0.3
     climb_max_s: float = 10.0
+    #: Never climb above this estimated height, m: neither when lost (higher up the
+    #: marker only gets smaller: climbing loses it for good) nor to reach the hover
+    #: height in TRACK (a far WhyCon's depth reads short, and servoing it up to the
+    #: hover height walks the vehicle out of the marker's range).
+    climb_ceiling_m: float = 5.0
     auto_land: bool = False
     desired_yaw_rad: float = 0.0
+    #: Scheduled descent speed on intermittent fixes (None: the constant speed above,
+    #: on measured poses only).
+    schedule: DescentSchedule | None = None
+    #: With a schedule: how old the newest fix behind a predicted pose may be for
+    #: the vehicle still to centre on it, s (the descent has its own, tighter bound).
+    predict_timeout_s: float = 1.0
     gains: PbvsGains = field(default_factory=PbvsGains)
     T_body_cam: np.ndarray = field(default_factory=lambda: T_BODY_CAM_DOWN_FRD.copy())
 
@@ -101,6 +121,11 @@ class PoseInput:
     t_capture_s: float
     yaw_observable: bool = True
     ambiguous: bool = False
+    #: The estimate's worth, for the descent schedule: fixes per second lately and
+    #: the horizontal standard deviation of the estimate at ``now``, m (None: a
+    #: plain measured pose).
+    fix_rate_hz: float | None = None
+    sigma_xy_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -124,6 +149,7 @@ class LandingController:
         self.land_requested = self.config.auto_land
         self._last_good_capture_s: float | None = None
         self._lost_since_s: float | None = None
+        self._last_height_m: float | None = None
         self._T_cstar_marker = desired_T_cstar_marker(
             self.config.hover_height_m, self.config.desired_yaw_rad
         )
@@ -168,15 +194,14 @@ class LandingController:
             raise ValueError(f"now_s must be finite, got {now_s}")
         if self.state == LandingState.TOUCHDOWN:
             return self._zero_output("landed")
-        fresh = (
-            pose is not None
-            and not pose.ambiguous
-            and 0.0 <= now_s - pose.t_capture_s <= cfg.stale_after_s
-        )
+        bound = cfg.stale_after_s
+        if cfg.schedule is not None and pose is not None and pose.fix_rate_hz is not None:
+            bound = max(bound, cfg.predict_timeout_s)
+        fresh = pose is not None and not pose.ambiguous and 0.0 <= now_s - pose.t_capture_s <= bound
         if fresh:
             self._last_good_capture_s = pose.t_capture_s
             self._lost_since_s = None
-            return self._with_pose(pose, descent_allowed)
+            return self._with_pose(now_s, pose, descent_allowed)
         why = "no pose" if pose is None else ("ambiguous frame" if pose.ambiguous else "stale pose")
         if self.state == LandingState.ACQUIRE:
             return self._zero_output(f"acquiring: {why}")
@@ -192,20 +217,27 @@ class LandingController:
             lost_for = now_s - (self._lost_since_s if self._lost_since_s is not None else now_s)
             if lost_for < cfg.hold_s:
                 return self._zero_output("lost: holding")
-            if lost_for < cfg.hold_s + cfg.climb_max_s:
+            last_h = self._last_height_m
+            too_high = last_h is not None and last_h >= cfg.climb_ceiling_m
+            if lost_for < cfg.hold_s + cfg.climb_max_s and not too_high:
                 # climb along the optical axis away from the screen (the camera looks down)
                 up = (0.0, 0.0, -cfg.climb_speed_mps)
                 return self._output(up, _ZERO3, "lost: climbing to re-acquire")
+            if too_high:
+                return self._zero_output("lost: above the climb ceiling, holding")
             return self._zero_output("lost: climb limit reached, holding")
         # TRACK or DESCEND without a usable pose: hover, never descend.
         return self._zero_output(f"holding: {why}")
 
-    def _with_pose(self, pose: PoseInput, descent_allowed: bool = True) -> LandingOutput:
+    def _with_pose(
+        self, now_s: float, pose: PoseInput, descent_allowed: bool = True
+    ) -> LandingOutput:
         cfg = self.config
         T = check_T("T_cam_marker", pose.T_cam_marker)
         px, py, pz = camera_position_marker_xyz(T)
         height = -float(pz)
         lateral = math.hypot(px, py)
+        self._last_height_m = height
         centred = lateral <= cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height, 0.0)
         if self.state in (LandingState.ACQUIRE, LandingState.LOST):
             self.state = LandingState.TRACK
@@ -220,6 +252,8 @@ class LandingController:
             return self._zero_output("touchdown", height, lateral)
         v, w = pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
         if self.state == LandingState.TRACK:
+            if height >= cfg.climb_ceiling_m:
+                v = self._no_climb(v, T)
             return self._output(v, w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
         # n_cam: marker z (into the screen) in the camera frame: towards the marker.
@@ -229,12 +263,42 @@ class LandingController:
         if not descent_allowed:
             reason = "descent held: display link down"
         elif centred:
-            s = cfg.descent_speed_mps
-            v = (v[0] + s * n0, v[1] + s * n1, v[2] + s * n2)
-            reason = "descending"
+            s, reason = self._descent_speed(now_s, pose, height, lateral)
+            if s > 0.0:
+                v = (v[0] + s * n0, v[1] + s * n1, v[2] + s * n2)
         else:
             reason = "off-centre: holding height"
         return self._output(v, w, reason, height, lateral)
+
+
+    @staticmethod
+    def _no_climb(v: Vec3, T: np.ndarray) -> Vec3:
+        """``v`` (camera frame) without its component away from the marker plane."""
+        n0, n1, n2 = float(T[0, 2]), float(T[1, 2]), float(T[2, 2])
+        d = v[0] * n0 + v[1] * n1 + v[2] * n2  # > 0: towards the marker
+        if d >= 0:
+            return v
+        return (v[0] - d * n0, v[1] - d * n1, v[2] - d * n2)
+
+    def _descent_speed(self, now_s: float, pose: PoseInput, height_m: float, lateral_m: float):
+        """(speed m/s, reason): the constant one, or the schedule's on this estimate."""
+        cfg = self.config
+        age_s = now_s - pose.t_capture_s
+        if cfg.schedule is None or pose.fix_rate_hz is None or pose.sigma_xy_m is None:
+            if age_s > cfg.stale_after_s:
+                return 0.0, "holding height: pose too old"
+            return cfg.descent_speed_mps, "descending"
+        accept_m = cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height_m, 0.0)
+        rate = cfg.schedule.speed(
+            height_m=height_m,
+            fix_rate_hz=pose.fix_rate_hz,
+            sigma_xy_m=pose.sigma_xy_m,
+            accept_radius_m=accept_m,
+            fix_age_s=age_s,
+        )
+        if rate.speed_mps <= 0.0:
+            return 0.0, f"holding height: {rate.reason}"
+        return rate.speed_mps, "descending"
 
 
 #: The zero twist, (0, 0, 0) m/s or rad/s.

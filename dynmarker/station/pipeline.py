@@ -61,6 +61,7 @@ from dynmarker.control.attitude import (
     level_T_cam_marker,
 )
 from dynmarker.control.delays import timeline_margin_s
+from dynmarker.control.descent import DescentSchedule, FixRate
 from dynmarker.control.landing import LandingConfig, LandingController, LandingState, PoseInput
 from dynmarker.control.marker_controller import (
     MarkerCommand,
@@ -111,6 +112,12 @@ class LandingOptions:
     stale_after_s: float = 0.4
     #: Predict the pose forward over the video delay (the paper's observer/predictor).
     predictor: bool = True
+    #: Descend on intermittent fixes through the predictor at a speed scheduled by the
+    #: height, the fix rate and the estimate's uncertainty (``control.descent``); None:
+    #: the constant ``descent_speed_mps`` on fresh measured poses only.
+    schedule: DescentSchedule | None = field(default_factory=DescentSchedule)
+    #: No fix for this long: the target is lost (hold, then climb), s (PX4's PLD_BTOUT).
+    lost_timeout_s: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -185,6 +192,11 @@ class StepResult:
     T_levelled_cam_marker: np.ndarray | None = None
     #: The descent was held because the attitude was missing or stale.
     attitude_hold: bool = False
+    #: The estimate flown on: fixes per second lately, horizontal std (m), and how old
+    #: its newest fix was (s, station belief); None without one.
+    fix_rate_hz: float | None = None
+    sigma_xy_m: float | None = None
+    fix_age_s: float | None = None
 
 
 class StationPipeline:
@@ -637,6 +649,8 @@ class LandingPilot:
                 centre_tolerance_frac=lo.centre_tolerance_frac,
                 touchdown_height_m=lo.touchdown_height_m,
                 stale_after_s=lo.stale_after_s,
+                lost_timeout_s=lo.lost_timeout_s,
+                schedule=lo.schedule if lo.predictor else None,
                 auto_land=False,
                 gains=PbvsGains(lo.lambda_v, lo.lambda_w, lo.v_max_mps, lo.w_max_radps),
                 T_body_cam=self.T_body_vcam,
@@ -649,6 +663,33 @@ class LandingPilot:
         self.T_body_cam = np.asarray(T_body_cam, dtype=np.float64)
         self.attitude = AttitudeTracker(config.attitude_tracking)
         self.n_attitude_fallbacks = 0
+        window = lo.schedule.rate_window_s if lo.schedule is not None else 1.0
+        self.fix_rate = FixRate(window)
+        #: The newest fix: its capture time, whether its yaw is observable and whether
+        #: the descent was held on it (the predicted poses between fixes inherit both).
+        self._last_fix: tuple[float, bool, bool] | None = None
+
+    def _scheduled(self) -> bool:
+        return self.predictor is not None and self.config.landing.schedule is not None
+
+    def _predicted_pose(self, now_s: float) -> PoseInput:
+        """The predictor's pose at ``now_s`` from the newest fix, with its worth."""
+        t_fix, yaw_observable, _ = self._last_fix
+        pred = self.predictor.predict(now_s)
+        T_use = pred.T_cam_marker
+        if not yaw_observable:
+            T_use = make_T(np.eye(3), T_use[:3, 3])
+        if not self._scheduled():
+            return PoseInput(T_use, t_fix, yaw_observable=yaw_observable)
+        P = pred.covariance
+        sigma_xy_m = math.sqrt(max(P[0, 0], P[1, 1], 0.0))
+        return PoseInput(
+            T_use,
+            t_fix,
+            yaw_observable=yaw_observable,
+            fix_rate_hz=self.fix_rate.rate_hz(now_s),
+            sigma_xy_m=sigma_xy_m,
+        )
 
     def level(self, res: StepResult, det: Detection) -> tuple[np.ndarray, bool]:
         """The levelled pose of a paired detection, and whether the descent must hold.
@@ -692,11 +733,21 @@ class LandingPilot:
             T_use = T_vcam
             if self.predictor is not None:
                 self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
-                T_use = self.predictor.predict(now_s).T_cam_marker
-                if not det.yaw_observable:
-                    T_use = make_T(np.eye(3), T_use[:3, 3])
-            pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
+                self.fix_rate.on_fix(res.t_capture_s)
+                self._last_fix = (res.t_capture_s, det.yaw_observable, hold)
+                pose = self._predicted_pose(now_s)
+            else:
+                pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
+        elif self._scheduled() and self._last_fix is not None:
+            # No fix in this frame: fly on the prediction from the newest one (the
+            # landing logic bounds how old it may be, the schedule how fast to descend).
+            hold = self._last_fix[2]
+            pose = self._predicted_pose(now_s)
         res.attitude_hold = hold
+        if pose is not None:
+            res.fix_rate_hz = pose.fix_rate_hz
+            res.sigma_xy_m = pose.sigma_xy_m
+            res.fix_age_s = now_s - pose.t_capture_s
         out = self.landing.step(now_s, pose, descent_allowed=descent_allowed and not hold)
         # The operator's landing signal, once tracking is stable.
         if (
@@ -706,7 +757,13 @@ class LandingPilot:
             and out.lateral_error_m is not None
         ):
             tol = lo.centre_tolerance_m + lo.centre_tolerance_frac * (out.height_m or 0.0)
-            if out.lateral_error_m <= tol and abs((out.height_m or 0) - lo.hover_height_m) < 0.3:
+            # At the hover height: within 0.3 m, or 10 % of it high up (where the depth
+            # of a far marker reads short and tracking does not climb to make up for it).
+            near_hover = max(0.3, 0.1 * lo.hover_height_m)
+            if (
+                out.lateral_error_m <= tol
+                and abs((out.height_m or 0) - lo.hover_height_m) < near_hover
+            ):
                 self._centred_since = self._centred_since if self._centred_since else now_s
                 if now_s - self._centred_since >= lo.land_after_centred_s:
                     self.landing.request_landing()

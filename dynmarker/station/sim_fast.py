@@ -85,8 +85,12 @@ class SimOptions:
     physics_hz: float = 200.0
     #: After touchdown, keep simulating this long (the vehicle must stay put).
     after_touchdown_s: float = 0.3
-    #: A descent on a pose older than this (true capture to command) is unsafe.
+    #: A descent resting on a newest fix older than this (true capture to command) is
+    #: unsafe, s; high up the bound grows to ``max_pose_age_per_m_s`` per metre of
+    #: true height (what a stale estimate risks is a drift against the acceptance
+    #: radius, which grows with height).
     max_pose_age_s: float = 0.5
+    max_pose_age_per_m_s: float = 0.1
     #: Give up when no pose was ever paired within this long (never acquired).
     acquire_timeout_s: float | None = 15.0
     run_dir: Path | None = None
@@ -124,6 +128,9 @@ class LandingRecorder:
         #: Subtracted from every station time recorded (real time: the run's start).
         self.t_offset_s = 0.0
         self._inv_cache: tuple[bytes, np.ndarray] | None = None
+        #: The newest paired fix: its true capture time and whether it was of the
+        #: wrong model (the descents between fixes rest on it).
+        self._last_fix: tuple[float, bool] | None = None
 
     def _inv(self, T: np.ndarray) -> np.ndarray:
         """np.linalg.inv of the camera mount, kept while the mount stays the same."""
@@ -213,10 +220,9 @@ class LandingRecorder:
         # wrong model unless the one it was paired with was among them.
         on_screen = (config_on_screen,) if configs_in_frame is None else configs_in_frame
         wrong = res.config_id is not None and res.config_id not in on_screen
-        age = t_ready_s - t_capture_true_s
-        unsafe = res.descending and (
-            res.config_id is None or wrong or age > self.options.max_pose_age_s
-        )
+        if res.config_id is not None:
+            self._last_fix = (t_capture_true_s, wrong)
+        unsafe = res.descending and self._unsafe(t_ready_s, float(p_world_m[2]))
         f = FrameTruth(
             t_capture_s=t_capture_true_s,
             t_capture_est_s=t_capture_est_s,
@@ -266,6 +272,10 @@ class LandingRecorder:
                 attitude=res.attitude_status,
                 levelled_by=res.levelled_by,
                 tilt_est_deg=res.tilt_est_deg,
+                fix_rate_hz=res.fix_rate_hz,
+                sigma_xy_m=res.sigma_xy_m,
+                fix_age_s=res.fix_age_s,
+                reason=res.control_reason,
             )
         if self.video is not None and image is not None:
             dets = [res.detection] if res.detection is not None else []
@@ -283,6 +293,16 @@ class LandingRecorder:
             self._last_progress_s = t_ready_s
             self.options.progress(dict(self._status))
         return f
+
+    def _unsafe(self, t_ready_s: float, height_m: float) -> bool:
+        """Is a descent commanded at ``t_ready_s`` unsafe? When it rests on no fix, on
+        a wrong-model one, or on one older than the bound at this height (truth)."""
+        if self._last_fix is None:
+            return True
+        t_fix, wrong = self._last_fix
+        opt = self.options
+        bound = max(opt.max_pose_age_s, opt.max_pose_age_per_m_s * height_m)
+        return wrong or t_ready_s - t_fix > bound
 
     def finish(
         self,
