@@ -72,6 +72,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="skip the detection-range sweep",
     )
+    parser.add_argument(
+        "--start-height-m",
+        type=float,
+        default=None,
+        help="start (and hover) height; each seed jitters it by -0.1..+0.2 m as usual",
+    )
+    parser.add_argument(
+        "--start-offset-m",
+        type=float,
+        default=None,
+        help="mean start offset; each seed draws 0.4..2 times it as usual",
+    )
+    parser.add_argument(
+        "--search-policy",
+        choices=("strict", "fallback", "abort", "off"),
+        default="fallback",
+        help="what the search does when it times out (see dynmarker-station sim)",
+    )
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=None, help="worker processes (CPUs)")
     parser.add_argument("--success-radius-m", type=float, default=0.10)
@@ -106,19 +124,27 @@ def one_landing(
     camera: str | None = None,
     variant: str = "main",
     attitude: str = "telemetry",
+    start: tuple[float | None, float | None] = (None, None),
+    search_policy: str = "fallback",
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs. ``camera``: a camera
-    preset in place of the scenario's."""
+    preset in place of the scenario's; ``start``: (start height, start offset) around
+    which the seed draws its start (None: the scenario's)."""
     from dynmarker.sim.scenarios import scenario
     from dynmarker.station.pipeline import PipelineConfig
+    from dynmarker.station.sim_cli import landing_options
     from dynmarker.station.sim_fast import SimOptions, run_fast
 
-    sc = scenario(scenario_name).sample(seed)
+    sc = start_scenario(scenario(scenario_name), *start).sample(seed)
     if camera is not None:
         sc = sc.with_overrides(camera=camera)
     opt = SimOptions(
         pipeline=PipelineConfig(
-            strategy=strategy, timing=timing, id_banks=id_banks, attitude=attitude
+            strategy=strategy,
+            timing=timing,
+            id_banks=id_banks,
+            attitude=attitude,
+            landing=landing_options(search_policy),
         ),
         log_frames=False,
     )
@@ -142,11 +168,28 @@ def one_landing(
         "id_banks",
         "max_tilt_deg",
         "attitude_fallback_frames",
+        "unsafe_descents",
     )
     out = {k: s.get(k) for k in keys}
+    out["searched"] = bool((s.get("search") or {}).get("started_s") is not None)
     out.update(seed=seed, strategy=strategy, variant=variant, wall_s=time.perf_counter() - t0)
     out["sim_s"] = s["duration_s"]
     return out
+
+
+def start_scenario(sc, start_height_m: float | None, start_offset_m: float | None):
+    """``sc`` starting around ``start_height_m`` (also its hover height) and
+    ``start_offset_m``; ``Scenario.sample`` then jitters both per seed."""
+    over: dict = {}
+    if start_height_m is not None:
+        if not (math.isfinite(start_height_m) and 0.3 <= start_height_m <= 40.0):
+            raise ValueError(f"--start-height-m must be in [0.3, 40] m, got {start_height_m}")
+        over.update(start_height_m=start_height_m, hover_height_m=start_height_m)
+    if start_offset_m is not None:
+        if not (math.isfinite(start_offset_m) and 0.0 < start_offset_m <= 20.0):
+            raise ValueError(f"--start-offset-m must be in (0, 20] m, got {start_offset_m}")
+        over.update(start_offset_m=start_offset_m)
+    return sc.with_overrides(**over) if over else sc
 
 
 def _init_worker() -> None:
@@ -190,6 +233,10 @@ def aggregate(runs: list[dict], success_radius_m: float) -> dict:
         ),
         "invalidated_frames_mean": _mean([r["invalidated_frames"] for r in runs]),
         "max_tilt_deg_mean": _mean([r["max_tilt_deg"] for r in runs if r.get("max_tilt_deg")]),
+        "unsafe_descents": int(sum(r.get("unsafe_descents") or 0 for r in runs)),
+        "searched_rate": round(sum(bool(r.get("searched")) for r in runs) / len(runs), 4)
+        if runs
+        else None,
         "first_aruco_pose_height_m_mean": _mean(
             [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
         ),
@@ -205,8 +252,21 @@ def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[s
     attitude)."""
     seeds = range(args.first_seed, args.first_seed + args.runs)
     att = "none" if getattr(args, "no_attitude", False) else "telemetry"
+    start = (getattr(args, "start_height_m", None), getattr(args, "start_offset_m", None))
+    policy = getattr(args, "search_policy", "fallback")
     tasks = [
-        (args.scenario, seed, st, args.timing, args.id_banks, args.camera, "main", att)
+        (
+            args.scenario,
+            seed,
+            st,
+            args.timing,
+            args.id_banks,
+            args.camera,
+            "main",
+            att,
+            start,
+            policy,
+        )
         for st in strategies
         for seed in seeds
     ]
@@ -215,7 +275,8 @@ def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[s
         timing = args.timing if timing is None else timing
         banks = args.id_banks if banks is None else banks
         tasks += [
-            (args.scenario, seed, "dynamic", timing, banks, args.camera, v, att) for seed in seeds
+            (args.scenario, seed, "dynamic", timing, banks, args.camera, v, att, start, policy)
+            for seed in seeds
         ]
     return tasks
 
@@ -236,6 +297,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.jobs is not None and args.jobs < 1:
         print(f"--jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
+    try:
+        start_scenario(scenario_of(args), args.start_height_m, args.start_offset_m)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
         return 2
     jobs = args.jobs or os.cpu_count() or 1
     tasks = make_tasks(args, strategies, variants)
@@ -291,6 +357,9 @@ def run(args: argparse.Namespace) -> int:
         id_banks=args.id_banks,
         runs_per_strategy=args.runs,
         attitude="none" if args.no_attitude else "telemetry",
+        start_height_m=args.start_height_m,
+        start_offset_m=args.start_offset_m,
+        search_policy=args.search_policy,
         success_radius_m=args.success_radius_m,
         jobs=jobs,
         wall_s=round(wall, 2),

@@ -270,7 +270,6 @@ class LandingController:
             reason = "off-centre: holding height"
         return self._output(v, w, reason, height, lateral)
 
-
     @staticmethod
     def _no_climb(v: Vec3, T: np.ndarray) -> Vec3:
         """``v`` (camera frame) without its component away from the marker plane."""

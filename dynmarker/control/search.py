@@ -236,7 +236,9 @@ class SearchController:
         if self.phase == SearchPhase.ABORTED:
             return SearchOutput(self.phase, zero, False, "search timed out: aborted, holding")
         if self.phase == SearchPhase.CLIMB:
-            return SearchOutput(self.phase, (0.0, 0.0, cfg.climb_speed_mps), False, "search: climbing")
+            return SearchOutput(
+                self.phase, (0.0, 0.0, cfg.climb_speed_mps), False, "search: climbing"
+            )
         wx, wy = self._waypoints[self._i]
         ex, ey = wx - self.p_m[0], wy - self.p_m[1]
         d = math.hypot(ex, ey)

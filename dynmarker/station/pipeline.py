@@ -70,6 +70,7 @@ from dynmarker.control.marker_controller import (
 )
 from dynmarker.control.pbvs import MountTwist, PbvsGains
 from dynmarker.control.predictor import RelativePosePredictor
+from dynmarker.control.search import SearchConfig, SearchController, SearchPhase
 from dynmarker.control.timeline import MarkerTimeline
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import make_T, rot_z
@@ -118,6 +119,11 @@ class LandingOptions:
     schedule: DescentSchedule | None = field(default_factory=DescentSchedule)
     #: No fix for this long: the target is lost (hold, then climb), s (PX4's PLD_BTOUT).
     lost_timeout_s: float = 1.5
+    #: Nothing acquired for ``search_after_s``: climb and fly a search pattern
+    #: (``control.search``; its policy says what a timeout does). None: no search,
+    #: the vehicle holds where it is.
+    search: SearchConfig | None = field(default_factory=SearchConfig)
+    search_after_s: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -220,7 +226,7 @@ class StationPipeline:
         self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
         self.timeline = self.pairing.timeline
         self.link_state = DisplayLinkState(self.config.hold_unconfirmed)
-        self.pilot = LandingPilot(self.T_body_cam, self.config)
+        self.pilot = LandingPilot(self.T_body_cam, self.config, camera.half_fov_min_rad)
         self.landing = self.pilot.landing
         self._pending_shows: list[MarkerCommand] = []
         self._current: MarkerCommand | None = None
@@ -632,7 +638,9 @@ class LandingPilot:
     """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose, and the
     operator's landing signal."""
 
-    def __init__(self, T_body_cam, config: PipelineConfig) -> None:
+    def __init__(
+        self, T_body_cam, config: PipelineConfig, half_fov_min_rad: float | None = None
+    ) -> None:
         self.config = config
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
@@ -668,6 +676,62 @@ class LandingPilot:
         #: The newest fix: its capture time, whether its yaw is observable and whether
         #: the descent was held on it (the predicted poses between fixes inherit both).
         self._last_fix: tuple[float, bool, bool] | None = None
+        #: The search when nothing is acquired (None: none configured).
+        self.search: SearchController | None = None
+        if lo.search is not None:
+            scfg = lo.search
+            if half_fov_min_rad is not None:
+                scfg = replace(scfg, half_fov_min_rad=half_fov_min_rad)
+            self.search = SearchController(scfg)
+        self._t_first_step_s: float | None = None
+
+    def _search_step(self, res: StepResult, now_s: float, *, fix: bool, seen: bool, state) -> None:
+        """Nothing acquired for a while: the search flies instead of the landing logic.
+
+        "Nothing" means no detection at all, paired or not, on frames the timeline
+        let the detector look at: a marker in view whose config the display never
+        confirmed is not searched for (moving away from it would not help; the
+        vehicle holds, as without a search)."""
+        if self._t_first_step_s is None or seen:
+            self._t_first_step_s = now_s
+        search = self.search
+        if search is None:
+            return
+        if search.phase is None:
+            waited = now_s - self._t_first_step_s
+            if state != LandingState.ACQUIRE or waited < self.config.landing.search_after_s:
+                return
+            search.start(now_s)
+        if search.phase == SearchPhase.FOUND:
+            return
+        sout = search.step(now_s, fix=fix)
+        if sout.phase == SearchPhase.FOUND:
+            return  # this step's fix: the landing logic has it from here on
+        # The search frame is the level body frame where it began, the yaw held: the
+        # velocity goes to the body as it is.
+        v_b = np.array(sout.v_mps, dtype=np.float64)
+        res.v_body_mps = v_b
+        res.yaw_rate_radps = 0.0
+        v_cam, w_cam = self._mount_cam.to_camera_xyz(tuple(v_b.tolist()), (0.0, 0.0, 0.0))
+        res.v_cam_mps, res.omega_cam_radps = np.array(v_cam), np.array(w_cam)
+        res.phase = sout.phase.value
+        res.land = sout.land
+        res.descending = False
+        res.control_reason = sout.reason
+
+    def search_summary(self) -> dict:
+        """What the search did, for a run's summary."""
+        s = self.search
+        if s is None:
+            return {"configured": False}
+        return {
+            "configured": True,
+            "policy": s.config.policy.value,
+            "started_s": s.t_start_s,
+            "ended_s": s.t_end_s,
+            "outcome": None if s.phase is None else s.phase.value,
+            "patterns_completed": s.n_patterns,
+        }
 
     def _scheduled(self) -> bool:
         return self.predictor is not None and self.config.landing.schedule is not None
@@ -783,6 +847,14 @@ class LandingPilot:
         if hold and out.reason.startswith("descent held"):
             res.control_reason = f"descent held: attitude {res.attitude_status}"
         res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
+        self._search_step(
+            res,
+            now_s,
+            fix=det is not None,
+            # an invalidated frame was not even searched: not "nothing seen"
+            seen=res.detection is not None or res.invalidated,
+            state=out.state,
+        )
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.
             R_vcam_marker, _ = split_T(pose.T_cam_marker)

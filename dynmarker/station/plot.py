@@ -92,3 +92,46 @@ def landing_figure(
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+#: Search phases (``dynmarker.control.search.SearchPhase`` values) drawn as the search track.
+SEARCH_PHASES = ("search_climb", "search", "search_fallback_land", "search_aborted")
+
+
+def xy_track_figure(
+    path: str | Path,
+    p_world_m: np.ndarray,
+    phase: Sequence[str],
+    title: str = "track over the screen (x-y)",
+) -> Path:
+    """The vehicle's ground track relative to the screen centre (world x, y, m), the
+    search part (phases in ``SEARCH_PHASES``) drawn apart from the landing. PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = np.asarray(p_world_m, dtype=float).reshape(-1, 3)
+    if len(p) != len(phase):
+        raise ValueError(f"p_world_m ({len(p)}) and phase ({len(phase)}) must have the same length")
+    searching = np.array([ph in SEARCH_PHASES for ph in phase], dtype=bool)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(p[:, 0], p[:, 1], color="k", lw=1.0, label="landing")
+    if searching.any():
+        s = np.where(searching, p[:, 0], np.nan), np.where(searching, p[:, 1], np.nan)
+        ax.plot(s[0], s[1], color="tab:purple", lw=2.0, label="search")
+    if len(p):
+        ax.plot(p[0, 0], p[0, 1], "o", color="tab:green", label="start")
+        ax.plot(p[-1, 0], p[-1, 1], "x", color="tab:red", ms=9, label="end")
+    ax.plot(0.0, 0.0, "s", color="tab:blue", ms=8, label="screen centre")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(title)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

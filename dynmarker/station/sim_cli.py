@@ -22,6 +22,25 @@ from pathlib import Path
 
 from dynmarker.sim.scenarios import SCENARIOS
 
+SEARCH_POLICIES = ("strict", "fallback", "abort", "off")
+
+
+def landing_options(policy: str = "fallback", timeout_s: float | None = None):
+    """The station's LandingOptions for a search policy (``off``: no search)."""
+    from dynmarker.control.search import SearchConfig
+    from dynmarker.station.pipeline import LandingOptions
+
+    if policy not in SEARCH_POLICIES:
+        raise ValueError(f"search policy must be one of {', '.join(SEARCH_POLICIES)}")
+    if policy == "off":
+        return LandingOptions(search=None)
+    if timeout_s is not None and not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise ValueError(f"--search-timeout-s must be > 0, got {timeout_s}")
+    cfg = SearchConfig(policy=policy)
+    if timeout_s is not None:
+        cfg = SearchConfig(policy=policy, timeout_s=timeout_s)
+    return LandingOptions(search=cfg)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("realtime", "fast"), default="realtime")
@@ -93,7 +112,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="tracking height before the descent (default: the scenario's, "
         "or the start height when that is given)",
     )
-    parser.add_argument("--start-offset-m", type=float, default=None)
+    parser.add_argument(
+        "--start-offset-m",
+        type=float,
+        default=None,
+        help="horizontal start offset from the screen centre (beyond the view: a search)",
+    )
+    parser.add_argument(
+        "--search-policy",
+        choices=SEARCH_POLICIES,
+        default="fallback",
+        help="nothing seen for 3 s: climb and fly an expanding square; when it times out"
+        " strict: search on, never land without the marker (ArduPilot PLND_STRICT=2);"
+        " fallback: a normal landing where it is (PX4 required mode after PLD_SRCH_TOUT);"
+        " abort: hold and give up; off: no search, hold",
+    )
+    parser.add_argument(
+        "--search-timeout-s", type=float, default=None, help="the search's timeout (40 s)"
+    )
     parser.add_argument("--start-yaw-deg", type=float, default=None)
     parser.add_argument("--out", type=Path, default=None, help="run folder (default runs/<time>/)")
     parser.add_argument("--video", action="store_true", help="write the camera video")
@@ -200,12 +236,18 @@ def format_summary(s: dict) -> str:
 
 
 def write_plot(run_dir: Path, result) -> Path | None:
-    from dynmarker.station.plot import landing_figure
+    from dynmarker.station.plot import landing_figure, xy_track_figure
 
     frames = result.metrics.frames
     if not frames:
         return None
     est = [f for f in frames if f.est_p_world_m is not None]
+    xy_track_figure(
+        run_dir / "track_xy.png",
+        [f.p_world_m for f in frames],
+        [f.phase for f in frames],
+        title=f"ground track ({result.summary['strategy']}, {result.summary['mode']} mode)",
+    )
     return landing_figure(
         run_dir / "landing.png",
         [f.t_capture_s for f in frames],
@@ -226,6 +268,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         sc = scenario_from_args(args)
+        landing = landing_options(
+            getattr(args, "search_policy", "fallback"), getattr(args, "search_timeout_s", None)
+        )
         token = _token(args)
         if not 0 <= args.port <= 65535:
             raise ValueError(f"--port must be in [0, 65535], got {args.port}")
@@ -242,6 +287,7 @@ def run(args: argparse.Namespace) -> int:
             timing=args.timing,
             id_banks=args.id_banks,
             attitude="none" if args.no_attitude else "telemetry",
+            landing=landing,
         ),
         run_dir=run_dir,
         video=args.video,

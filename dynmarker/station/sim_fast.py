@@ -479,6 +479,8 @@ class FastSim(SimBase):
         self._done = False
         self._acquired = False
         self.never_acquired = False
+        self._search_logged = False
+        self._search_end_logged = False
         self._t_touchdown_end: float | None = None
         self.n_frames_captured = 0
         self.n_frames_dropped = 0
@@ -632,6 +634,17 @@ class FastSim(SimBase):
         if res.config_id is not None:
             self._acquired = True
         timeout = self.options.acquire_timeout_s
+        search = self.pipeline.pilot.search
+        if search is not None and search.phase is not None and not self._search_logged:
+            self._search_logged = True
+            self.log.write("search", now, event="start", policy=search.config.policy.value)
+        if search is not None and search.t_end_s is not None and not self._search_end_logged:
+            self._search_end_logged = True
+            self.log.write("search", now, event="end", outcome=search.phase.value)
+            if search.phase.value == "search_aborted":
+                self._done = True  # the attempt is given up: the operator takes over
+        if search is not None:
+            timeout = None  # the search and its policy decide when to give up
         if not self._acquired and timeout is not None and now > timeout:
             self._done = True
             self.never_acquired = True
@@ -697,7 +710,8 @@ class FastSim(SimBase):
             "video_latency_est_ms": round(1000 * self.video_timing.latency_s, 2),
             "timeline_margin_ms": round(1000 * self.pipeline.margin_s, 2),
             "descents_while_display_down": self.n_descents_display_down,
-            "never_acquired": self.never_acquired,
+            "never_acquired": self.never_acquired or not self._acquired,
+            "search": self.pipeline.pilot.search_summary(),
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
             "display_connections": self.display.n_connections,

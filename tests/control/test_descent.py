@@ -15,7 +15,9 @@ S = DescentSchedule()
 
 
 def speed(**kw):
-    args = dict(height_m=10.0, fix_rate_hz=30.0, sigma_xy_m=0.01, accept_radius_m=0.54, fix_age_s=0.1)
+    args = dict(
+        height_m=10.0, fix_rate_hz=30.0, sigma_xy_m=0.01, accept_radius_m=0.54, fix_age_s=0.1
+    )
     args.update(kw)
     return S.speed(**args)
 

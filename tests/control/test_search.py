@@ -37,8 +37,10 @@ def test_expanding_square_legs_and_radius():
     assert all(max(abs(x), abs(y)) <= 2.5 for x, y in w)
     # every point of the square is within half a spacing of some leg: parallel legs
     # are one spacing apart, so footprints wider than a spacing cover it
-    xs = sorted({x for x, _ in w})
-    assert all(b - a <= 1.0 + 1e-9 for a, b in zip(xs, xs[1:], strict=False))
+    pts = [(0.0, 0.0)] + w
+    ys = sorted({a[1] for a, b in zip(pts, pts[1:], strict=False) if a[1] == b[1]})
+    assert ys == [-1, 0, 1, 2]  # the x-legs: one spacing apart
+    assert all(b - a == 1 for a, b in zip(ys, ys[1:], strict=False))
     with pytest.raises(ValueError, match="spacing_m"):
         expanding_square_m(0.0, 1.0)
 
