@@ -27,6 +27,10 @@ class Faults:
     #: The video freezes over [t, t + d): no frames reach the station.
     video_freeze_at_s: float | None = None
     video_freeze_for_s: float = 1.0
+    #: The lens is blinded over [t, t + d) (glare, a splash, a leg in front of it):
+    #: frames still reach the station, but show nothing (a uniform grey image).
+    camera_blind_at_s: float | None = None
+    camera_blind_for_s: float = 1.0
     #: Probability a camera frame is lost on the video link.
     frame_drop: float = 0.0
     #: The display's clock jumps by ``clock_jump_s`` at this instant.
@@ -46,6 +50,7 @@ class Faults:
         for name in (
             "disconnect_at_s",
             "video_freeze_at_s",
+            "camera_blind_at_s",
             "clock_jump_at_s",
             "station_restart_at_s",
             "clock_jump_s",
@@ -56,6 +61,7 @@ class Faults:
         for name in (
             "disconnect_for_s",
             "video_freeze_for_s",
+            "camera_blind_for_s",
             "extra_delay_s",
             "station_restart_for_s",
         ):

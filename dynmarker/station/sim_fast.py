@@ -602,6 +602,10 @@ class FastSim(SimBase):
         # The frame's readout ends now; it saw the screen over its whole window.
         exposed = self.rig.expose(T_world_cam, self.history, t, v_cam, w_cam)
         image = exposed.image
+        if f.camera_blind_at_s is not None and (
+            f.camera_blind_at_s <= t < f.camera_blind_at_s + f.camera_blind_for_s
+        ):
+            image = np.full_like(image, 128)  # blinded: the frame arrives, showing nothing
         truth = {
             "configs_in_frame": exposed.config_ids,
             "t_capture_true_s": t,
