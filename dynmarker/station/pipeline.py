@@ -120,9 +120,11 @@ class LandingOptions:
     #: No fix for this long: the target is lost (hold, then climb), s (PX4's PLD_BTOUT).
     lost_timeout_s: float = 1.5
     #: Nothing acquired for ``search_after_s``: climb and fly a search pattern
-    #: (``control.search``; its policy says what a timeout does). None: no search,
-    #: the vehicle holds where it is.
-    search: SearchConfig | None = field(default_factory=SearchConfig)
+    #: (``control.search``; its policy says what a timeout does). None (the default,
+    #: so no host flies a pattern it was not asked for): no search, the vehicle
+    #: holds where it is. ``dynmarker-station sim`` and the landing bench turn it on
+    #: with ``--search-policy``.
+    search: SearchConfig | None = None
     search_after_s: float = 3.0
 
 
