@@ -4,8 +4,9 @@ Each fault class of ``dynmarker.sim.faults.FAULT_CLASSES`` (display
 disconnect mid-landing, a display that never acks, lost / duplicated /
 reordered / delayed messages, a video freeze, dropped frames, a display
 clock jump) is flown over ``--runs`` seeds with the dynamic marker. An
-*unsafe descent* is a descent commanded on a step whose pose was missing,
-ambiguous, of the wrong model or older than 0.5 s (ground truth decides).
+*unsafe descent* is a descent commanded on a step whose newest fix (the
+predictor carries the pose between fixes) was missing, of the wrong model or
+older than 0.5 s (0.1 s per metre of height above 5 m; ground truth decides).
 
 A display that never acks is not recoverable by design: no marker change is
 ever confirmed, so no frame can be paired without id banks and the vehicle

@@ -32,8 +32,9 @@ class FrameTruth:
     phase: str
     family_paired: str | None
     descending: bool = False
-    #: A descent commanded on this frame's step although its pose was missing,
-    #: ambiguous, of the wrong model or older than the bound (issue 8's "unsafe").
+    #: A descent commanded on this frame's step although the newest fix it rests on
+    #: (the predictor carries the pose between fixes) was missing, of the wrong model
+    #: or older than the bound at this height (issue 8's "unsafe"; ground truth).
     unsafe_descent: bool = False
     #: The video link's true base latency and the station's belief for this frame, s.
     latency_true_s: float | None = None
