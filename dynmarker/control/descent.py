@@ -12,7 +12,8 @@ track, the descent speed is *scheduled* by what the estimate is worth:
   at every height (the marker controller's size ladder and the detector's
   tracking window keep up) — fast high up, the old 0.25 m/s near the screen;
 * ``f_rate``: 0 below ``min_fix_rate_hz``, 1 from ``full_fix_rate_hz`` on,
-  linear between (fixes per second over the last ``rate_window_s``);
+  linear between (fixes per second over the last ``rate_window_s``: 2 s, so one
+  lone fix is 0.5 per second, not enough);
 * ``f_sigma``: 1 while 2σ of the horizontal estimate is below
   ``sigma_full_frac`` of the acceptance radius, 0 from ``sigma_zero_frac`` of
   it on, linear between (``r_accept`` is the centring tolerance at that height:
@@ -48,7 +49,7 @@ class DescentSchedule:
     sigma_zero_frac: float = 1.0
     fix_age_min_s: float = 0.35
     fix_age_per_m_s: float = 0.08
-    rate_window_s: float = 1.0
+    rate_window_s: float = 2.0
 
     def __post_init__(self) -> None:
         for name in (
