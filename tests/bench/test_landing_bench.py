@@ -105,3 +105,29 @@ def test_one_command_flies_the_camera_asked_for_and_the_naive_variant(capsys):
     assert out["static_whycon"]["wrong_model_poses"] == 0
     assert out["speedup_per_process"] > 0
     assert out["speedup_total"] == out["speedup_vs_realtime"] > 0
+
+
+def test_start_height_and_offset_are_jittered_per_seed_around_the_asked_values():
+    from dynmarker.sim.scenarios import scenario
+
+    base = bench.start_scenario(scenario("default"), 10.0, 2.0)
+    assert base.start_height_m == 10.0 and base.hover_height_m == 10.0
+    drawn = [base.sample(seed) for seed in range(20)]
+    hs = [sc.start_height_m for sc in drawn]
+    offs = [sc.start_offset_m for sc in drawn]
+    assert all(9.9 <= h <= 10.2 for h in hs) and len(set(hs)) == 20
+    assert all(0.8 <= o <= 4.0 for o in offs) and max(offs) > 2.5 and min(offs) < 1.5
+    assert all(sc.hover_height_m == 10.0 for sc in drawn)
+    # nothing asked: the scenario's own start
+    assert bench.start_scenario(scenario("default"), None, None) == scenario("default")
+
+
+def test_start_options_reach_every_task_and_bad_ones_are_refused(capsys):
+    args = parse("--runs", "2", "--start-height-m", "10", "--search-policy", "strict")
+    tasks = bench.make_tasks(args, ["dynamic", "static_aruco"], ["naive"])
+    assert {t[8] for t in tasks} == {(10.0, None)}
+    assert {t[9] for t in tasks} == {"strict"}
+    assert bench.run(parse("--start-height-m", "-3")) == 2
+    assert "--start-height-m must be in" in capsys.readouterr().err
+    assert bench.run(parse("--start-offset-m", "nan")) == 2
+    assert "--start-offset-m must be in" in capsys.readouterr().err

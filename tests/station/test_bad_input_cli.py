@@ -27,6 +27,8 @@ SIM_BAD = [
     (["--token", "has space"], "--token"),
     (["--token", "a&b"], "--token"),
     (["--mode", "fast", "--display", "web"], "--display web needs --mode realtime"),
+    (["--search-policy", "maybe"], "--search-policy"),
+    (["--search-timeout-s", "-1"], "--search-timeout-s must be > 0"),
 ]
 
 
