@@ -72,10 +72,11 @@ class LandingConfig:
     hold_s: float = 2.0
     climb_speed_mps: float = 0.3
     climb_max_s: float = 10.0
-    #: Never climb above this estimated height, m: neither when lost (higher up the
-    #: marker only gets smaller: climbing loses it for good) nor to reach the hover
-    #: height in TRACK (a far WhyCon's depth reads short, and servoing it up to the
-    #: hover height walks the vehicle out of the marker's range).
+    #: Never climb above this estimated height, m, nor at all when tracking at a
+    #: hover height at or above it: neither when lost (higher up the marker only
+    #: gets smaller: climbing loses it for good) nor to reach the hover height in
+    #: TRACK (a far WhyCon's depth reads short, and servoing it up to the hover
+    #: height walks the vehicle out of the marker's range).
     climb_ceiling_m: float = 5.0
     auto_land: bool = False
     desired_yaw_rad: float = 0.0
@@ -150,6 +151,8 @@ class LandingController:
         self._last_good_capture_s: float | None = None
         self._lost_since_s: float | None = None
         self._last_height_m: float | None = None
+        #: Has a descent begun (only then does a lost marker call for a climb)?
+        self._descended = False
         self._T_cstar_marker = desired_T_cstar_marker(
             self.config.hover_height_m, self.config.desired_yaw_rad
         )
@@ -217,14 +220,20 @@ class LandingController:
             lost_for = now_s - (self._lost_since_s if self._lost_since_s is not None else now_s)
             if lost_for < cfg.hold_s:
                 return self._zero_output("lost: holding")
+            # Climbing re-acquires a marker the descent came too close to; lost from
+            # the hover height (never descended) or high up, it only loses it more.
             last_h = self._last_height_m
-            too_high = last_h is not None and last_h >= cfg.climb_ceiling_m
+            too_high = (
+                not self._descended
+                or cfg.hover_height_m >= cfg.climb_ceiling_m
+                or (last_h is not None and last_h >= cfg.climb_ceiling_m)
+            )
             if lost_for < cfg.hold_s + cfg.climb_max_s and not too_high:
                 # climb along the optical axis away from the screen (the camera looks down)
                 up = (0.0, 0.0, -cfg.climb_speed_mps)
                 return self._output(up, _ZERO3, "lost: climbing to re-acquire")
             if too_high:
-                return self._zero_output("lost: above the climb ceiling, holding")
+                return self._zero_output("lost: no climb from here (ceiling), holding")
             return self._zero_output("lost: climb limit reached, holding")
         # TRACK or DESCEND without a usable pose: hover, never descend.
         return self._zero_output(f"holding: {why}")
@@ -252,7 +261,7 @@ class LandingController:
             return self._zero_output("touchdown", height, lateral)
         v, w = pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
         if self.state == LandingState.TRACK:
-            if height >= cfg.climb_ceiling_m:
+            if height >= cfg.climb_ceiling_m or cfg.hover_height_m >= cfg.climb_ceiling_m:
                 v = self._no_climb(v, T)
             return self._output(v, w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
@@ -266,6 +275,7 @@ class LandingController:
             s, reason = self._descent_speed(now_s, pose, height, lateral)
             if s > 0.0:
                 v = (v[0] + s * n0, v[1] + s * n1, v[2] + s * n2)
+                self._descended = True
         else:
             reason = "off-centre: holding height"
         return self._output(v, w, reason, height, lateral)

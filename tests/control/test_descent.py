@@ -110,7 +110,7 @@ def test_the_landing_logic_descends_on_predicted_poses_at_the_scheduled_speed():
     c.step(1.7, None)
     out = c.step(5.0, None)
     assert out.state == LandingState.LOST and abs(_vz_down(out)) < 1e-9
-    assert "climb ceiling" in out.reason
+    assert "no climb" in out.reason
 
 
 def test_without_a_schedule_a_prediction_is_not_flown_on_once_stale():
@@ -119,3 +119,15 @@ def test_without_a_schedule_a_prediction_is_not_flown_on_once_stale():
     assert out.reason == "descending" and _vz_down(out) == pytest.approx(0.25)
     out = c.step(0.9, PoseInput(make_T(np.eye(3), np.array([0.0, 0.0, 2.0])), 0.0))
     assert out.reason.startswith("holding") and abs(_vz_down(out)) < 1e-9
+
+
+def test_lost_before_any_descent_holds_instead_of_climbing():
+    # tracking at 2 m, the landing not requested: the marker goes; climbing from the
+    # hover height would only make it smaller, so the vehicle holds
+    c = LandingController(LandingConfig(hover_height_m=2.0, lost_timeout_s=1.0, hold_s=0.5))
+    c.step(0.0, PoseInput(make_T(np.eye(3), np.array([0.0, 0.0, 2.0])), 0.0))
+    for k in range(1, 100):
+        out = c.step(0.05 * k, None)
+    assert out.state == LandingState.LOST
+    assert out.reason == "lost: no climb from here (ceiling), holding"
+    assert np.allclose(out.twist.v_cam_mps, 0)
