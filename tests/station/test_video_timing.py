@@ -128,3 +128,27 @@ def test_a_biased_latency_belief_with_a_too_small_margin_pairs_the_wrong_model(h
     else:
         assert look.config_id == 0
         assert m.wrong_model_poses == 1
+
+
+def test_a_late_first_naming_far_away_is_not_taken_as_the_latency():
+    """At 10 m a WhyCon's ratio reads in few frames: config 0 (the first, after a blank
+    screen) is first named 1 s after it went on screen. That is a late detection, not
+    a 1.1 s latency: dropped (counted), and the belief stays the prior. A change named
+    in the frame right after one naming the older config is a sample as before."""
+    vt = VideoTiming(T)
+    vt.on_display_event(displayed(0, 0.017))
+    # a steady 30 fps stream arriving from 1.0 s on; nothing named before frame 3
+    for i in range(40):
+        a = 1.0 + i * T
+        if i == 30:
+            vt.on_display_event(displayed(1, a - 0.12))  # config 1 exposed in this frame
+        stamp = vt.stamp(a)
+        if i == 3:
+            vt.on_named_detection(stamp, 0)
+            assert vt.n_late_samples_dropped == 1
+            assert not vt.latency_measured and vt.latency_s == NOMINAL_VIDEO_LATENCY_S
+        elif i > 3:
+            # later frames name 0, then (right after one naming 0: prompt) config 1
+            vt.on_named_detection(stamp, 0 if i < 30 else 1)
+    assert vt.latency_measured and vt.n_late_samples_dropped == 1
+    assert vt.latency_s == pytest.approx(0.12, abs=0.02)
