@@ -823,13 +823,14 @@ class LandingPilot:
             and out.lateral_error_m is not None
         ):
             tol = lo.centre_tolerance_m + lo.centre_tolerance_frac * (out.height_m or 0.0)
-            # At the hover height: within 0.3 m, or 10 % of it high up (where the depth
-            # of a far marker reads short and tracking does not climb to make up for it).
+            # At the hover height: within 0.3 m, or 10 % of it high up. Tracking high
+            # up never climbs (``LandingConfig.climb_ceiling_m``: a far marker's depth
+            # reads short, up to 20 % at 6 px), so there any height below it will do.
             near_hover = max(0.3, 0.1 * lo.hover_height_m)
-            if (
-                out.lateral_error_m <= tol
-                and abs((out.height_m or 0) - lo.hover_height_m) < near_hover
-            ):
+            dh = (out.height_m or 0.0) - lo.hover_height_m
+            no_climb = lo.hover_height_m >= self.landing.config.climb_ceiling_m
+            at_hover = dh < near_hover if no_climb else abs(dh) < near_hover
+            if out.lateral_error_m <= tol and at_hover:
                 self._centred_since = self._centred_since if self._centred_since else now_s
                 if now_s - self._centred_since >= lo.land_after_centred_s:
                     self.landing.request_landing()

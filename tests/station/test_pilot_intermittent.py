@@ -70,3 +70,12 @@ def test_nothing_seen_starts_the_search_a_fix_ends_it():
     assert res[100].phase == "search_climb" and res[100].v_body_mps[2] > 0  # up (FLU)
     assert res[160].phase in ("track", "descend")
     assert p.search_summary()["outcome"] == "search_found"
+
+
+def test_high_up_a_short_reading_depth_still_gets_the_landing_signal():
+    # hover at 8 m (above the climb ceiling: tracking never climbs); the far WhyCon's
+    # depth reads 6.5 m: the vehicle cannot climb to "reach" 8 m, so it must not wait
+    p = pilot()
+    res = run(p, every=2, n=90, h_m=6.5)
+    assert p.landing.land_requested
+    assert any(r.phase == "descend" for r in res)
