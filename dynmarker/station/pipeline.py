@@ -125,7 +125,7 @@ class LandingOptions:
     #: holds where it is. ``dynmarker-station sim`` and the landing bench turn it on
     #: with ``--search-policy``.
     search: SearchConfig | None = None
-    search_after_s: float = 3.0
+    search_after_s: float = 8.0
 
 
 @dataclass(frozen=True)

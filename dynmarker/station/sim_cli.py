@@ -122,7 +122,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--search-policy",
         choices=SEARCH_POLICIES,
         default="fallback",
-        help="nothing seen for 3 s: climb and fly an expanding square; when it times out"
+        help="nothing seen for 8 s: climb and fly an expanding square; when it times out"
         " strict: search on, never land without the marker (ArduPilot PLND_STRICT=2);"
         " fallback: a normal landing where it is (PX4 required mode after PLD_SRCH_TOUT);"
         " abort: hold and give up; off: no search, hold",
