@@ -23,6 +23,7 @@ driver build it from operator configuration only. Pure: times are arguments.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from dynmarker.cameras.frame_timing import ArrivalBacklog
@@ -73,6 +74,7 @@ class VideoTiming:
         #: none), and the current one's so far: see ``on_named_detection``.
         self._prev_frame_named: int | None = None
         self._this_frame_named: int | None = None
+        self._recent: deque[FrameStamp] = deque(maxlen=32)  # the last stamps, newest last
 
     # --- inputs ---------------------------------------------------------------
 
@@ -89,27 +91,44 @@ class VideoTiming:
         b = self.backlog.on_arrival(t_arrive_s)
         self._prev_frame_named, self._this_frame_named = self._this_frame_named, None
         lat = self.latency_s
-        return FrameStamp(t_arrive_s, t_arrive_s - b - lat, lat, b)
+        out = FrameStamp(t_arrive_s, t_arrive_s - b - lat, lat, b)
+        self._recent.append(out)
+        return out
 
-    def on_named_detection(self, stamp: FrameStamp, config_id: int | None) -> None:
+    def on_named_detection(
+        self,
+        stamp: FrameStamp,
+        config_id: int | None,
+        first_sighting_t_capture_s: float | None = None,
+    ) -> None:
         """The frame of ``stamp`` (the last one stamped) gave a detection that names
         ``config_id`` (or None).
+
+        ``first_sighting_t_capture_s``: the stamped capture time of an earlier frame
+        that, searched again, shows the same config (``StepResult``): the change is
+        timed from that frame's arrival instead.
 
         A latency sample is the first naming frame's arrival minus tb: honest only if
         the detector would have named the config in its first frame. When the frame
         before named an older config, it would have (the marker was in view and its
         name readable: the change is what it saw). When it did not (the screen was
         blank before the first config, or the marker is far and named in few frames:
-        at 10 m a WhyCon's ratio reads in a fraction of them) the sample may be a late
-        detection seconds after tb: it is only kept within a few frame periods of the
-        current belief, so one late first naming does not make every later frame look
-        a second old (and every pose stale).
+        at 10 m a WhyCon's ratio reads in a fraction of them, and the frames before
+        gave unnamed detections, so no re-search finds an earlier sighting) the sample
+        may be a late detection seconds after tb: it is only kept within a few frame
+        periods of the current belief, so one late first naming does not make every
+        later frame look a second old (and every pose stale).
         """
         prev = self._prev_frame_named
         verified = prev is not None and config_id is not None and prev < config_id
         if config_id is not None:
             self._this_frame_named = config_id
         bound = None if verified else self.latency_s + 3.0 * self.frame_period_s
+        if first_sighting_t_capture_s is not None:
+            for s in self._recent:
+                if s.t_capture_s == first_sighting_t_capture_s:
+                    stamp = s
+                    break
         # The backlog-corrected arrival: a frame a stall held is not a latency sample.
         t = stamp.t_arrive_s - stamp.backlog_s
         self.latency.on_named_detection(config_id, t, max_sample_s=bound)

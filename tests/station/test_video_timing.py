@@ -152,3 +152,40 @@ def test_a_late_first_naming_far_away_is_not_taken_as_the_latency():
             vt.on_named_detection(stamp, 0 if i < 30 else 1)
     assert vt.latency_measured and vt.n_late_samples_dropped == 1
     assert vt.latency_s == pytest.approx(0.12, abs=0.02)
+
+
+def test_a_change_is_timed_from_its_first_sighting_not_its_first_detection():
+    """A cold search finds a change's marker four frames late; searched again, the
+    frames it missed show the marker: the latency sample comes from the earliest."""
+    latency = 0.131
+    late = VideoTiming(T)
+    resighted = VideoTiming(T)
+    tb = 0.023
+    for vt in (late, resighted):
+        vt.on_display_event(displayed(0, tb))
+    stamps = {}
+    for i in range(12):
+        t_cap = i * T
+        for name, vt in (("late", late), ("resighted", resighted)):
+            stamps[name, i] = vt.stamp(t_cap + latency)
+    first_in_view = 1  # frame 1 (captured at 33 ms) is the first to show config 0
+    detected = 5
+    late.on_named_detection(stamps["late", detected], 0)
+    resighted.on_named_detection(
+        stamps["resighted", detected], 0, stamps["resighted", first_in_view].t_capture_s
+    )
+    truth_sample = first_in_view * T + latency - tb
+    assert resighted.latency.samples_s() == [pytest.approx(truth_sample)]
+    assert abs(resighted.latency_s - latency) < T
+    # Without the re-search the first naming is four frames late and follows no frame
+    # naming an older config: more than 3 frames above the belief, it is dropped as a
+    # late detection (not taken for the latency for the whole hover), not a sample.
+    assert late.latency.samples_s() == [] and late.n_late_samples_dropped == 1
+    assert late.latency_s == NOMINAL_VIDEO_LATENCY_S
+    # A capture time that matches no recent stamp leaves the frame's own arrival.
+    other = VideoTiming(T)
+    other.on_display_event(displayed(0, tb))
+    s = other.stamp(detected * T + latency)
+    other.on_named_detection(s, 0, first_sighting_t_capture_s=-123.0)
+    # (timed from its own arrival: 0.27 s after tb, a late detection again)
+    assert other.latency.samples_s() == [] and other.n_late_samples_dropped == 1
