@@ -63,6 +63,7 @@ from dynmarker.control.attitude import (
     level_T_cam_marker,
 )
 from dynmarker.control.delays import timeline_margin_s
+from dynmarker.control.descent import DescentSchedule, FixRate
 from dynmarker.control.landing import LandingConfig, LandingController, LandingState, PoseInput
 from dynmarker.control.marker_controller import (
     MarkerCommand,
@@ -71,6 +72,7 @@ from dynmarker.control.marker_controller import (
 )
 from dynmarker.control.pbvs import MountTwist, PbvsGains
 from dynmarker.control.predictor import RelativePosePredictor
+from dynmarker.control.search import SearchConfig, SearchController, SearchPhase
 from dynmarker.control.timeline import MarkerTimeline
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import make_T, rot_z
@@ -113,6 +115,19 @@ class LandingOptions:
     stale_after_s: float = 0.4
     #: Predict the pose forward over the video delay (the paper's observer/predictor).
     predictor: bool = True
+    #: Descend on intermittent fixes through the predictor at a speed scheduled by the
+    #: height, the fix rate and the estimate's uncertainty (``control.descent``); None:
+    #: the constant ``descent_speed_mps`` on fresh measured poses only.
+    schedule: DescentSchedule | None = field(default_factory=DescentSchedule)
+    #: No fix for this long: the target is lost (hold, then climb), s (PX4's PLD_BTOUT).
+    lost_timeout_s: float = 1.5
+    #: Nothing acquired for ``search_after_s``: climb and fly a search pattern
+    #: (``control.search``; its policy says what a timeout does). None (the default,
+    #: so no host flies a pattern it was not asked for): no search, the vehicle
+    #: holds where it is. ``dynmarker-station sim`` and the landing bench turn it on
+    #: with ``--search-policy``.
+    search: SearchConfig | None = None
+    search_after_s: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -191,6 +206,11 @@ class StepResult:
     T_levelled_cam_marker: np.ndarray | None = None
     #: The descent was held because the attitude was missing or stale.
     attitude_hold: bool = False
+    #: The estimate flown on: fixes per second lately, horizontal std (m), and how old
+    #: its newest fix was (s, station belief); None without one.
+    fix_rate_hz: float | None = None
+    sigma_xy_m: float | None = None
+    fix_age_s: float | None = None
     #: The first detection naming its config: the capture time (as stamped) of the
     #: earliest frame of the run of undetected frames just before it that shows the
     #: same config when searched again (``ConfigPairing.resight``); this frame's when
@@ -219,7 +239,7 @@ class StationPipeline:
         self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
         self.timeline = self.pairing.timeline
         self.link_state = DisplayLinkState(self.config.hold_unconfirmed)
-        self.pilot = LandingPilot(self.T_body_cam, self.config)
+        self.pilot = LandingPilot(self.T_body_cam, self.config, camera.half_fov_min_rad)
         self.landing = self.pilot.landing
         self._pending_shows: list[MarkerCommand] = []
         self._current: MarkerCommand | None = None
@@ -680,7 +700,9 @@ class LandingPilot:
     """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose, and the
     operator's landing signal."""
 
-    def __init__(self, T_body_cam, config: PipelineConfig) -> None:
+    def __init__(
+        self, T_body_cam, config: PipelineConfig, half_fov_min_rad: float | None = None
+    ) -> None:
         self.config = config
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
@@ -697,6 +719,8 @@ class LandingPilot:
                 centre_tolerance_frac=lo.centre_tolerance_frac,
                 touchdown_height_m=lo.touchdown_height_m,
                 stale_after_s=lo.stale_after_s,
+                lost_timeout_s=lo.lost_timeout_s,
+                schedule=lo.schedule if lo.predictor else None,
                 auto_land=False,
                 gains=PbvsGains(lo.lambda_v, lo.lambda_w, lo.v_max_mps, lo.w_max_radps),
                 T_body_cam=self.T_body_vcam,
@@ -709,6 +733,89 @@ class LandingPilot:
         self.T_body_cam = np.asarray(T_body_cam, dtype=np.float64)
         self.attitude = AttitudeTracker(config.attitude_tracking)
         self.n_attitude_fallbacks = 0
+        window = lo.schedule.rate_window_s if lo.schedule is not None else 1.0
+        self.fix_rate = FixRate(window)
+        #: The newest fix: its capture time, whether its yaw is observable and whether
+        #: the descent was held on it (the predicted poses between fixes inherit both).
+        self._last_fix: tuple[float, bool, bool] | None = None
+        #: The search when nothing is acquired (None: none configured).
+        self.search: SearchController | None = None
+        if lo.search is not None:
+            scfg = lo.search
+            if half_fov_min_rad is not None:
+                scfg = replace(scfg, half_fov_min_rad=half_fov_min_rad)
+            self.search = SearchController(scfg)
+        self._t_first_step_s: float | None = None
+
+    def _search_step(self, res: StepResult, now_s: float, *, fix: bool, seen: bool, state) -> None:
+        """Nothing acquired for a while: the search flies instead of the landing logic.
+
+        "Nothing" means no detection at all, paired or not, on frames the timeline
+        let the detector look at: a marker in view whose config the display never
+        confirmed is not searched for (moving away from it would not help; the
+        vehicle holds, as without a search)."""
+        if self._t_first_step_s is None or seen:
+            self._t_first_step_s = now_s
+        search = self.search
+        if search is None:
+            return
+        if search.phase is None:
+            waited = now_s - self._t_first_step_s
+            if state != LandingState.ACQUIRE or waited < self.config.landing.search_after_s:
+                return
+            search.start(now_s)
+        if search.phase == SearchPhase.FOUND:
+            return
+        sout = search.step(now_s, fix=fix)
+        if sout.phase == SearchPhase.FOUND:
+            return  # this step's fix: the landing logic has it from here on
+        # The search frame is the level body frame where it began, the yaw held: the
+        # velocity goes to the body as it is.
+        v_b = np.array(sout.v_mps, dtype=np.float64)
+        res.v_body_mps = v_b
+        res.yaw_rate_radps = 0.0
+        v_cam, w_cam = self._mount_cam.to_camera_xyz(tuple(v_b.tolist()), (0.0, 0.0, 0.0))
+        res.v_cam_mps, res.omega_cam_radps = np.array(v_cam), np.array(w_cam)
+        res.phase = sout.phase.value
+        res.land = sout.land
+        res.descending = False
+        res.control_reason = sout.reason
+
+    def search_summary(self) -> dict:
+        """What the search did, for a run's summary."""
+        s = self.search
+        if s is None:
+            return {"configured": False}
+        return {
+            "configured": True,
+            "policy": s.config.policy.value,
+            "started_s": s.t_start_s,
+            "ended_s": s.t_end_s,
+            "outcome": None if s.phase is None else s.phase.value,
+            "patterns_completed": s.n_patterns,
+        }
+
+    def _scheduled(self) -> bool:
+        return self.predictor is not None and self.config.landing.schedule is not None
+
+    def _predicted_pose(self, now_s: float) -> PoseInput:
+        """The predictor's pose at ``now_s`` from the newest fix, with its worth."""
+        t_fix, yaw_observable, _ = self._last_fix
+        pred = self.predictor.predict(now_s)
+        T_use = pred.T_cam_marker
+        if not yaw_observable:
+            T_use = make_T(np.eye(3), T_use[:3, 3])
+        if not self._scheduled():
+            return PoseInput(T_use, t_fix, yaw_observable=yaw_observable)
+        P = pred.covariance
+        sigma_xy_m = math.sqrt(max(P[0, 0], P[1, 1], 0.0))
+        return PoseInput(
+            T_use,
+            t_fix,
+            yaw_observable=yaw_observable,
+            fix_rate_hz=self.fix_rate.rate_hz(now_s),
+            sigma_xy_m=sigma_xy_m,
+        )
 
     def level(self, res: StepResult, det: Detection) -> tuple[np.ndarray, bool]:
         """The levelled pose of a paired detection, and whether the descent must hold.
@@ -752,11 +859,21 @@ class LandingPilot:
             T_use = T_vcam
             if self.predictor is not None:
                 self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
-                T_use = self.predictor.predict(now_s).T_cam_marker
-                if not det.yaw_observable:
-                    T_use = make_T(np.eye(3), T_use[:3, 3])
-            pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
+                self.fix_rate.on_fix(res.t_capture_s)
+                self._last_fix = (res.t_capture_s, det.yaw_observable, hold)
+                pose = self._predicted_pose(now_s)
+            else:
+                pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
+        elif self._scheduled() and self._last_fix is not None:
+            # No fix in this frame: fly on the prediction from the newest one (the
+            # landing logic bounds how old it may be, the schedule how fast to descend).
+            hold = self._last_fix[2]
+            pose = self._predicted_pose(now_s)
         res.attitude_hold = hold
+        if pose is not None:
+            res.fix_rate_hz = pose.fix_rate_hz
+            res.sigma_xy_m = pose.sigma_xy_m
+            res.fix_age_s = now_s - pose.t_capture_s
         out = self.landing.step(now_s, pose, descent_allowed=descent_allowed and not hold)
         # The operator's landing signal, once tracking is stable.
         if (
@@ -766,7 +883,14 @@ class LandingPilot:
             and out.lateral_error_m is not None
         ):
             tol = lo.centre_tolerance_m + lo.centre_tolerance_frac * (out.height_m or 0.0)
-            if out.lateral_error_m <= tol and abs((out.height_m or 0) - lo.hover_height_m) < 0.3:
+            # At the hover height: within 0.3 m, or 10 % of it high up. Tracking high
+            # up never climbs (``LandingConfig.climb_ceiling_m``: a far marker's depth
+            # reads short, up to 20 % at 6 px), so there any height below it will do.
+            near_hover = max(0.3, 0.1 * lo.hover_height_m)
+            dh = (out.height_m or 0.0) - lo.hover_height_m
+            no_climb = lo.hover_height_m >= self.landing.config.climb_ceiling_m
+            at_hover = dh < near_hover if no_climb else abs(dh) < near_hover
+            if out.lateral_error_m <= tol and at_hover:
                 self._centred_since = self._centred_since if self._centred_since else now_s
                 if now_s - self._centred_since >= lo.land_after_centred_s:
                     self.landing.request_landing()
@@ -786,6 +910,14 @@ class LandingPilot:
         if hold and out.reason.startswith("descent held"):
             res.control_reason = f"descent held: attitude {res.attitude_status}"
         res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
+        self._search_step(
+            res,
+            now_s,
+            fix=det is not None,
+            # an invalidated frame was not even searched: not "nothing seen"
+            seen=res.detection is not None or res.invalidated,
+            state=out.state,
+        )
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.
             R_vcam_marker, _ = split_T(pose.T_cam_marker)

@@ -85,8 +85,12 @@ class SimOptions:
     physics_hz: float = 200.0
     #: After touchdown, keep simulating this long (the vehicle must stay put).
     after_touchdown_s: float = 0.3
-    #: A descent on a pose older than this (true capture to command) is unsafe.
+    #: A descent resting on a newest fix older than this (true capture to command) is
+    #: unsafe, s; high up the bound grows to ``max_pose_age_per_m_s`` per metre of
+    #: true height (what a stale estimate risks is a drift against the acceptance
+    #: radius, which grows with height).
     max_pose_age_s: float = 0.5
+    max_pose_age_per_m_s: float = 0.1
     #: Give up when no pose was ever paired within this long (never acquired).
     acquire_timeout_s: float | None = 15.0
     run_dir: Path | None = None
@@ -124,6 +128,9 @@ class LandingRecorder:
         #: Subtracted from every station time recorded (real time: the run's start).
         self.t_offset_s = 0.0
         self._inv_cache: tuple[bytes, np.ndarray] | None = None
+        #: The newest paired fix: its true capture time and whether it was of the
+        #: wrong model (the descents between fixes rest on it).
+        self._last_fix: tuple[float, bool] | None = None
 
     def _inv(self, T: np.ndarray) -> np.ndarray:
         """np.linalg.inv of the camera mount, kept while the mount stays the same."""
@@ -216,10 +223,9 @@ class LandingRecorder:
         # wrong model unless the one it was paired with was among them.
         on_screen = (config_on_screen,) if configs_in_frame is None else configs_in_frame
         wrong = res.config_id is not None and res.config_id not in on_screen
-        age = t_ready_s - t_capture_true_s
-        unsafe = res.descending and (
-            res.config_id is None or wrong or age > self.options.max_pose_age_s
-        )
+        if res.config_id is not None:
+            self._last_fix = (t_capture_true_s, wrong)
+        unsafe = res.descending and self._unsafe(t_ready_s, float(p_world_m[2]))
         f = FrameTruth(
             t_capture_s=t_capture_true_s,
             t_capture_est_s=t_capture_est_s,
@@ -269,6 +275,10 @@ class LandingRecorder:
                 attitude=res.attitude_status,
                 levelled_by=res.levelled_by,
                 tilt_est_deg=res.tilt_est_deg,
+                fix_rate_hz=res.fix_rate_hz,
+                sigma_xy_m=res.sigma_xy_m,
+                fix_age_s=res.fix_age_s,
+                reason=res.control_reason,
             )
         if self.video is not None and image is not None:
             dets = [res.detection] if res.detection is not None else []
@@ -286,6 +296,16 @@ class LandingRecorder:
             self._last_progress_s = t_ready_s
             self.options.progress(dict(self._status))
         return f
+
+    def _unsafe(self, t_ready_s: float, height_m: float) -> bool:
+        """Is a descent commanded at ``t_ready_s`` unsafe? When it rests on no fix, on
+        a wrong-model one, or on one older than the bound at this height (truth)."""
+        if self._last_fix is None:
+            return True
+        t_fix, wrong = self._last_fix
+        opt = self.options
+        bound = max(opt.max_pose_age_s, opt.max_pose_age_per_m_s * height_m)
+        return wrong or t_ready_s - t_fix > bound
 
     def finish(
         self,
@@ -462,6 +482,8 @@ class FastSim(SimBase):
         self._done = False
         self._acquired = False
         self.never_acquired = False
+        self._search_logged = False
+        self._search_end_logged = False
         self._t_touchdown_end: float | None = None
         self.n_frames_captured = 0
         self.n_frames_dropped = 0
@@ -583,6 +605,10 @@ class FastSim(SimBase):
         # The frame's readout ends now; it saw the screen over its whole window.
         exposed = self.rig.expose(T_world_cam, self.history, t, v_cam, w_cam)
         image = exposed.image
+        if f.camera_blind_at_s is not None and (
+            f.camera_blind_at_s <= t < f.camera_blind_at_s + f.camera_blind_for_s
+        ):
+            image = np.full_like(image, 128)  # blinded: the frame arrives, showing nothing
         truth = {
             "configs_in_frame": exposed.config_ids,
             "t_capture_true_s": t,
@@ -615,6 +641,17 @@ class FastSim(SimBase):
         if res.config_id is not None:
             self._acquired = True
         timeout = self.options.acquire_timeout_s
+        search = self.pipeline.pilot.search
+        if search is not None and search.phase is not None and not self._search_logged:
+            self._search_logged = True
+            self.log.write("search", now, event="start", policy=search.config.policy.value)
+        if search is not None and search.t_end_s is not None and not self._search_end_logged:
+            self._search_end_logged = True
+            self.log.write("search", now, event="end", outcome=search.phase.value)
+            if search.phase.value == "search_aborted":
+                self._done = True  # the attempt is given up: the operator takes over
+        if search is not None:
+            timeout = None  # the search and its policy decide when to give up
         if not self._acquired and timeout is not None and now > timeout:
             self._done = True
             self.never_acquired = True
@@ -680,7 +717,8 @@ class FastSim(SimBase):
             "video_latency_est_ms": round(1000 * self.video_timing.latency_s, 2),
             "timeline_margin_ms": round(1000 * self.pipeline.margin_s, 2),
             "descents_while_display_down": self.n_descents_display_down,
-            "never_acquired": self.never_acquired,
+            "never_acquired": self.never_acquired or not self._acquired,
+            "search": self.pipeline.pilot.search_summary(),
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
             "display_connections": self.display.n_connections,

@@ -130,6 +130,30 @@ def test_a_biased_latency_belief_with_a_too_small_margin_pairs_the_wrong_model(h
         assert m.wrong_model_poses == 1
 
 
+def test_a_late_first_naming_far_away_is_not_taken_as_the_latency():
+    """At 10 m a WhyCon's ratio reads in few frames: config 0 (the first, after a blank
+    screen) is first named 1 s after it went on screen. That is a late detection, not
+    a 1.1 s latency: dropped (counted), and the belief stays the prior. A change named
+    in the frame right after one naming the older config is a sample as before."""
+    vt = VideoTiming(T)
+    vt.on_display_event(displayed(0, 0.017))
+    # a steady 30 fps stream arriving from 1.0 s on; nothing named before frame 3
+    for i in range(40):
+        a = 1.0 + i * T
+        if i == 30:
+            vt.on_display_event(displayed(1, a - 0.12))  # config 1 exposed in this frame
+        stamp = vt.stamp(a)
+        if i == 3:
+            vt.on_named_detection(stamp, 0)
+            assert vt.n_late_samples_dropped == 1
+            assert not vt.latency_measured and vt.latency_s == NOMINAL_VIDEO_LATENCY_S
+        elif i > 3:
+            # later frames name 0, then (right after one naming 0: prompt) config 1
+            vt.on_named_detection(stamp, 0 if i < 30 else 1)
+    assert vt.latency_measured and vt.n_late_samples_dropped == 1
+    assert vt.latency_s == pytest.approx(0.12, abs=0.02)
+
+
 def test_a_change_is_timed_from_its_first_sighting_not_its_first_detection():
     """A cold search finds a change's marker four frames late; searched again, the
     frames it missed show the marker: the latency sample comes from the earliest."""
@@ -152,12 +176,16 @@ def test_a_change_is_timed_from_its_first_sighting_not_its_first_detection():
     )
     truth_sample = first_in_view * T + latency - tb
     assert resighted.latency.samples_s() == [pytest.approx(truth_sample)]
-    assert late.latency.samples_s() == [pytest.approx(truth_sample + 4 * T)]
     assert abs(resighted.latency_s - latency) < T
-    assert late.latency_s - latency > 3 * T  # four frames late, for the whole hover
+    # Without the re-search the first naming is four frames late and follows no frame
+    # naming an older config: more than 3 frames above the belief, it is dropped as a
+    # late detection (not taken for the latency for the whole hover), not a sample.
+    assert late.latency.samples_s() == [] and late.n_late_samples_dropped == 1
+    assert late.latency_s == NOMINAL_VIDEO_LATENCY_S
     # A capture time that matches no recent stamp leaves the frame's own arrival.
     other = VideoTiming(T)
     other.on_display_event(displayed(0, tb))
     s = other.stamp(detected * T + latency)
     other.on_named_detection(s, 0, first_sighting_t_capture_s=-123.0)
-    assert other.latency.samples_s() == [pytest.approx(detected * T + latency - tb)]
+    # (timed from its own arrival: 0.27 s after tb, a late detection again)
+    assert other.latency.samples_s() == [] and other.n_late_samples_dropped == 1
