@@ -450,10 +450,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--only",
-        choices=("all", "timing", "accuracy"),
+        choices=("all", "timing", "accuracy", "acquisition"),
         default="all",
         help="'timing': only the per-frame times (quick, for re-measuring); "
-        "'accuracy': no timing, no degradation tables",
+        "'accuracy': no timing, no degradation tables; 'acquisition': only "
+        "acquisition_range_m and false_fixes (dynmarker.bench.acquisition)",
+    )
+    parser.add_argument(
+        "--acq-trials",
+        type=int,
+        default=20,
+        help="trials per distance for acquisition_range_m (>= 95 %% must give a correct fix)",
+    )
+    parser.add_argument(
+        "--false-fix-frames",
+        type=int,
+        default=1000,
+        help="marker-free moving-ground frames per family for false_fixes",
+    )
+    parser.add_argument(
+        "--rigs",
+        default="default,paper,1280x720",
+        help="comma-separated rigs for acquisition_range_m (default, paper, 1280x720)",
     )
     parser.add_argument(
         "--plot",
@@ -467,7 +485,24 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 5 or args.timing_frames < 10:
         print("--frames must be >= 5 and --timing-frames >= 10")
         return 2
-    result = run_all(args.frames, args.timing_frames, args.seed, args.plot, args.only)
+    from dynmarker.bench import acquisition
+
+    rigs = [r for r in args.rigs.split(",") if r]
+    bad = [r for r in rigs if r not in acquisition.RIGS]
+    if bad or args.acq_trials < 1 or args.false_fix_frames < 1:
+        print(
+            f"--rigs must name {', '.join(acquisition.RIGS)} (got {bad}); "
+            "--acq-trials and --false-fix-frames must be >= 1"
+        )
+        return 2
+    if args.only == "acquisition":
+        result = {}
+    else:
+        result = run_all(args.frames, args.timing_frames, args.seed, args.plot, args.only)
+    if args.only in ("all", "acquisition"):
+        result.update(
+            acquisition.run_keys(rigs, args.acq_trials, args.false_fix_frames, args.seed)
+        )
     if args.json:
         print(json.dumps(result, indent=2, default=_json_default))
         return 0

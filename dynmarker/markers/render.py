@@ -12,6 +12,8 @@ For a pixel centre (px, py) = (x + 0.5, y + 0.5) in screen pixels:
 * centre of the drawing: cx = W / 2 + off_x * ppmm, cy = H / 2 + off_y * ppmm;
 * dx = px - cx, dy = py - cy;
 * WhyCon: r2 = dx*dx + dy*dy; black when ri*ri <= r2 < ro*ro with radii in px;
+* beacon: black inside the patch, |dx| < w/2 and |dy| < h/2 with w, h in px,
+  when the chip shows "1" (``render`` draws chip 0; ``render_beacon`` either state);
 * ArUco board: board coordinates u = c*dx + s*dy, v = -s*dx + c*dy (the
   inverse of a rotation by rotation_deg; c, s exactly 1/0/-1 for multiples of
   90 degrees), then u += bw/2, v += bh/2; the marker is found by pitch and
@@ -29,7 +31,7 @@ import numpy as np
 
 from dynmarker.markers.dictionaries import custom_dictionary
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.markers.specs import ArucoBoard, Blank, MarkerSpec, WhyCon
+from dynmarker.markers.specs import ArucoBoard, Beacon, Blank, MarkerSpec, WhyCon
 
 
 class SpecDoesNotFitError(ValueError):
@@ -212,6 +214,25 @@ def _render_board(spec: ArucoBoard, screen: ScreenGeometry, rows: slice, cols: s
     return _render_board_general(spec, screen, rows, cols)
 
 
+def _render_beacon(
+    spec: Beacon, screen: ScreenGeometry, rows: slice, cols: slice, dark: bool
+) -> np.ndarray:
+    dx, dy = _pixel_offsets(spec, screen, rows, cols)
+    hw = spec.width_mm * screen.px_per_mm / 2
+    hh = spec.height_mm * screen.px_per_mm / 2
+    black = (np.abs(dx) < hw) & (np.abs(dy) < hh) & dark
+    return np.where(black, 0, 255).astype(np.uint8)
+
+
+def render_beacon(spec: Beacon, screen: ScreenGeometry, dark: bool) -> np.ndarray:
+    """The framebuffer of a beacon in one state: the patch black (``dark``) or all white."""
+    check_fits(spec, screen)
+    out = np.full((screen.height_px, screen.width_px), 255, dtype=np.uint8)
+    rows, cols = _window(spec, screen)
+    out[rows, cols] = _render_beacon(spec, screen, rows, cols, dark)
+    return out
+
+
 def render(spec: MarkerSpec, screen: ScreenGeometry) -> np.ndarray:
     """The framebuffer a display shows for ``spec``: shape (height_px, width_px), uint8.
 
@@ -222,6 +243,8 @@ def render(spec: MarkerSpec, screen: ScreenGeometry) -> np.ndarray:
     out = np.full((screen.height_px, screen.width_px), 255, dtype=np.uint8)
     if isinstance(spec, Blank):
         return out
+    if isinstance(spec, Beacon):
+        return render_beacon(spec, screen, dark=spec.code[0] == "1")
     rows, cols = _window(spec, screen)
     if isinstance(spec, WhyCon):
         out[rows, cols] = _render_whycon(spec, screen, rows, cols)

@@ -184,6 +184,52 @@ class ArucoBoard(_Spec):
         return ArucoBoardModel(dictionary=self.dictionary, corners_marker_m=corners)
 
 
+#: The default beacon code: a 7-chip maximal-length sequence (1 = patch dark). Its
+#: cyclic autocorrelation is flat off the peak, so no shift of it looks like itself,
+#: and its runs (1, 2 and 3 chips) are not a period a moving texture repeats.
+BEACON_CODE = "1001011"
+
+
+class Beacon(_Spec):
+    """A temporally coded beacon: a large patch that goes dark and light by a known code.
+
+    Only a screen can show it. The display lights chip ``k`` of ``code`` (``"1"``: the
+    patch black, ``"0"``: white, like the rest of the screen) from the first refresh at
+    or after ``t_presented + k * chip_ms``, cyclically, where ``t_presented`` is when
+    the config first lit up (the displayed-ack's time). The station knows that time,
+    so it knows the phase: see :mod:`dynmarker.markers.beacon` for the schedule.
+    """
+
+    kind: Literal["beacon"] = "beacon"
+    width_mm: float = Field(gt=0, le=MAX_SIZE_MM)
+    height_mm: float = Field(gt=0, le=MAX_SIZE_MM)
+    code: str = Field(default=BEACON_CODE, pattern=r"^[01]{4,64}$")
+    #: 125 ms: 3.75 frames of a 30 fps camera, 7.5 refreshes of a 60 Hz panel. Not a whole
+    #: number of camera frames, so no row can lock onto a bad phase; long enough that
+    #: every row sees each chip clear of its flips (exposure + timing error + one refresh).
+    chip_ms: float = Field(default=125.0, ge=20.0, le=2000.0)
+
+    @model_validator(mode="after")
+    def _both_states(self) -> Beacon:
+        if "0" not in self.code or "1" not in self.code:
+            raise ValueError(f"beacon code {self.code!r} must contain both 0 and 1")
+        return self
+
+    def extent_mm(self) -> tuple[float, float]:
+        """The patch; it needs no quiet zone (the detector looks at its blinking)."""
+        return (self.width_mm, self.height_mm)
+
+    def model_3d(self) -> BeaconModel:
+        cx, cy = self.center_offset_mm
+        return BeaconModel(
+            width_m=self.width_mm / 1000.0,
+            height_m=self.height_mm / 1000.0,
+            center_marker_m=np.array([cx / 1000.0, cy / 1000.0, 0.0]),
+            code=self.code,
+            chip_s=self.chip_ms / 1000.0,
+        )
+
+
 class Blank(_Spec):
     """A white screen: shown between configs or when nothing should be detected."""
 
@@ -196,7 +242,7 @@ class Blank(_Spec):
         return None
 
 
-MarkerSpec = Annotated[WhyCon | ArucoBoard | Blank, Field(discriminator="kind")]
+MarkerSpec = Annotated[WhyCon | ArucoBoard | Beacon | Blank, Field(discriminator="kind")]
 
 
 @dataclass(frozen=True)
@@ -225,3 +271,14 @@ class ArucoBoardModel:
     @property
     def ids(self) -> tuple[int, ...]:
         return tuple(self.corners_marker_m)
+
+
+@dataclass(frozen=True)
+class BeaconModel:
+    """What the station knows of a beacon: its patch (marker frame, metres) and its code."""
+
+    width_m: float
+    height_m: float
+    center_marker_m: np.ndarray  # shape (3,)
+    code: str
+    chip_s: float

@@ -30,9 +30,10 @@ import numpy as np
 
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import inv_T
-from dynmarker.markers.render import render
+from dynmarker.markers.beacon import chips_between, state_of_chip
+from dynmarker.markers.render import render, render_beacon
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.markers.specs import Blank, MarkerSpec
+from dynmarker.markers.specs import Beacon, Blank, MarkerSpec
 from dynmarker.protocol.display_session import DisplaySession
 from dynmarker.protocol.events import ShowRequested
 from dynmarker.sim.scenarios import ImageLink
@@ -78,6 +79,16 @@ class FramebufferCache:
         self._cache: dict[str, np.ndarray] = {}
         self._max = max_entries
 
+    def get_beacon(self, spec: Beacon, dark: bool) -> np.ndarray:
+        """One state of a beacon's framebuffer, rendered once."""
+        key = spec.model_dump_json() + ("#dark" if dark else "#light")
+        fb = self._cache.get(key)
+        if fb is None:
+            fb = render_beacon(spec, self.screen, dark)
+            fb.setflags(write=False)
+            self._cache[key] = fb
+        return fb
+
     def get(self, spec: MarkerSpec) -> np.ndarray:
         key = spec.model_dump_json()
         fb = self._cache.get(key)
@@ -102,6 +113,8 @@ class DisplayHistory:
         self._times: list[float] = [-math.inf]
         self._keep_s = keep_s
         self.n_presented = 0
+        #: The display's refresh rate: a beacon flips on its refreshes (VirtualDisplay sets it).
+        self.refresh_hz = 60.0
 
     def add(self, t_presented_s: float, config_id: int | None, spec: MarkerSpec) -> DisplayFrame:
         if t_presented_s < self._times[-1]:
@@ -136,7 +149,24 @@ class DisplayHistory:
             end = self._times[i + 1] if i + 1 < len(self._times) else math.inf
             a, b = max(self._times[i], t0_s), min(end, t1_s)
             if b > a or (t0_s == t1_s and i == i1):
-                out.append((a, b, self._frames[i]))
+                if isinstance(self._frames[i].spec, Beacon):
+                    out.extend(self._beacon_states(self._frames[i], a, b))
+                else:
+                    out.append((a, b, self._frames[i]))
+        return out
+
+    def _beacon_states(
+        self, frame: DisplayFrame, a: float, b: float
+    ) -> list[tuple[float, float, DisplayFrame]]:
+        """A beacon's part [a, b] split at the refreshes where it changes state, each
+        part with that state's framebuffer: the camera sees the true blinking."""
+        spec = frame.spec
+        out = []
+        for t_from, t_to, k in chips_between(
+            frame.t_presented_s, spec.chip_ms / 1000.0, self.refresh_hz, a, b
+        ):
+            fb = self.cache.get_beacon(spec, state_of_chip(spec.code, k) > 0)
+            out.append((t_from, t_to, DisplayFrame(frame.t_presented_s, frame.config_id, spec, fb)))
         return out
 
     @property
@@ -453,6 +483,7 @@ class VirtualDisplay:
         self.history = history
         self.send = send
         self.refresh_hz = refresh_hz
+        history.refresh_hz = refresh_hz  # a beacon on this screen flips on these refreshes
         self.presentation_delay_s = presentation_delay_s
         self.clock_offset_s = clock_offset_s
         self.vsync_phase_s = vsync_phase_s
