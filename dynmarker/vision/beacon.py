@@ -53,8 +53,8 @@ class BeaconDetectorConfig:
     min_frames_per_state: int = 3
     #: |t| of the code coefficient; the null (textured ground) stays far below.
     min_t_stat: float = 8.0
-    #: Smallest dark-minus-light difference, grey levels (a screen gives > 60).
-    min_contrast: float = 30.0
+    #: Smallest dark-minus-light difference, grey levels (a screen at 20 m gives 40-60 after smoothing; ground texture slid by a misalignment gives up to ~33).
+    min_contrast: float = 38.0
     #: Largest blob as a fraction of the image (a bigger one is a global change).
     max_blob_fraction: float = 0.3
     #: The fix must be found again within this many px in consecutive frames.
@@ -315,9 +315,6 @@ class BeaconDetector:
         best = int(np.argmax(sums))
         area = int(stats[best, cv2.CC_STAT_AREA])
         bw, bh = int(stats[best, cv2.CC_STAT_WIDTH]), int(stats[best, cv2.CC_STAT_HEIGHT])
-        import os
-        if os.environ.get("BDBG"):
-            print("blob", n, area, bw, bh, sorted(sums)[-3:], self._streak[-1:] if self._streak else None)
         if area > cfg.max_blob_fraction * h * w or area < 0.3 * bw * bh:
             # Not compact: a sparse scatter of pixels, or a global change of the image.
             self._streak = []
