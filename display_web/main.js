@@ -12,7 +12,14 @@
 
 import { CLOSE_REASONS, DisplaySession, FATAL_CLOSE_CODES, backoffDelaysS } from "./display_session.js";
 import { calibrate, currentPpmm } from "./calibration.js";
-import { bitsLookup, checkFits, greyToRgba, renderSpec } from "./render.js";
+import {
+  beaconDark,
+  bitsLookup,
+  checkFits,
+  greyToRgba,
+  renderBeaconState,
+  renderSpec,
+} from "./render.js";
 
 const nowS = () => (performance.timeOrigin + performance.now()) / 1000;
 
@@ -123,6 +130,34 @@ function rasterise(spec, screen) {
   return image;
 }
 
+// A beacon blinks: both states rasterised once, the state picked on every refresh from
+// the time since its first frame (markers/beacon.py's rule; the ack carries that frame).
+let beacon = null; // {spec, dark: ImageData, light: ImageData, t0Ms, shownDark}
+
+function beaconImages(spec, screen) {
+  const out = {};
+  for (const [key, dark] of [["dark", true], ["light", false]]) {
+    const img = new ImageData(screen.width_px, screen.height_px);
+    greyToRgba(renderBeaconState(spec, screen, dark), img.data);
+    out[key] = img;
+  }
+  return out;
+}
+
+function beaconFrame(ts) {
+  if (beacon === null) return;
+  if (beacon.t0Ms === null) {
+    beacon.t0Ms = ts;
+    beacon.shownDark = beacon.spec.code[0] === "1";
+    return;
+  }
+  const dark = beaconDark(beacon.spec, ts - beacon.t0Ms);
+  if (dark !== beacon.shownDark) {
+    ctx.putImageData(dark ? beacon.dark : beacon.light, 0, 0);
+    beacon.shownDark = dark;
+  }
+}
+
 // --- the frame loop ----------------------------------------------------------
 
 let frameNo = 0;
@@ -149,8 +184,13 @@ function frame(ts) {
     pendingFrame = null;
     ctx.putImageData(p.image, 0, 0);
     currentSpec = p.spec;
+    beacon =
+      p.spec.kind === "beacon"
+        ? { spec: p.spec, ...beaconImages(p.spec, state.screen), t0Ms: null, shownDark: null }
+        : null;
     if (p.seq !== null) drawnFrame = { session: p.session, seq: p.seq, frameNo };
   }
+  beaconFrame(ts);
   if (lastFrameTs !== null) {
     intervals.push(ts - lastFrameTs);
     if (intervals.length > 120) intervals.shift();

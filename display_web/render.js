@@ -53,6 +53,8 @@ export function extentMm(spec) {
       const d = spec.outer_diameter_mm + 2 * (0.1 * spec.outer_diameter_mm);
       return [d, d];
     }
+    case "beacon":
+      return [spec.width_mm, spec.height_mm];
     case "aruco_board": {
       let [w, h] = boardSizeMm(spec);
       const q = spec.marker_length_mm / cellsOf(spec);
@@ -158,6 +160,43 @@ function renderBoard(spec, screen, out, [x0, x1, y0, y1], cx, cy, bitsFor) {
   }
 }
 
+function renderBeacon(spec, screen, out, [x0, x1, y0, y1], cx, cy, dark) {
+  if (!dark) return;
+  const W = screen.width_px;
+  const hw = (spec.width_mm * screen.px_per_mm) / 2;
+  const hh = (spec.height_mm * screen.px_per_mm) / 2;
+  for (let y = y0; y < y1; y++) {
+    const dy = y + 0.5 - cy;
+    if (!(Math.abs(dy) < hh)) continue;
+    const row = y * W;
+    for (let x = x0; x < x1; x++) {
+      const dx = x + 0.5 - cx;
+      if (Math.abs(dx) < hw) out[row + x] = 0;
+    }
+  }
+}
+
+/**
+ * A beacon's chip at a time since it was first presented, ms: is the patch dark?
+ * The rule of dynmarker/markers/beacon.py: chip k from the first refresh at or after
+ * k * chip_ms (calling this once per refresh gives exactly that).
+ */
+export function beaconDark(spec, tSincePresentedMs) {
+  const k = Math.floor((tSincePresentedMs + 1e-6) / spec.chip_ms);
+  const n = spec.code.length;
+  return spec.code[((k % n) + n) % n] === "1";
+}
+
+/** A beacon's framebuffer in one state (render.py's render_beacon). */
+export function renderBeaconState(spec, screen, dark) {
+  checkFits(spec, screen);
+  const out = new Uint8Array(screen.width_px * screen.height_px).fill(255);
+  const cx = screen.width_px / 2 + spec.center_offset_mm[0] * screen.px_per_mm;
+  const cy = screen.height_px / 2 + spec.center_offset_mm[1] * screen.px_per_mm;
+  renderBeacon(spec, screen, out, windowOf(spec, screen), cx, cy, dark);
+  return out;
+}
+
 /**
  * The framebuffer a display shows for `spec`: Uint8Array of height_px * width_px
  * grey levels (0 black, 255 white), row-major. `bitsFor(dictionary, id)` returns
@@ -174,6 +213,9 @@ export function renderSpec(spec, screen, bitsFor = null) {
   switch (spec.kind) {
     case "whycon":
       renderWhycon(spec, screen, out, win, cx, cy);
+      break;
+    case "beacon":
+      renderBeacon(spec, screen, out, win, cx, cy, spec.code[0] === "1");
       break;
     case "aruco_board":
       if (bitsFor === null) throw new Error("an ArUco board needs the dictionary's bits");

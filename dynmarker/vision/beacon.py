@@ -212,6 +212,10 @@ class BeaconDetector:
         # Smoothed: a pixel or two of residual misalignment (the global shift is only
         # an approximation of the ground's motion) then still finds the patch's core.
         gray = cv2.GaussianBlur(image.astype(np.float32), (0, 0), self.config.blur_sigma_px)
+        # Gain-normalised: a near screen's blinking moves the auto-exposure, and the whole
+        # ground then brightens and darkens in step with the code (or against it).
+        # The median of the frame follows the gain and hardly the beacon itself.
+        gray *= 128.0 / max(float(np.median(gray[::4, ::4])), 1.0)
         if t_presented_s is not None and (code is None or chip_s is None):
             raise ValueError("a beacon schedule needs t_presented_s, code and chip_s")
         shift = self._shift_from_previous(gray)

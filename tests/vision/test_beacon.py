@@ -1,0 +1,84 @@
+"""The beacon detector on real rendered frames (the rig's realistic camera).
+
+Quick versions of the bench's measurements: the 1000-frame false-fix count and
+the acquisition ranges are measured by ``dynmarker-bench perception --only
+acquisition``, not here.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from dynmarker.bench import acquisition as acq
+from dynmarker.sim.vehicle import screen_pose
+from dynmarker.sim.world import CameraRig, DisplayHistory
+from dynmarker.vision.beacon import BeaconDetector, BeaconDetectorConfig, BeaconTiming
+
+
+@pytest.fixture(scope="module")
+def default_rig():
+    return acq._setup("default", "beacon")
+
+
+def test_beacon_gives_a_correct_bearing_at_10_m(default_rig):
+    sc, camera, screen, fut = default_rig
+    results = [acq.trial(sc, camera, screen, fut, 10.0, seed) for seed in range(3)]
+    assert [r["ok"] for r in results] == [True, True, True]
+    assert all(r["wrong"] == 0 and r["t_s"] <= 1.0 for r in results)
+
+
+def test_fix_has_bearing_angles(default_rig):
+    sc, camera, screen, fut = default_rig
+    rig = CameraRig(camera, screen, screen_pose(), sc.image, seed=1)
+    history = DisplayHistory(screen)
+    history.add(0.0, 1, fut.spec)
+    # Hover 8 m up, 1 m east of the screen: the screen is left of the image centre.
+    flight = acq._Flight(np.array([1.0, 0.0, 8.0]), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
+    det = BeaconDetector(camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s))
+    fix = None
+    t_end = 0.02
+    while fix is None and t_end < 1.2:
+        exp = rig.expose(flight.T_world_cam(t_end), history, t_end)
+        fix = det.detect(exp.image, exp.t_mid_s, 0.0, fut.spec.code, fut.spec.chip_ms / 1000)
+        t_end += 1 / 30
+    assert fix is not None
+    # Camera x is world x: the screen at world x = 0 is 1 m to the camera's -x, 8 m down.
+    assert fix.angle_x_rad == pytest.approx(math.atan2(-1.0, 8.0), abs=0.005)
+    assert fix.angle_y_rad == pytest.approx(0.0, abs=0.005)
+    assert np.linalg.norm(fix.bearing_cam) == pytest.approx(1.0)
+
+
+def test_wrong_code_gives_no_fix(default_rig):
+    """The blinking is there, but not the expected code: never a fix."""
+    sc, camera, screen, fut = default_rig
+    rig = CameraRig(camera, screen, screen_pose(), sc.image, seed=2)
+    history = DisplayHistory(screen)
+    history.add(0.0, 1, fut.spec)
+    flight = acq._Flight(np.array([0.5, 0.3, 10.0]), np.array([0.2, 0.0, 0.0]), 0.3, 0.02, 0.5, 0.0)
+    det = BeaconDetector(camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s))
+    complement = "".join("1" if c == "0" else "0" for c in fut.spec.code)
+    fixes = 0
+    for k in range(45):
+        t_end = 0.02 + k / 30
+        exp = rig.expose(flight.T_world_cam(t_end), history, t_end, *flight.motion_cam(t_end))
+        fixes += det.detect(exp.image, exp.t_mid_s, 0.0, complement, 0.125) is not None
+    assert fixes == 0
+
+
+def test_no_false_fix_on_moving_ground_but_weakened_detector_fires():
+    full = acq.false_fixes("default", "beacon", 150, seed=3)
+    weak = acq.false_fixes(
+        "default", "beacon", 150, seed=3, beacon_config=BeaconDetectorConfig(check_code=False)
+    )
+    assert full == {"frames": 150, "false_fixes": 0}
+    assert weak["frames"] == 150 and weak["false_fixes"] >= 10
+
+
+def test_bad_input_is_a_clear_error(default_rig):
+    _, camera, _, _ = default_rig
+    det = BeaconDetector(camera)
+    with pytest.raises(ValueError, match="expected"):
+        det.detect(np.zeros((4, 4, 4, 4), np.uint8), 0.0, None)
+    with pytest.raises(ValueError, match="schedule"):
+        det.detect(np.zeros((48, 64), np.uint8), 0.0, 0.0)
