@@ -113,7 +113,11 @@ def _flight_over_screen(rng, height_m: float, camera: CameraModel) -> _Flight:
     v = np.array([speed * math.cos(ang), speed * math.sin(ang), 0.0])
     p0 = p0 - v * 0.5  # centred on the second's middle
     return _Flight(
-        p0, v, rng.uniform(-math.pi, math.pi), math.radians(2.0), rng.uniform(0.3, 1.0),
+        p0,
+        v,
+        rng.uniform(-math.pi, math.pi),
+        math.radians(2.0),
+        rng.uniform(0.3, 1.0),
         rng.uniform(0, 2 * math.pi),
     )
 
@@ -244,7 +248,11 @@ def acquisition_range(rig: str, family: str, trials: int, seed: int = 0) -> dict
 
 
 def false_fixes(
-    rig: str, family: str, frames: int, seed: int = 0, beacon_config: BeaconDetectorConfig | None = None
+    rig: str,
+    family: str,
+    frames: int,
+    seed: int = 0,
+    beacon_config: BeaconDetectorConfig | None = None,
 ) -> dict:
     """Fixes on ``frames`` frames of moving textured ground with no screen in view.
 
@@ -271,7 +279,9 @@ def false_fixes(
         flight = _Flight(
             np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(2.0, 6.0)]),
             np.array([speed * math.cos(ang), speed * math.sin(ang), 0.0]),
-            rng.uniform(-math.pi, math.pi), math.radians(2.0), rng.uniform(0.3, 1.0),
+            rng.uniform(-math.pi, math.pi),
+            math.radians(2.0),
+            rng.uniform(0.3, 1.0),
             rng.uniform(0, 2 * math.pi),
         )
         fut.new_detector()

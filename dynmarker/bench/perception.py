@@ -500,9 +500,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = run_all(args.frames, args.timing_frames, args.seed, args.plot, args.only)
     if args.only in ("all", "acquisition"):
-        result.update(
-            acquisition.run_keys(rigs, args.acq_trials, args.false_fix_frames, args.seed)
-        )
+        result.update(acquisition.run_keys(rigs, args.acq_trials, args.false_fix_frames, args.seed))
     if args.json:
         print(json.dumps(result, indent=2, default=_json_default))
         return 0

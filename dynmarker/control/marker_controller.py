@@ -43,10 +43,11 @@ from dynmarker.geometry.size_rule import (
     switch_distance_m,
 )
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.markers.specs import ARUCO_DICTIONARIES, ArucoBoard, WhyCon
+from dynmarker.markers.specs import ARUCO_DICTIONARIES, ArucoBoard, Beacon, WhyCon
 
 
 class MarkerState(StrEnum):
+    BEACON = "beacon"
     WHYCON = "whycon"
     ARUCO = "aruco"
 
@@ -55,6 +56,8 @@ class MarkerEvent(StrEnum):
     NEAR = "near"
     FAR = "far"
     LOST = "lost"
+    #: Beacon only: a distance estimate below ``beacon_exit_m`` (WhyCon will be seen).
+    ACQUIRED = "acquired"
 
 
 # (state, event) -> next state. Every family change the controller can make
@@ -63,6 +66,15 @@ TRANSITIONS: dict[tuple[MarkerState, MarkerEvent], MarkerState] = {
     (MarkerState.WHYCON, MarkerEvent.NEAR): MarkerState.ARUCO,
     (MarkerState.ARUCO, MarkerEvent.FAR): MarkerState.WHYCON,
     (MarkerState.ARUCO, MarkerEvent.LOST): MarkerState.WHYCON,
+}
+
+#: With ``beacon_acquire``: the blinking beacon (only a screen shows it) acquires from
+#: far away and whenever WhyCon is lost; WhyCon takes over once the beacon's distance
+#: says the ring will be seen.
+BEACON_TRANSITIONS: dict[tuple[MarkerState, MarkerEvent], MarkerState] = {
+    **TRANSITIONS,
+    (MarkerState.BEACON, MarkerEvent.ACQUIRED): MarkerState.WHYCON,
+    (MarkerState.WHYCON, MarkerEvent.LOST): MarkerState.BEACON,
 }
 
 #: WhyCon quiet zone per side as a fraction of the outer diameter (as in specs.WhyCon).
@@ -120,6 +132,12 @@ class MarkerControllerConfig:
     #: and its command names no bank (``MarkerCommand.bank`` is None).
     id_banks: bool = True
     allow_unilateral_steering: bool = False
+    #: Show the temporally coded beacon when nothing is acquired (opt-in).
+    beacon_acquire: bool = False
+    #: Beacon -> WhyCon below this distance; None: where the largest WhyCon spans
+    #: ``beacon_handover_px`` (well inside WhyCon's reliable range).
+    beacon_exit_m: float | None = None
+    beacon_handover_px: float = 30.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -170,8 +188,8 @@ class MarkerCommand:
     without id banks: a detection then names only its family)."""
 
     config_id: int
-    displayed_spec: WhyCon | ArucoBoard
-    model_spec: WhyCon | ArucoBoard
+    displayed_spec: WhyCon | ArucoBoard | Beacon
+    model_spec: WhyCon | ArucoBoard | Beacon
     bank: BankKey | None
     state: MarkerState
     reason: str
@@ -229,7 +247,13 @@ class MarkerController:
             )
         )
 
-        self.state = MarkerState.WHYCON
+        self.state = MarkerState.BEACON if cfg.beacon_acquire else MarkerState.WHYCON
+        self._table = BEACON_TRANSITIONS if cfg.beacon_acquire else TRANSITIONS
+        self.beacon_exit_m = (
+            cfg.beacon_exit_m
+            if cfg.beacon_exit_m is not None
+            else camera.fx * self.max_whycon_outer_mm / 1000.0 / cfg.beacon_handover_px
+        )
         self._entered_s: float | None = None
         self._near_since: float | None = None
         self._far_since: float | None = None
@@ -281,12 +305,13 @@ class MarkerController:
         if self._entered_s is None:
             self._entered_s = now_s
             self._last_estimate_s = now_s if distance_m is not None else None
-            return self._issue(now_s, "initial WhyCon (long range)", distance_m)
+            first = "beacon" if self.state == MarkerState.BEACON else "WhyCon"
+            return self._issue(now_s, f"initial {first} (long range)", distance_m)
 
         event = self._event(distance_m, now_s)
         reason = None
         if event is not None and now_s - self._entered_s >= self.config.min_dwell_s:
-            nxt = TRANSITIONS.get((self.state, event))
+            nxt = self._table.get((self.state, event))
             if nxt is not None and self._rate_ok(now_s):
                 self.state = nxt
                 self._entered_s = now_s
@@ -318,6 +343,19 @@ class MarkerController:
                 return MarkerEvent.LOST
             return None
         self._last_estimate_s = now_s
+        if self.state == MarkerState.BEACON:
+            # The beacon has one way out: close enough for WhyCon, confirmed like NEAR.
+            if distance_m < self.beacon_exit_m:
+                self._near_since = now_s if self._near_since is None else self._near_since
+                self._near_count += 1
+            else:
+                self._near_since, self._near_count = None, 0
+            if (
+                self._near_count >= cfg.min_consecutive
+                and now_s - self._near_since >= cfg.confirm_s
+            ):
+                return MarkerEvent.ACQUIRED
+            return None
         if distance_m < self.switch_distance_m:
             self._near_since = now_s if self._near_since is None else self._near_since
             self._near_count += 1
@@ -388,7 +426,19 @@ class MarkerController:
 
     # -- building specs -------------------------------------------------------------
 
+    def beacon_spec(self) -> Beacon:
+        """The beacon as large as the screen: every screen pixel blinks."""
+        w, h = self.screen.size_mm
+        return Beacon(width_mm=round(_FIT_SLACK * w, 3), height_mm=round(_FIT_SLACK * h, 3))
+
     def _issue(self, now_s: float, reason: str, distance_m: float | None) -> MarkerCommand:
+        if self.state == MarkerState.BEACON:
+            spec = self.beacon_spec()
+            cmd = MarkerCommand(self._next_config_id, spec, spec, None, self.state, reason)
+            self._next_config_id += 1
+            self._last_command_s = now_s
+            self._current = cmd
+            return cmd
         if self.state == MarkerState.ARUCO:
             if distance_m is not None:
                 self._aruco_level = self._target_level(distance_m, "aruco_board", self._aruco_level)

@@ -74,13 +74,14 @@ from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.transforms import make_T, rot_z
 from dynmarker.geometry.vec3 import matT_vec, split_T
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.markers.specs import ArucoBoard, WhyCon
+from dynmarker.markers.specs import ArucoBoard, Beacon, WhyCon
 from dynmarker.protocol.events import (
     ChangeUnconfirmed,
     DisplayDisconnected,
     ShowDisplayed,
     ShowReceived,
 )
+from dynmarker.station.beacon_observer import BeaconObservation, BeaconObserver
 from dynmarker.vision.results import Detection
 
 Strategy = Literal["dynamic", "static_aruco", "static_whycon"]
@@ -176,6 +177,8 @@ class StepResult:
     by_bank: bool = False
     land: bool = False  # the landing logic hands over to the vehicle's landing mode
     control_reason: str = ""
+    #: The beacon fix of this frame (bearing; position when attitude and height are known).
+    beacon: BeaconObservation | None = None
     #: The attitude at the capture time: ok / held / stale / missing, or off (mode none).
     attitude_status: str = "off"
     #: How the pose was levelled: telemetry, marker (its own normal), assumed (level camera).
@@ -217,6 +220,11 @@ class StationPipeline:
         self.n_invalidated = 0
         #: The autopilot's attitude stream (the host feeds it; see the module docstring).
         self.attitude = self.pilot.attitude
+        # The beacon (opt-in, marker.beacon_acquire): bearing fixes while it is shown.
+        self.beacon = BeaconObserver(camera)
+        #: The autopilot's reported height above the ground, m (the host sets it; None:
+        #: unknown, a beacon fix is then a bearing only).
+        self.height_m: float | None = None
 
     @property
     def n_attitude_fallbacks(self) -> int:
@@ -294,6 +302,7 @@ class StationPipeline:
     def process_frame(self, image: np.ndarray, t_capture_s: float, now_s: float) -> StepResult:
         self.n_frames += 1
         res = StepResult(t_capture_s=t_capture_s, t_s=now_s)
+        res.beacon = self._observe_beacon(image, t_capture_s)
         det, lookup, cands = self.pairing.perceive(image, t_capture_s, now_s)
         res.detection = det
         res.candidates = tuple(cands)
@@ -310,8 +319,12 @@ class StationPipeline:
             res.by_bank = lookup.by_bank
             if lookup.by_bank:
                 self.link_state.on_named_detection(lookup.config_id)
-        # Marker controller: distance of the paired pose only (an unpaired pose lies).
-        cmd = self.planner.update_controller(res.distance_m, now_s)
+        # Marker controller: distance of the paired pose only (an unpaired pose lies),
+        # or of the beacon fix (its code names its config: it is never unpaired).
+        d_ctl = res.distance_m
+        if d_ctl is None and res.beacon is not None:
+            d_ctl = res.beacon.distance_m
+        cmd = self.planner.update_controller(d_ctl, now_s)
         if cmd is not None:
             self._pending_shows.append(cmd)
         # Landing + PBVS.
@@ -319,6 +332,23 @@ class StationPipeline:
         self.pilot.control(res, det if paired else None, now_s, descent_allowed=allowed)
         res.shows = self._take_shows()
         return res
+
+    def _observe_beacon(self, image, t_capture_s: float):
+        """The beacon observation of this frame (None unless a beacon is on screen)."""
+        cur = self._current
+        if cur is None or not isinstance(cur.model_spec, Beacon):
+            return self.beacon.observe(image, t_capture_s, None, None, None)
+        R_lcam_cam = None
+        att = self.attitude.lookup(t_capture_s)
+        if self.config.attitude == "none":
+            R_lcam_cam = np.eye(3)
+        elif att.usable:
+            R_bc = self.T_body_cam[:3, :3]
+            R_lcam_cam = R_bc.T @ att.R_level_body_flu @ R_bc
+        tb = self.pairing.presented_s(cur.config_id)
+        return self.beacon.observe(
+            image, t_capture_s, cur.config_id, cur.model_spec, tb, R_lcam_cam, self.height_m
+        )
 
     def tick(self, now_s: float) -> StepResult:
         """No frame arrived (video stalled): run the landing logic without a pose
@@ -430,6 +460,10 @@ class ConfigPairing:
         #: was blank, and a blank screen's only "detections" are false ones.
         self._first_config_id: int | None = None
         self._first_tb_s: float | None = None
+
+    def presented_s(self, config_id: int) -> float | None:
+        """When ``config_id`` was presented (station time, from its displayed-ack), if known."""
+        return self._tb.get(config_id)
 
     def screen_maybe_blank(self, t_capture_s: float) -> bool:
         """Could the frame captured at ``t_capture_s`` show the blank screen from before

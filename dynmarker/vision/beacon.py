@@ -53,7 +53,9 @@ class BeaconDetectorConfig:
     min_frames_per_state: int = 3
     #: |t| of the code coefficient; the null (textured ground) stays far below.
     min_t_stat: float = 8.0
-    #: Smallest dark-minus-light difference, grey levels (a screen at 20 m gives 40-60 after smoothing; ground texture slid by a misalignment gives up to ~33).
+    #: Smallest light-minus-dark difference, grey levels of the gain-normalised frame:
+    #: a screen at 20 m gives 40-60 after smoothing, ground texture slid by a residual
+    #: misalignment up to about 33.
     min_contrast: float = 38.0
     #: Largest blob as a fraction of the image (a bigger one is a global change).
     max_blob_fraction: float = 0.3
@@ -351,7 +353,9 @@ class BeaconDetector:
             return None
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         u, v = cents[best]
-        return self._fix(float(u), float(v), cur, int(stats[best, cv2.CC_STAT_AREA]), 0.0, 0.0, n_frames)
+        return self._fix(
+            float(u), float(v), cur, int(stats[best, cv2.CC_STAT_AREA]), 0.0, 0.0, n_frames
+        )
 
     def _fix(self, u, v, cur: _Frame, area, contrast, t_stat, n_frames) -> BeaconFix:
         xn, yn = self.camera.undistort_pixels(np.array([[u, v]]))[0]

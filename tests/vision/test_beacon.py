@@ -35,7 +35,9 @@ def test_fix_has_bearing_angles(default_rig):
     history.add(0.0, 1, fut.spec)
     # Hover 8 m up, 1 m east of the screen: the screen is left of the image centre.
     flight = acq._Flight(np.array([1.0, 0.0, 8.0]), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
-    det = BeaconDetector(camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s))
+    det = BeaconDetector(
+        camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s)
+    )
     fix = None
     t_end = 0.02
     while fix is None and t_end < 1.2:
@@ -56,7 +58,9 @@ def test_wrong_code_gives_no_fix(default_rig):
     history = DisplayHistory(screen)
     history.add(0.0, 1, fut.spec)
     flight = acq._Flight(np.array([0.5, 0.3, 10.0]), np.array([0.2, 0.0, 0.0]), 0.3, 0.02, 0.5, 0.0)
-    det = BeaconDetector(camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s))
+    det = BeaconDetector(
+        camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s)
+    )
     complement = "".join("1" if c == "0" else "0" for c in fut.spec.code)
     fixes = 0
     for k in range(45):
