@@ -206,9 +206,17 @@ def trial(rig_sc, camera, screen, fut: _FamilyUnderTest, distance_m: float, seed
         got = fut.detect(exp.image, t_est, t_presented)
         if got is not None:
             if _correct(got, exp.T_cam_marker_mid, fut, camera):
-                return {"ok": True, "wrong": n_wrong, "t_s": t_cap - t_first}
+                out = {"ok": True, "wrong": n_wrong, "t_s": t_cap - t_first}
+                if got[0] == "bearing":
+                    out["err_px"] = _bearing_err_px(got[1], exp.T_cam_marker_mid, fut, camera)
+                return out
             n_wrong += 1
         t_end += period
+
+
+def _bearing_err_px(uv, T_cam_marker: np.ndarray, fut, camera: CameraModel) -> float:
+    centre = T_cam_marker @ np.append(fut.model.center_marker_m, 1.0)
+    return float(np.linalg.norm(camera.project_points(centre[None, :3])[0] - uv))
 
 
 def _correct(got, T_cam_marker: np.ndarray, fut: _FamilyUnderTest, camera: CameraModel) -> bool:

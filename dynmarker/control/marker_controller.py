@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+from dynmarker.control.family_choice import Candidate, Choice, best_marker
 from dynmarker.control.id_banks import BankKey, IdBanks
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.geometry.size_rule import (
@@ -138,6 +139,9 @@ class MarkerControllerConfig:
     #: ``beacon_handover_px`` (well inside WhyCon's reliable range).
     beacon_exit_m: float | None = None
     beacon_handover_px: float = 30.0
+    #: "distance": family by the switch distance (and beacon_exit_m); "accuracy": the
+    #: family with the best expected pose from the measured curves (family_choice).
+    choice: str = "distance"
 
     def __post_init__(self) -> None:
         positive = (
@@ -153,6 +157,8 @@ class MarkerControllerConfig:
         for name in ("confirm_s", "min_dwell_s", "lost_timeout_s", "min_change_interval_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.choice not in ("distance", "accuracy"):
+            raise ValueError(f"choice must be 'distance' or 'accuracy', got {self.choice!r}")
         for name in ("aruco_s", "whycon_s"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
@@ -345,7 +351,12 @@ class MarkerController:
         self._last_estimate_s = now_s
         if self.state == MarkerState.BEACON:
             # The beacon has one way out: close enough for WhyCon, confirmed like NEAR.
-            if distance_m < self.beacon_exit_m:
+            leave = (
+                self.expected_choice(distance_m).candidate.family != "beacon"
+                if cfg.choice == "accuracy"
+                else distance_m < self.beacon_exit_m
+            )
+            if leave:
                 self._near_since = now_s if self._near_since is None else self._near_since
                 self._near_count += 1
             else:
@@ -356,12 +367,18 @@ class MarkerController:
             ):
                 return MarkerEvent.ACQUIRED
             return None
-        if distance_m < self.switch_distance_m:
+        if cfg.choice == "accuracy":
+            # The family with the best expected pose at this distance, not a threshold.
+            fam = self.expected_choice(distance_m).candidate.family
+            near, far = fam == "aruco_board", fam != "aruco_board"
+        else:
+            near, far = distance_m < self.switch_distance_m, distance_m > self.exit_distance_m
+        if near:
             self._near_since = now_s if self._near_since is None else self._near_since
             self._near_count += 1
         else:
             self._near_since, self._near_count = None, 0
-        if distance_m > self.exit_distance_m:
+        if far:
             self._far_since = now_s if self._far_since is None else self._far_since
             self._far_count += 1
         else:
@@ -425,6 +442,19 @@ class MarkerController:
         return cur.displayed_spec != self._apply_steering(cur.model_spec)
 
     # -- building specs -------------------------------------------------------------
+
+    def expected_choice(self, distance_m: float) -> Choice:
+        """The family and size with the best expected pose at ``distance_m`` (the measured
+        accuracy curves, ``control.family_choice``): the largest WhyCon, the board at
+        the size the ladder would give, and the beacon when ``beacon_acquire`` is on."""
+        level = self._target_level(distance_m, "aruco_board", self._aruco_level)
+        cands = [
+            Candidate("whycon", self.max_whycon_outer_mm / 1000.0),
+            Candidate("aruco_board", self.ladder_size_mm(level, "aruco_board") / 1000.0),
+        ]
+        if self.config.beacon_acquire:
+            cands.append(Candidate("beacon", min(self.beacon_spec().extent_mm()) / 1000.0))
+        return best_marker(cands, distance_m, self.camera.fx)
 
     def beacon_spec(self) -> Beacon:
         """The beacon as large as the screen: every screen pixel blinks."""
