@@ -131,7 +131,10 @@ class DisplayHistory:
 
     def at(self, t_s: float) -> DisplayFrame:
         i = bisect_right(self._times, t_s) - 1
-        return self._frames[max(i, 0)]
+        frame = self._frames[max(i, 0)]
+        if isinstance(frame.spec, Beacon):  # the state it shows at t_s
+            return self._beacon_states(frame, t_s, t_s)[0][2]
+        return frame
 
     def frames_between(self, t0_s: float, t1_s: float) -> list[tuple[float, float, DisplayFrame]]:
         """The frames on screen at some instant of [t0_s, t1_s], oldest first.

@@ -29,3 +29,12 @@ def test_other_specs_are_not_split():
     h.add(1.0, 1, WhyCon(outer_diameter_mm=40, inner_diameter_mm=20))
     parts = h.frames_between(1.05, 1.30)
     assert len(parts) == 1 and np.array_equal(parts[0][2].framebuffer, h.latest.framebuffer)
+
+
+def test_at_gives_the_state_on_screen():
+    h = DisplayHistory(SCREEN)
+    h.refresh_hz = 60.0
+    h.add(1.0, 3, BEACON)
+    # Code 1001011: dark, light (from +8 refreshes), light, dark (from +23 refreshes).
+    states = [bool((h.at(t).framebuffer == 0).any()) for t in (1.01, 1.14, 1.30, 1.40)]
+    assert states == [True, False, False, True]
