@@ -50,3 +50,23 @@ def test_best_family_by_distance():
     assert best_marker(cands, 15.0, FX, TABLE).candidate.family == "beacon"
     with pytest.raises(ValueError):
         best_marker([], 1.0, FX, TABLE)
+
+
+def test_packaged_table_drives_the_controller_in_accuracy_mode():
+    from dynmarker.control.family_choice import packaged_table
+    from dynmarker.control.marker_controller import MarkerController, MarkerControllerConfig
+    from dynmarker.geometry.camera import preset
+    from dynmarker.markers.screen_presets import screen_preset
+
+    table = packaged_table()
+    assert "accuracy_table" in table["command"]
+    assert {"whycon", "aruco_board", "beacon"} <= set(table["families"])
+    ctl = MarkerController(
+        preset("640x480"),
+        screen_preset("laptop").geometry(),
+        MarkerControllerConfig(choice="accuracy", beacon_acquire=True),
+    )
+    fams = {d: ctl.expected_choice(d).candidate.family for d in (0.5, 6.0, 15.0)}
+    assert fams == {0.5: "aruco_board", 6.0: "whycon", 15.0: "beacon"}
+    with pytest.raises(ValueError, match="choice"):
+        MarkerControllerConfig(choice="nearest")
