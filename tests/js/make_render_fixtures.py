@@ -55,6 +55,22 @@ def _fixed_cases() -> list[tuple[str, dict, tuple[int, int, float]]]:
             {"kind": "whycon", "outer_diameter_mm": 60, "inner_diameter_mm": 30},
             (200, 150, 1.3),
         ),
+        # The beacon draws chip 0 (code "1...": the patch dark).
+        (
+            "beacon_offset",
+            {
+                "kind": "beacon",
+                "width_mm": 40.5,
+                "height_mm": 21.3,
+                "center_offset_mm": [3.3, -2.1],
+            },
+            (317, 241, 3.7795),
+        ),
+        (
+            "beacon_light_first",
+            {"kind": "beacon", "width_mm": 50, "height_mm": 30, "code": "0110"},
+            (200, 150, 2.0),
+        ),
         ("board_1x1", board, (320, 240, 4.0)),
         ("grid_3x2", grid, (320, 240, 5.1)),
         ("grid_3x2_offset", dict(grid, center_offset_mm=[4.0, -3.0]), (400, 300, 5.0)),

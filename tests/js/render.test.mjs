@@ -11,6 +11,8 @@ import { test } from "node:test";
 import { fileURLToPath } from "node:url";
 
 import {
+  beaconDark,
+  renderBeaconState,
   SpecDoesNotFitError,
   bitsLookup,
   checkFits,
@@ -39,7 +41,7 @@ const bitsFor = bitsLookup(tables);
 
 test("the fixtures cover every kind, rotations and misfits", () => {
   const kinds = new Set(cases.map((c) => c.spec.kind));
-  assert.deepEqual([...kinds].sort(), ["aruco_board", "blank", "whycon"]);
+  assert.deepEqual([...kinds].sort(), ["aruco_board", "beacon", "blank", "whycon"]);
   assert.ok(cases.some((c) => c.spec.rotation_deg % 90 !== 0 && !c.does_not_fit));
   assert.ok(cases.some((c) => c.does_not_fit));
   assert.ok(cases.filter((c) => !c.does_not_fit).length >= 40);
@@ -63,7 +65,9 @@ for (const c of cases) {
     assert.deepEqual(diffs.slice(0, 10), [], `${diffs.length} pixels differ (x, y, js, python)`);
     // Not all white or all black: the case draws something (blank excepted).
     const black = got.reduce((n, g) => n + (g === 0), 0);
-    if (c.spec.kind === "blank") assert.equal(black, 0);
+    // A beacon whose code starts with "0" shows the all-white state first.
+    const white = c.spec.kind === "blank" || (c.spec.kind === "beacon" && c.spec.code[0] === "0");
+    if (white) assert.equal(black, 0);
     else assert.ok(black > 0 && black < got.length, `black pixels: ${black}`);
   });
 }
@@ -91,4 +95,15 @@ test("a board without its dictionary's bits is refused clearly", () => {
   const screen = { width_px: 100, height_px: 100, px_per_mm: 4 };
   assert.throws(() => renderSpec(spec, screen), /needs the dictionary/);
   assert.throws(() => bitsLookup({})("DICT_4X4_50", 1), /not loaded/);
+});
+
+test("a beacon's two states and its chip schedule", () => {
+  const c = cases.find((k) => k.name === "beacon_offset");
+  const want = Buffer.from(c.image_b64, "base64");
+  const dark = renderBeaconState(c.spec, c.screen, true);
+  assert.deepEqual(Buffer.from(dark), want);
+  assert.ok(renderBeaconState(c.spec, c.screen, false).every((g) => g === 255));
+  // Code 1001011, 125 ms chips: dark, light, light, dark, ...; cyclic.
+  const states = [0, 130, 260, 380, 500, 630, 760, 880].map((t) => beaconDark(c.spec, t));
+  assert.deepEqual(states, [true, false, false, true, false, true, true, true]);
 });
