@@ -29,6 +29,7 @@ bench, the detectors themselves import nothing of it.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -52,8 +53,9 @@ WITHIN_S = 1.0
 MIN_RATE = 0.95
 #: Grids walked outwards, m.
 GRIDS_M = {
-    "beacon": (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 50.0),
-    "whycon": (2.0, 3.0, 4.0, 4.5, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 16.0),
+    # The beacon's grid starts at 10 m (nearer, the patch spans > 15 px: tests/vision).
+    "beacon": (10.0, 15.0, 20.0, 25.0, 30.0, 40.0),
+    "whycon": (3.0, 4.0, 4.5, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 14.0, 16.0),
     "aruco_board": (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0),
 }
 R_WORLD_CAM_DOWN = np.diag([1.0, -1.0, -1.0])  # camera z down, x along world x
@@ -249,6 +251,7 @@ def acquisition_range(rig: str, family: str, trials: int, seed: int = 0) -> dict
     for d in GRIDS_M[family]:
         p = acquisition_rate(rig, family, d, trials, seed)
         points.append(p)
+        print(f"acquisition {rig} {family} {d:g} m: {p}", file=sys.stderr, flush=True)
         if p["rate"] < MIN_RATE:
             break
         best = d
