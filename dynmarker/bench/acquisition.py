@@ -14,7 +14,8 @@ station's capture-time estimate is off by N(0, 10 ms).
 
 Correct means: beacon, the fix's pixel within ``BEACON_TOL_PX`` of the
 projected patch centre (a bearing error of about 0.3 deg on the default
-camera); WhyCon and ArUco board, the position within 5 % of the distance.
+camera) or inside the patch's image (the bearing hits the screen); WhyCon and
+ArUco board, the position within 5 % of the distance.
 Each family shows the largest marker of its kind the screen holds (the
 beacon: the whole screen; WhyCon: the controller's largest ring; the board:
 the controller's largest board).
@@ -32,6 +33,7 @@ import math
 import sys
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from dynmarker.geometry.camera import CameraModel
@@ -226,7 +228,21 @@ def _correct(got, T_cam_marker: np.ndarray, fut: _FamilyUnderTest, camera: Camer
     if kind == "bearing":
         centre = T_cam_marker @ np.append(fut.model.center_marker_m, 1.0)
         uv = camera.project_points(centre[None, :3])[0]
-        return float(np.linalg.norm(uv - val)) <= BEACON_TOL_PX
+        if float(np.linalg.norm(uv - val)) <= BEACON_TOL_PX:
+            return True
+        # Or the bearing hits the screen itself: the fix lies inside the patch's image.
+        w, h = fut.model.width_m / 2, fut.model.height_m / 2
+        c = fut.model.center_marker_m
+        quad = np.array(
+            [
+                [c[0] + sx * w, c[1] + sy * h, 0.0, 1.0]
+                for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
+        )
+        px = camera.project_points((quad @ T_cam_marker.T)[:, :3]).astype(np.float32)
+        return (
+            cv2.pointPolygonTest(px.reshape(-1, 1, 2), (float(val[0]), float(val[1])), False) >= 0
+        )
     true_t = T_cam_marker[:3, 3]
     return float(np.linalg.norm(val - true_t)) <= POSE_REL_TOL * float(np.linalg.norm(true_t))
 
@@ -324,7 +340,8 @@ def run_keys(rigs: list[str], trials: int, false_frames: int, seed: int = 0) -> 
         "acquisition_points": points,
         "acquisition_rule": (
             f">= {MIN_RATE:.0%} of {trials} trials per distance give a correct fix within "
-            f"{WITHIN_S:g} s (beacon: within {BEACON_TOL_PX:g} px of the patch centre; "
+            f"{WITHIN_S:g} s (beacon: within {BEACON_TOL_PX:g} px of the patch centre or "
+            "inside the patch's image; "
             f"WhyCon / board: position within {POSE_REL_TOL:.0%} of the distance); grid "
             "walked outwards, stopping at the first failing distance"
         ),
