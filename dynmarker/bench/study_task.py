@@ -10,6 +10,40 @@ from __future__ import annotations
 #: two executors are compared.
 WALL_FIELDS = ("wall_s",)
 
+#: glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+#: Large enough that a frame's arrays (about 1-10 MB) come from the heap.
+_MMAP_THRESHOLD_BYTES = 64 * 2**20
+
+
+def restore_malloc_thresholds() -> bool:
+    """Undo what Dask's nanny does to glibc's allocator; True if it was applied.
+
+    The nanny starts each worker with ``MALLOC_TRIM_THRESHOLD_=65536``. Setting that
+    variable at all switches off glibc's dynamic mmap threshold, so every image-sized
+    array is mmapped, page-faulted and unmapped again: measured, a landing took 15-16 s
+    of CPU in such a worker against 9 s in a plain process. mallopt at run time puts
+    large allocations back on the heap, on any cluster, whoever started its workers.
+    """
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        return False
+    ok_mmap = mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES) == 1
+    ok_trim = mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_BYTES) == 1
+    return ok_mmap and ok_trim
+
 
 def warm_up() -> None:
     """Import the simulator and set one OpenCV thread: what a fresh worker's first task
@@ -20,6 +54,7 @@ def warm_up() -> None:
     import dynmarker.station.sim_fast  # noqa: F401
 
     cv2.setNumThreads(1)
+    restore_malloc_thresholds()
 
 
 def run_task(task: dict) -> dict:
@@ -31,6 +66,7 @@ def run_task(task: dict) -> dict:
     # One OpenCV thread per worker: the executor already keeps every core busy
     # (the landing bench's pool does the same).
     cv2.setNumThreads(1)
+    restore_malloc_thresholds()  # again: a worker that joined after warm-up missed it
     return one_landing(
         task["scenario"],
         task["seed"],
