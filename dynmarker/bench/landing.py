@@ -124,9 +124,10 @@ def one_landing(
     camera: str | None = None,
     variant: str = "main",
     attitude: str = "telemetry",
-    overrides: dict | None = None,
     start: tuple[float | None, float | None] = (None, None),
     search_policy: str = "fallback",
+    *,
+    overrides: dict | None = None,
 ) -> dict:
     """One fast-mode landing; the summary fields the bench needs. ``camera``: a camera
     preset in place of the scenario's; ``overrides``: scenario fields set on the seed's
@@ -252,8 +253,8 @@ def _per_1000(n: int, of: int) -> float | None:
 
 
 def make_tasks(args: argparse.Namespace, strategies: list[str], variants: list[str]) -> list:
-    """The landings to fly: (scenario, seed, strategy, timing, id_banks, camera, variant,
-    attitude)."""
+    """The landings to fly: ``one_landing``'s positional arguments (scenario, seed,
+    strategy, timing, id_banks, camera, variant, attitude, start, search_policy)."""
     seeds = range(args.first_seed, args.first_seed + args.runs)
     att = "none" if getattr(args, "no_attitude", False) else "telemetry"
     start = (getattr(args, "start_height_m", None), getattr(args, "start_offset_m", None))

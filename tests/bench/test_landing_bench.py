@@ -131,3 +131,17 @@ def test_start_options_reach_every_task_and_bad_ones_are_refused(capsys):
     assert "--start-height-m must be in" in capsys.readouterr().err
     assert bench.run(parse("--start-offset-m", "nan")) == 2
     assert "--start-offset-m must be in" in capsys.readouterr().err
+
+
+def test_every_task_binds_to_one_landing_by_position():
+    # The pool calls one_landing(*task): a parameter added in the middle of its
+    # signature once shifted the start into ``overrides`` (a merge of two branches).
+    import inspect
+
+    args = parse("--runs", "1", "--start-height-m", "10", "--start-offset-m", "1.5")
+    sig = inspect.signature(bench.one_landing)
+    for task in bench.make_tasks(args, ["dynamic"], ["naive"]):
+        bound = sig.bind(*task)
+        assert bound.arguments["start"] == (10.0, 1.5)
+        assert bound.arguments["search_policy"] == "fallback"
+        assert "overrides" not in bound.arguments
