@@ -49,15 +49,17 @@ class LocalExecutor:
         if self.workers > 1:
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
-                mp_context=multiprocessing.get_context("fork"),
+                # spawn, not fork: the study's caller may already run threads (a
+                # progress ticker, a test runner's, a Dask client's), and a forked
+                # child inherits their held locks: a fork pool hung in CI that way.
+                mp_context=multiprocessing.get_context("spawn"),
                 initializer=_init_local_worker,
             )
 
     def run(self, fn: Callable[[dict], dict], items: list[Item]) -> Iterator[Outcome]:
         if self._pool is None:
             return self._inline(fn, items)
-        # Submitted (and the workers forked) now, before the caller starts its
-        # progress thread: a fork copies no thread, but it copies held locks.
+        # Submitted now, before the caller starts its progress thread.
         futures = {self._pool.submit(fn, payload): tid for tid, payload in items}
         return self._collect(futures)
 
