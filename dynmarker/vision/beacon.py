@@ -68,7 +68,7 @@ class BeaconDetectorConfig:
     min_phase_response: float = 0.03
     max_shift_change_px: float = 12.0
     #: Consecutive agreeing evaluations needed before a fix is given.
-    min_consistent: int = 3
+    min_consistent: int = 4
     #: The weakened detector (tests, false-fix counter): plain frame differencing,
     #: no code check, no consistency. Never use it to fly.
     check_code: bool = True

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 
 import pytest
 from browser_station import chromium_path, launched_browser
@@ -52,7 +53,7 @@ async def test_simulated_landing_with_the_browser_page_as_display(tmp_path, caps
                 await run
     summary = result.summary
     assert summary["display"] == "web"
-    assert summary["landed"] is True, summary
+    assert summary["landed"] is True, json.dumps(summary)
     assert summary["wrong_model_poses"] == 0
     assert summary["marker_changes"] >= 2  # WhyCon far, ArUco near: the page changed markers
     assert n_displayed >= summary["marker_changes"]
