@@ -67,6 +67,11 @@ class LandingConfig:
     centre_tolerance_m: float = 0.05
     centre_tolerance_frac: float = 0.05
     touchdown_height_m: float = 0.15
+    #: Final approach: below this height a centred vehicle whose fix is fresh goes on
+    #: down even when the schedule's uncertainty factor would hold it. There the
+    #: acceptance radius is a few cm, and a hover just above touchdown only grows the
+    #: estimate's uncertainty (seen: 30 s held at 0.21 m, 0.3 cm off centre).
+    final_approach_m: float = 0.35
     stale_after_s: float = 0.3
     lost_timeout_s: float = 1.0
     hold_s: float = 2.0
@@ -306,6 +311,13 @@ class LandingController:
             fix_age_s=age_s,
         )
         if rate.speed_mps <= 0.0:
+            if (
+                rate.reason == "estimate too uncertain"
+                and height_m <= cfg.final_approach_m
+                and lateral_m <= accept_m
+                and age_s <= cfg.schedule.max_fix_age_s(height_m)
+            ):
+                return cfg.schedule.min_speed_mps, "descending: final approach"
             return 0.0, f"holding height: {rate.reason}"
         return rate.speed_mps, "descending"
 

@@ -943,7 +943,7 @@ class LandingPilot:
         res.control_reason = out.reason
         if hold and out.reason.startswith("descent held"):
             res.control_reason = f"descent held: attitude {res.attitude_status}"
-        res.descending = out.state == LandingState.DESCEND and out.reason == "descending"
+        res.descending = out.state == LandingState.DESCEND and out.reason.startswith("descending")
         self._search_step(
             res,
             now_s,

@@ -131,3 +131,18 @@ def test_lost_before_any_descent_holds_instead_of_climbing():
     assert out.state == LandingState.LOST
     assert out.reason == "lost: no climb from here (ceiling), holding"
     assert np.allclose(out.twist.v_cam_mps, 0)
+
+
+def test_final_approach_goes_on_down_where_the_uncertainty_factor_would_hold():
+    # At 0.25 m the acceptance radius is ~6 cm: 2 sigma of 4 cm zeroes the factor.
+    c = _controller()
+    c.step(0.1, _pose(10.0, 0.0, 30.0, 0.01))  # into DESCEND
+    out = c.step(0.2, _pose(0.25, 0.15, 13.0, 0.04))
+    assert out.reason == "descending: final approach"
+    assert _vz_down(out) == pytest.approx(S.min_speed_mps, abs=0.02)
+    # higher up the same uncertainty still holds the vehicle
+    c = _controller()
+    c.step(0.1, _pose(10.0, 0.0, 30.0, 0.01))
+    out = c.step(0.2, _pose(0.6, 0.15, 13.0, 0.05))
+    assert out.reason == "holding height: estimate too uncertain"
+    assert abs(_vz_down(out)) < 1e-9
