@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import socket
 import subprocess
 import sys
@@ -37,6 +36,7 @@ import cv2
 from dynmarker.geometry.camera import preset as camera_preset
 from dynmarker.sim.calibration_error import station_camera
 from dynmarker.sim.scenarios import Scenario
+from dynmarker.transports.access import make_token
 
 #: The vehicle's camera lever arm in body FRD, as the operator measures it for ``run``.
 CAMERA_OFFSET_FRD_M = "0.04,0,-0.06"
@@ -89,6 +89,58 @@ def levelled_by_counts(record_dir: Path) -> dict[str, int] | None:
     return counts
 
 
+def station_command(
+    *,
+    cam_port: int,
+    calibration: Path,
+    web_port: int,
+    token: str,
+    mav_port: int,
+    autopilot: str,
+    record_dir: Path,
+) -> list[str]:
+    """The ``dynmarker-station run`` command line of one HIL landing.
+
+    The token goes as ``--token=VALUE``: a value starting with '-' given as a
+    separate argument reads as an option to argparse.
+    """
+    return [
+        sys.executable,
+        "-c",
+        "import sys; from dynmarker.station.cli import station_main; sys.exit(station_main())",
+        "run",
+        "--camera",
+        f"http://127.0.0.1:{cam_port}/stream.mjpg",
+        "--calibration",
+        str(calibration),
+        "--display",
+        "web",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(web_port),
+        f"--token={token}",
+        "--no-qr",
+        "--display-timeout-s",
+        "30",
+        "--vehicle",
+        f"mavlink:udpin:127.0.0.1:{mav_port}",
+        "--autopilot",
+        autopilot,
+        "--control",
+        "landing-target",
+        "--camera-offset-m",
+        CAMERA_OFFSET_FRD_M,
+        "--video-latency-ms",
+        "auto",
+        "--safe-hold-s",
+        "0.3",
+        "--record",
+        str(record_dir),
+        "--json",
+    ]
+
+
 def run_hil(
     scenario: Scenario,
     autopilot: str,
@@ -105,7 +157,7 @@ def run_hil(
     run_dir.mkdir(parents=True, exist_ok=True)
     cal = run_dir / "calibration.yaml"
     write_calibration(cal, scenario)
-    token = secrets.token_urlsafe(16)
+    token = make_token()
     web_port, cam_port, mav_port = free_port(), free_port(), free_port(socket.SOCK_DGRAM)
     env = dict(os.environ)
     py = sys.executable
@@ -133,42 +185,15 @@ def run_hil(
     ]
     if seed is not None:
         vehicle_cmd += ["--seed", str(seed)]
-    station_cmd = [
-        py,
-        "-c",
-        "import sys; from dynmarker.station.cli import station_main; sys.exit(station_main())",
-        "run",
-        "--camera",
-        f"http://127.0.0.1:{cam_port}/stream.mjpg",
-        "--calibration",
-        str(cal),
-        "--display",
-        "web",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(web_port),
-        "--token",
-        token,
-        "--no-qr",
-        "--display-timeout-s",
-        "30",
-        "--vehicle",
-        f"mavlink:udpin:127.0.0.1:{mav_port}",
-        "--autopilot",
-        autopilot,
-        "--control",
-        "landing-target",
-        "--camera-offset-m",
-        CAMERA_OFFSET_FRD_M,
-        "--video-latency-ms",
-        "auto",
-        "--safe-hold-s",
-        "0.3",
-        "--record",
-        str(run_dir / "station-run"),
-        "--json",
-    ]
+    station_cmd = station_command(
+        cam_port=cam_port,
+        calibration=cal,
+        web_port=web_port,
+        token=token,
+        mav_port=mav_port,
+        autopilot=autopilot,
+        record_dir=run_dir / "station-run",
+    )
     t0 = time.monotonic()
     station_err = open(run_dir / "station.stderr.txt", "w")
     vehicle_err = open(run_dir / "vehicle.stderr.txt", "w")

@@ -30,8 +30,16 @@ LOOPBACK_HOSTS = frozenset({"localhost", "127.0.0.1", "::1"})
 
 
 def make_token() -> str:
-    """A fresh random access token (128 bits, URL-safe)."""
-    return secrets.token_urlsafe(16)
+    """A fresh random access token (128 bits, URL-safe, never starting with '-').
+
+    People paste tokens into command lines: one that starts with '-' reads as
+    an option there ("--token -x..." fails with "expected one argument").
+    Re-drawing costs a few bits of the 128 and keeps the alphabet URL-safe.
+    """
+    while True:
+        token = secrets.token_urlsafe(16)
+        if not token.startswith("-"):
+            return token
 
 
 def token_matches(given: str | None, expected: str) -> bool:

@@ -74,3 +74,27 @@ def test_unsupported_combinations_exit_2():
 def test_autopilot_link_refuses_unknown_autopilot():
     with pytest.raises(ValueError, match="ardupilot or px4"):
         AutopilotLink("udpout:127.0.0.1:9", "inav", t_boot_s=0.0)
+
+
+def test_the_station_command_keeps_a_token_that_starts_with_a_dash(tmp_path):
+    # CI's HIL landing once failed before flying: the drawn token began with
+    # '-' and "--token <it>" was read as an option.
+    import argparse
+
+    from dynmarker.station.run import add_arguments
+    from dynmarker.station.sim_hil import station_command
+
+    cmd = station_command(
+        cam_port=1,
+        calibration=tmp_path / "c.yaml",
+        web_port=2,
+        token="-Xy_dash-first",
+        mav_port=3,
+        autopilot="px4",
+        record_dir=tmp_path / "rec",
+    )
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(cmd[cmd.index("run") + 1 :])
+    assert args.token == "-Xy_dash-first"
+    assert args.port == 2 and args.autopilot == "px4"

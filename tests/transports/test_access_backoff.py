@@ -38,6 +38,16 @@ def test_tokens_are_random_and_compared_exactly():
     assert token_matches(t, t) and not token_matches(t[:-1], t) and not token_matches(None, t)
 
 
+def test_a_token_never_starts_with_a_dash(monkeypatch):
+    # CI once drew a token starting with '-': "--token <it>" then read as an
+    # option and the landing's station refused its own command line.
+    import dynmarker.transports.access as access
+
+    draws = iter(["-leading-dash-token-xx", "-another-one-xxxxxxxx", "fine-token-xxxxxxxxxx"])
+    monkeypatch.setattr(access.secrets, "token_urlsafe", lambda n: next(draws))
+    assert access.make_token() == "fine-token-xxxxxxxxxx"
+
+
 @pytest.mark.parametrize(
     ("host", "loop"),
     [
