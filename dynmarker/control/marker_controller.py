@@ -133,8 +133,13 @@ class MarkerControllerConfig:
     #: and its command names no bank (``MarkerCommand.bank`` is None).
     id_banks: bool = True
     allow_unilateral_steering: bool = False
-    #: Show the temporally coded beacon when nothing is acquired (opt-in).
-    beacon_acquire: bool = False
+    #: Show the temporally coded beacon: True: first and whenever WhyCon is lost;
+    #: False: never; "auto" (the default): when nothing is seen from a reported height
+    #: (``update``'s ``height_m``) where the largest WhyCon spans fewer than
+    #: ``beacon_enter_px`` (too small to be resolved: the beacon needs a few pixels).
+    #: Without a height report "auto" never shows it.
+    beacon_acquire: bool | str = "auto"
+    beacon_enter_px: float = 15.0
     #: Beacon -> WhyCon below this distance; None: where the largest WhyCon spans
     #: ``beacon_handover_px`` (well inside WhyCon's reliable range).
     beacon_exit_m: float | None = None
@@ -157,6 +162,12 @@ class MarkerControllerConfig:
         for name in ("confirm_s", "min_dwell_s", "lost_timeout_s", "min_change_interval_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.beacon_acquire not in (True, False, "auto"):
+            raise ValueError(
+                f"beacon_acquire must be True, False or 'auto', got {self.beacon_acquire!r}"
+            )
+        if not self.beacon_enter_px > 0:
+            raise ValueError(f"beacon_enter_px must be positive, got {self.beacon_enter_px}")
         if self.choice not in ("distance", "accuracy"):
             raise ValueError(f"choice must be 'distance' or 'accuracy', got {self.choice!r}")
         for name in ("aruco_s", "whycon_s"):
@@ -253,8 +264,12 @@ class MarkerController:
             )
         )
 
-        self.state = MarkerState.BEACON if cfg.beacon_acquire else MarkerState.WHYCON
+        self._auto_beacon = cfg.beacon_acquire == "auto"
+        forced = bool(cfg.beacon_acquire) and not self._auto_beacon
+        self.state = MarkerState.BEACON if forced else MarkerState.WHYCON
         self._table = BEACON_TRANSITIONS if cfg.beacon_acquire else TRANSITIONS
+        #: "auto": the beacon is shown when nothing is seen from above this height, m.
+        self.beacon_enter_m = camera.fx * self.max_whycon_outer_mm / 1000.0 / cfg.beacon_enter_px
         self.beacon_exit_m = (
             cfg.beacon_exit_m
             if cfg.beacon_exit_m is not None
@@ -302,13 +317,24 @@ class MarkerController:
             float(rotation_deg), (float(offset_mm[0]), float(offset_mm[1])), float(scale)
         )
 
-    def update(self, distance_m: float | None, now_s: float) -> MarkerCommand | None:
-        """Feed one distance estimate (camera to marker, metres) or None; maybe get a command."""
+    def beacon_needed(self, height_m: float | None) -> bool:
+        """ "auto": is the reported height one where WhyCon cannot be resolved?"""
+        return height_m is not None and height_m > self.beacon_enter_m
+
+    def update(
+        self, distance_m: float | None, now_s: float, height_m: float | None = None
+    ) -> MarkerCommand | None:
+        """Feed one distance estimate (camera to marker, metres) or None; maybe get a command.
+
+        ``height_m``: the autopilot's reported height above the ground (None: unknown),
+        which decides whether "auto" shows the beacon."""
         if distance_m is not None and not (math.isfinite(distance_m) and distance_m > 0):
             raise ValueError(
                 f"distance_m must be a positive finite number or None, got {distance_m}"
             )
         if self._entered_s is None:
+            if self._auto_beacon and self.beacon_needed(height_m):
+                self.state = MarkerState.BEACON
             self._entered_s = now_s
             self._last_estimate_s = now_s if distance_m is not None else None
             first = "beacon" if self.state == MarkerState.BEACON else "WhyCon"
@@ -318,6 +344,8 @@ class MarkerController:
         reason = None
         if event is not None and now_s - self._entered_s >= self.config.min_dwell_s:
             nxt = self._table.get((self.state, event))
+            if self._auto_beacon and nxt == MarkerState.BEACON and not self.beacon_needed(height_m):
+                nxt = None  # WhyCon can be resolved from here: keep looking for it
             if nxt is not None and self._rate_ok(now_s):
                 self.state = nxt
                 self._entered_s = now_s

@@ -197,9 +197,12 @@ class RelativePosePredictor:
         t_capture_s: float,
         *,
         yaw_observable: bool = True,
+        pos_noise_m: tuple[float, float, float] | None = None,
     ) -> bool:
         """Fuse one measured pose captured at ``t_capture_s``. Returns False (and ignores
-        it) when it is older than the last fused measurement."""
+        it) when it is older than the last fused measurement. ``pos_noise_m``: this
+        measurement's position standard deviations (x, y, z in the marker frame, m)
+        when they are not the filter's ``pos_noise_m`` (a beacon fix is coarser)."""
         T = np.asarray(T_cam_marker, dtype=np.float64)
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ValueError(f"T_cam_marker: expected a finite (4, 4) transform, got {T.shape}")
@@ -211,8 +214,14 @@ class RelativePosePredictor:
         t = (r0[3], r1[3], r2[3])
         p = [-(row[0] * t[0] + row[1] * t[1] + row[2] * t[2]) for row in R_mc]
         yaw = math.atan2(R_mc[1][0], R_mc[0][0])
+        if pos_noise_m is None:
+            r_xyz = (self.pos_noise**2,) * 3
+        else:
+            if len(pos_noise_m) != 3 or not all(math.isfinite(v) and v > 0 for v in pos_noise_m):
+                raise ValueError(f"pos_noise_m: expected 3 positive numbers, got {pos_noise_m}")
+            r_xyz = tuple(v * v for v in pos_noise_m)
         if self._axes is None:
-            var0 = [self.pos_noise**2] * 3 + [1e3 if not yaw_observable else self.yaw_noise**2]
+            var0 = list(r_xyz) + [1e3 if not yaw_observable else self.yaw_noise**2]
             pos0 = p + [yaw if yaw_observable else 0.0]
             v0 = self.v0_std**2
             self._axes = [[pos0[i], 0.0, var0[i], 0.0, 0.0, v0] for i in range(4)]
@@ -223,14 +232,14 @@ class RelativePosePredictor:
             return False
         axes = self._propagate(self._axes, self.t_s, t_capture_s)
         z = p + [yaw]
-        r_pos, r_yaw = self.pos_noise**2, self.yaw_noise**2
+        r_yaw = self.yaw_noise**2
         for i in range(4 if yaw_observable else 3):
             ax = axes[i]
             pos, vel, pp, pv, vp, vv = ax
             y = z[i] - pos
             if i == 3:
                 y = wrap_angle_rad(y)
-            s_inv = 1.0 / (pp + (r_pos if i < 3 else r_yaw))
+            s_inv = 1.0 / (pp + (r_xyz[i] if i < 3 else r_yaw))
             k_p, k_v = pp * s_inv, vp * s_inv
             pos, vel = pos + k_p * y, vel + k_v * y
             if i == 3:

@@ -8,7 +8,10 @@ What a flight controller sends a companion computer, as the station gets it:
   clock (its boot time: an offset from station time, and a drift);
 * ``TimesyncMessage`` (MAVLink TIMESYNC): the answer to the station's
   request, ``tc1_ns`` = the autopilot's time when it got the request,
-  ``ts1_ns`` = the station's own stamp echoed back.
+  ``ts1_ns`` = the station's own stamp echoed back;
+* ``DistanceSensorMessage`` (MAVLink DISTANCE_SENSOR) from a downward
+  rangefinder (``dynmarker.sim.rangefinder``): the height report, with its
+  own rate, lag, noise and scale error, on the same link.
 
 Every message carries ``t_arrival_s`` (station time): sent time plus the
 link's latency and jitter, in order. The driver delivers each at its arrival;
@@ -24,9 +27,16 @@ measured from north (world y) clockwise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from dynmarker.sim.rangefinder import (
+    ORIENTATION_DOWN,
+    DistanceSensorMessage,
+    Rangefinder,
+    RangefinderParams,
+)
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,8 @@ class TelemetryParams:
     stop_after_s: float | None = None
     #: The autopilot does not answer TIMESYNC (the station maps clocks by arrival).
     answer_timesync: bool = True
+    #: The downward rangefinder's DISTANCE_SENSOR on the same link (None: no height report).
+    rangefinder: RangefinderParams | None = field(default_factory=RangefinderParams)
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
@@ -110,14 +122,18 @@ class AutopilotTelemetry:
         self._last_arrival_s = -math.inf
         self.n_sent = 0
         self.n_timesync_answers = 0
+        # Its own random stream: adding it never changes the attitude a seed gives.
+        self.rangefinder = Rangefinder(p.rangefinder, seed) if p.rangefinder else None
+        self._t_prev_s: float | None = None
 
     def autopilot_time_s(self, t_station_s: float) -> float:
         """Truth: the autopilot's clock at a station time."""
         return t_station_s * (1.0 + self.drift) + self.clock_offset_s
 
-    def _arrival(self, t_sent_s: float) -> float:
+    def _arrival(self, t_sent_s: float, rng=None) -> float:
         p = self.params
-        extra = abs(float(self._rng.normal(0.0, p.jitter_s))) if p.jitter_s > 0 else 0.0
+        rng = self._rng if rng is None else rng
+        extra = abs(float(rng.normal(0.0, p.jitter_s))) if p.jitter_s > 0 else 0.0
         t = max(t_sent_s + p.latency_s + extra, self._last_arrival_s)  # one ordered link
         self._last_arrival_s = t
         return t
@@ -126,7 +142,27 @@ class AutopilotTelemetry:
         stop = self.params.stop_after_s
         return stop is None or t_s < stop
 
-    def on_physics(self, t_s: float, vehicle) -> list[AttitudeMessage]:
+    def on_physics(self, t_s: float, vehicle) -> list[AttitudeMessage | DistanceSensorMessage]:
+        out: list = []
+        rf = self.rangefinder
+        if rf is not None:
+            rf.step(0.0 if self._t_prev_s is None else t_s - self._t_prev_s, vehicle)
+            self._t_prev_s = t_s
+            if rf.due(t_s) and self._alive(t_s) and not getattr(vehicle, "landed", False):
+                cm, lo_cm, hi_cm = rf.reading_cm(vehicle)
+                out.append(
+                    DistanceSensorMessage(
+                        time_boot_ms=int(math.floor(self.autopilot_time_s(t_s) * 1000.0)),
+                        current_distance_cm=cm,
+                        min_distance_cm=lo_cm,
+                        max_distance_cm=hi_cm,
+                        orientation=ORIENTATION_DOWN,
+                        t_arrival_s=self._arrival(t_s, rf.rng),
+                    )
+                )
+        return out + self._attitude(t_s, vehicle)
+
+    def _attitude(self, t_s: float, vehicle) -> list[AttitudeMessage]:
         if self._next_s is None:
             self._next_s = t_s
         if t_s + 1e-12 < self._next_s:

@@ -55,6 +55,7 @@ from typing import Literal
 
 import numpy as np
 
+from dynmarker.control.altitude import HeightTracker, height_from_range
 from dynmarker.control.attitude import (
     AttitudeConfig,
     AttitudeLookup,
@@ -129,6 +130,15 @@ class LandingOptions:
     #: with ``--search-policy``.
     search: SearchConfig | None = None
     search_after_s: float = 8.0
+    #: Beacon fixes (a bearing and the reported height) carry the vehicle down to
+    #: this height and no lower, m: below it WhyCon must have taken over (None: 0.75 x
+    #: the marker controller's beacon exit distance). A beacon position rests on the
+    #: height report; it never brings the vehicle to the ground.
+    beacon_floor_m: float | None = None
+    #: A beacon fix's position is refused when the reported height and the distance
+    #: the beacon's apparent size gives differ by more than this factor (a wrong height
+    #: report: the station holds rather than descend on it).
+    beacon_height_check_factor: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -200,6 +210,13 @@ class StepResult:
     control_reason: str = ""
     #: The beacon fix of this frame (bearing; position when attitude and height are known).
     beacon: BeaconObservation | None = None
+    #: The beacon fix was flown on (it gave this frame's pose).
+    beacon_flown: bool = False
+    #: The autopilot's height report at the capture time: the camera's height above the
+    #: ground, m (None unless ``height_status`` is ok), and its status (ok / stale /
+    #: missing / out_of_range / no_attitude / inconsistent).
+    height_report_m: float | None = None
+    height_status: str = "missing"
     #: The attitude at the capture time: ok / held / stale / missing, or off (mode none).
     attitude_status: str = "off"
     #: How the pose was levelled: telemetry, marker (its own normal), assumed (level camera).
@@ -242,7 +259,9 @@ class StationPipeline:
         self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
         self.timeline = self.pairing.timeline
         self.link_state = DisplayLinkState(self.config.hold_unconfirmed)
-        self.pilot = LandingPilot(self.T_body_cam, self.config, camera.half_fov_min_rad)
+        self.pilot = LandingPilot(
+            self.T_body_cam, self.config, camera.half_fov_min_rad, fx_px=camera.fx
+        )
         self.landing = self.pilot.landing
         self._pending_shows: list[MarkerCommand] = []
         self._current: MarkerCommand | None = None
@@ -258,9 +277,32 @@ class StationPipeline:
         self.attitude = self.pilot.attitude
         # The beacon (opt-in, marker.beacon_acquire): bearing fixes while it is shown.
         self.beacon = BeaconObserver(camera)
-        #: The autopilot's reported height above the ground, m (the host sets it; None:
-        #: unknown, a beacon fix is then a bearing only).
-        self.height_m: float | None = None
+        #: The autopilot's height report (DISTANCE_SENSOR), on the attitude's clock: the
+        #: host feeds it (``dynmarker.station.sim_telemetry``, ``vehicles.mavlink``).
+        self.height = HeightTracker(self.attitude.clock)
+        #: Beacon fixes without a usable height (no position: nothing flown on them),
+        #: and those refused because the height disagreed with the beacon's size.
+        self.n_beacon_fixes_unplaced = 0
+        self.n_beacon_height_inconsistent = 0
+        lo = self.config.landing
+        self.pilot.beacon_floor_m = (
+            lo.beacon_floor_m
+            if lo.beacon_floor_m is not None
+            else 0.75 * self.controller.beacon_exit_m
+        )
+
+    def beacon_summary(self) -> dict:
+        """What the beacon and the height report did, for a run's summary."""
+        h = self.height
+        return {
+            "fixes": self.beacon.n_fixes,
+            "fixes_flown": self.pilot.n_beacon_fixes_flown,
+            "fixes_unplaced": self.n_beacon_fixes_unplaced,
+            "height_inconsistent": self.n_beacon_height_inconsistent,
+            "floor_hold_steps": self.pilot.n_beacon_floor_holds,
+            "height_reports": h.n_samples,
+            "height_reports_invalid": h.n_invalid,
+        }
 
     @property
     def n_attitude_fallbacks(self) -> int:
@@ -273,7 +315,7 @@ class StationPipeline:
         """The first config(s) to show; call once the display session is open."""
         if not self._started:
             self._started = True
-            cmd = self.planner.initial_command(now_s)
+            cmd = self.planner.initial_command(now_s, self.reported_height_m(now_s)[0])
             if cmd is not None:
                 self._pending_shows.append(cmd)
         return self._take_shows()
@@ -338,7 +380,8 @@ class StationPipeline:
     def process_frame(self, image: np.ndarray, t_capture_s: float, now_s: float) -> StepResult:
         self.n_frames += 1
         res = StepResult(t_capture_s=t_capture_s, t_s=now_s)
-        res.beacon = self._observe_beacon(image, t_capture_s)
+        res.height_report_m, res.height_status = self.reported_height_m(t_capture_s)
+        res.beacon = self._observe_beacon(image, t_capture_s, res.height_report_m)
         det, lookup, cands = self.pairing.perceive(image, t_capture_s, now_s)
         res.detection = det
         if det is None:
@@ -370,16 +413,41 @@ class StationPipeline:
         d_ctl = res.distance_m
         if d_ctl is None and res.beacon is not None:
             d_ctl = res.beacon.distance_m
-        cmd = self.planner.update_controller(d_ctl, now_s)
+        h_now = self.reported_height_m(now_s)[0]
+        cmd = self.planner.update_controller(d_ctl, now_s, h_now)
         if cmd is not None:
             self._pending_shows.append(cmd)
         # Landing + PBVS.
         allowed = self.link_state.descent_allowed
-        self.pilot.control(res, det if paired else None, now_s, descent_allowed=allowed)
+        self.pilot.control(
+            res, det if paired else None, now_s, descent_allowed=allowed, height_now_m=h_now
+        )
         res.shows = self._take_shows()
         return res
 
-    def _observe_beacon(self, image, t_capture_s: float):
+    def reported_height_m(self, t_s: float) -> tuple[float | None, str]:
+        """The camera's height above the ground at station time ``t_s`` from the
+        autopilot's height report, m, and its status; None unless it is "ok".
+
+        The rangefinder's slant range is levelled with the attitude at that time, and
+        the mount's lever arm added (the camera sits ``T_body_cam`` from the sensor at
+        the body origin). Without a usable attitude there is no height ("no_attitude"):
+        a slant range is not a height.
+        """
+        look = self.height.lookup(t_s)
+        if not look.usable:
+            return None, look.status
+        if self.config.attitude == "none":
+            return look.range_m + float(self.T_body_cam[2, 3]), "ok"
+        att = self.attitude.lookup(t_s)
+        if not att.usable:
+            return None, "no_attitude"
+        h_body = height_from_range(look.range_m, att.roll_rad, att.pitch_rad)
+        dz = float((att.R_level_body_flu @ self.T_body_cam[:3, 3])[2])
+        h = h_body + dz
+        return (h, "ok") if h > 0 else (None, "out_of_range")
+
+    def _observe_beacon(self, image, t_capture_s: float, height_m: float | None):
         """The beacon observation of this frame (None unless a beacon is on screen)."""
         cur = self._current
         if cur is None or not isinstance(cur.model_spec, Beacon):
@@ -392,9 +460,32 @@ class StationPipeline:
             R_bc = self.T_body_cam[:3, :3]
             R_lcam_cam = R_bc.T @ att.R_level_body_flu @ R_bc
         tb = self.pairing.presented_s(cur.config_id)
-        return self.beacon.observe(
-            image, t_capture_s, cur.config_id, cur.model_spec, tb, R_lcam_cam, self.height_m
+        obs = self.beacon.observe(
+            image, t_capture_s, cur.config_id, cur.model_spec, tb, R_lcam_cam, height_m
         )
+        if obs is None:
+            return None
+        if obs.p_lcam_marker_m is None:
+            self.n_beacon_fixes_unplaced += 1
+            return obs
+        if not self._height_agrees(obs, cur.model_spec):
+            self.n_beacon_height_inconsistent += 1
+            return replace(obs, p_lcam_marker_m=None, distance_m=None)
+        return obs
+
+    def _height_agrees(self, obs: BeaconObservation, spec: Beacon) -> bool:
+        """Does the beacon's apparent size say about the distance the height report gives?
+
+        The patch's pixel area is a coarse range (blur and the detector's mask make it
+        some tens of percent off), independent of the rangefinder: a height report off
+        by more than ``beacon_height_check_factor`` is a wrong one."""
+        area_px = obs.fix.area_px
+        if not area_px > 0:
+            return False
+        a_m2 = spec.width_mm * spec.height_mm * 1e-6
+        d_size_m = math.sqrt(self.camera.fx * self.camera.fy * a_m2 / area_px)
+        k = self.config.landing.beacon_height_check_factor
+        return d_size_m / k <= obs.distance_m <= d_size_m * k
 
     def tick(self, now_s: float) -> StepResult:
         """No frame arrived (video stalled): run the landing logic without a pose
@@ -458,14 +549,17 @@ class MarkerPlanner:
             mcfg = replace(mcfg, whycon_outer_mm=outer)
         self.controller = MarkerController(camera, screen, mcfg)
 
-    def initial_command(self, now_s: float) -> MarkerCommand | None:
-        return self._strategy_filter(self.controller.update(None, now_s))
+    def initial_command(self, now_s: float, height_m: float | None = None) -> MarkerCommand | None:
+        height_m = height_m if self.config.strategy == "dynamic" else None
+        return self._strategy_filter(self.controller.update(None, now_s, height_m=height_m))
 
-    def update_controller(self, distance_m: float | None, now_s: float) -> MarkerCommand | None:
+    def update_controller(
+        self, distance_m: float | None, now_s: float, height_m: float | None = None
+    ) -> MarkerCommand | None:
         strategy = self.config.strategy
         if strategy != "dynamic":
             return None  # a static marker never changes
-        return self.controller.update(distance_m, now_s)
+        return self.controller.update(distance_m, now_s, height_m=height_m)
 
     def _strategy_filter(self, cmd: MarkerCommand | None) -> MarkerCommand | None:
         strategy = self.config.strategy
@@ -735,9 +829,14 @@ class LandingPilot:
     operator's landing signal."""
 
     def __init__(
-        self, T_body_cam, config: PipelineConfig, half_fov_min_rad: float | None = None
+        self,
+        T_body_cam,
+        config: PipelineConfig,
+        half_fov_min_rad: float | None = None,
+        fx_px: float = 500.0,
     ) -> None:
         self.config = config
+        self._fx_px = float(fx_px)
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
         # camera on the body's vertical axis so the body (not the lens) is centred.
@@ -780,8 +879,18 @@ class LandingPilot:
                 scfg = replace(scfg, half_fov_min_rad=half_fov_min_rad)
             self.search = SearchController(scfg)
         self._t_first_step_s: float | None = None
+        #: Beacon fixes never carry the vehicle below this height, m (the pipeline sets it).
+        self.beacon_floor_m = 0.0
+        #: Whether the newest fix came from the beacon.
+        self._last_fix_beacon = False
+        self.n_beacon_fixes_flown = 0
+        #: Steps whose descent was held because only the beacon had been seen at or
+        #: below the floor (waiting for WhyCon).
+        self.n_beacon_floor_holds = 0
 
-    def _search_step(self, res: StepResult, now_s: float, *, fix: bool, seen: bool, state) -> None:
+    def _search_step(
+        self, res: StepResult, now_s: float, *, fix: bool, seen: bool, state, height_m=None
+    ) -> None:
         """Nothing acquired for a while: the search flies instead of the landing logic.
 
         "Nothing" means no detection at all, paired or not, on frames the timeline
@@ -797,7 +906,7 @@ class LandingPilot:
             waited = now_s - self._t_first_step_s
             if state != LandingState.ACQUIRE or waited < self.config.landing.search_after_s:
                 return
-            search.start(now_s)
+            search.start(now_s, height_m)
         if search.phase == SearchPhase.FOUND:
             return
         sout = search.step(now_s, fix=fix)
@@ -877,14 +986,57 @@ class LandingPilot:
         res.levelled_by = "assumed"
         return levelled_T_cam_marker(det), True
 
+    def _fly_beacon(self, res: StepResult, now_s: float) -> PoseInput | None:
+        """A placed beacon fix as a measurement: the screen's position in the levelled
+        camera frame, yaw unknown (as WhyCon's), fused with its own, larger noise."""
+        obs = res.beacon
+        p = np.asarray(obs.p_lcam_marker_m, dtype=np.float64)
+        T_level = make_T(np.eye(3), p)
+        res.T_levelled_cam_marker = T_level
+        res.levelled_by = "telemetry"
+        res.beacon_flown = True
+        self.n_beacon_fixes_flown += 1
+        T_vcam = T_level.copy()
+        T_vcam[:3, 3] -= self._d_cam_vcam
+        if self.predictor is None:
+            return PoseInput(T_vcam, res.t_capture_s, yaw_observable=False)
+        # Horizontal: the bearing's error (about a pixel, more with blur) times the
+        # distance plus the height's error times the offset; vertical: the height's.
+        d = float(np.linalg.norm(p))
+        lateral = float(math.hypot(p[0], p[1]))
+        s_xy = 0.01 + 2.0 * d / self._fx_px + 0.03 * lateral
+        s_z = 0.02 + 0.02 * float(p[2])
+        self.predictor.update(
+            T_vcam, res.t_capture_s, yaw_observable=False, pos_noise_m=(s_xy, s_xy, s_z)
+        )
+        self.fix_rate.on_fix(res.t_capture_s)
+        self._last_fix = (res.t_capture_s, False, False)
+        self._last_fix_beacon = True
+        return self._predicted_pose(now_s)
+
     def control(
-        self, res: StepResult, det: Detection | None, now_s: float, *, descent_allowed: bool
+        self,
+        res: StepResult,
+        det: Detection | None,
+        now_s: float,
+        *,
+        descent_allowed: bool,
+        height_now_m: float | None = None,
     ) -> None:
-        """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose."""
+        """Landing logic + PBVS on the (levelled, virtual-camera, predicted) pose.
+
+        Without a paired detection a placed beacon fix (``res.beacon`` with a
+        position) is the measurement; its descent stops at ``beacon_floor_m``."""
         lo = self.config.landing
         pose = None
         hold = False
-        if det is not None:
+        beacon_ok = (
+            det is None and res.beacon is not None and res.beacon.p_lcam_marker_m is not None
+        )
+        if beacon_ok:
+            pose = self._fly_beacon(res, now_s)
+        elif det is not None:
+            self._last_fix_beacon = False
             T_level, hold = self.level(res, det)
             res.T_levelled_cam_marker = T_level
             # = T_vcam_cam @ T_level: T_vcam_cam is a pure translation.
@@ -904,11 +1056,20 @@ class LandingPilot:
             hold = self._last_fix[2]
             pose = self._predicted_pose(now_s)
         res.attitude_hold = hold
+        floor_hold = False
+        if pose is not None and det is None and self._last_fix_beacon:
+            # Only the beacon: its position rests on the height report, so it brings
+            # the vehicle down to where WhyCon takes over and no lower.
+            if float(pose.T_cam_marker[2, 3]) <= self.beacon_floor_m:
+                floor_hold = True
+                self.n_beacon_floor_holds += 1
         if pose is not None:
             res.fix_rate_hz = pose.fix_rate_hz
             res.sigma_xy_m = pose.sigma_xy_m
             res.fix_age_s = now_s - pose.t_capture_s
-        out = self.landing.step(now_s, pose, descent_allowed=descent_allowed and not hold)
+        out = self.landing.step(
+            now_s, pose, descent_allowed=descent_allowed and not hold and not floor_hold
+        )
         # The operator's landing signal, once tracking is stable.
         if (
             lo.land_after_centred_s is not None
@@ -943,14 +1104,17 @@ class LandingPilot:
         res.control_reason = out.reason
         if hold and out.reason.startswith("descent held"):
             res.control_reason = f"descent held: attitude {res.attitude_status}"
+        elif floor_hold and out.reason.startswith("descent held"):
+            res.control_reason = "descent held: beacon floor, waiting for WhyCon"
         res.descending = out.state == LandingState.DESCEND and out.reason.startswith("descending")
         self._search_step(
             res,
             now_s,
-            fix=det is not None,
+            fix=det is not None or beacon_ok,
             # an invalidated frame was not even searched: not "nothing seen"
-            seen=res.detection is not None or res.invalidated,
+            seen=res.detection is not None or res.invalidated or beacon_ok,
             state=out.state,
+            height_m=height_now_m,
         )
         if self.predictor is not None and self.predictor.initialised and pose is not None:
             # The command in the marker frame, for the predictor's next propagation.

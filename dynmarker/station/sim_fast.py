@@ -209,7 +209,11 @@ class LandingRecorder:
         yaw_true = yaw_of_R_cam_marker_deg(T_cam_marker_true[:3, :3])
         est_p = None
         est_yaw = None
-        if res.T_cam_marker is not None and res.detection is not None:
+        if res.beacon_flown and res.T_levelled_cam_marker is not None:
+            T_inv = np.linalg.inv(res.T_levelled_cam_marker)
+            T_world_body_est = T_world_marker @ T_inv @ self._inv(T_body_cam)
+            est_p = tuple(float(v) for v in T_world_body_est[:3, 3])
+        elif res.T_cam_marker is not None and res.detection is not None:
             # Body origin in the world as the controller saw it (the levelled pose;
             # the screen's pose is known).
             T_level = res.T_levelled_cam_marker
@@ -225,6 +229,9 @@ class LandingRecorder:
         wrong = res.config_id is not None and res.config_id not in on_screen
         if res.config_id is not None:
             self._last_fix = (t_capture_true_s, wrong)
+        elif res.beacon_flown:
+            # A beacon fix names its config by its code: wrong unless that one was shown.
+            self._last_fix = (t_capture_true_s, res.beacon.config_id not in on_screen)
         unsafe = res.descending and self._unsafe(t_ready_s, float(p_world_m[2]))
         f = FrameTruth(
             t_capture_s=t_capture_true_s,
@@ -278,6 +285,9 @@ class LandingRecorder:
                 fix_rate_hz=res.fix_rate_hz,
                 sigma_xy_m=res.sigma_xy_m,
                 fix_age_s=res.fix_age_s,
+                beacon_flown=res.beacon_flown,
+                height_report_m=res.height_report_m,
+                height_status=res.height_status,
                 reason=res.control_reason,
             )
         if self.video is not None and image is not None:
@@ -402,6 +412,28 @@ class SimBase:
             vt.on_named_detection(stamp, res.detection.config_id, res.first_sighting_t_capture_s)
         self.pipeline.set_timing_errors(vt.capture_time_error_s(), vt.clock_sync_error_s())
         return res, stamp
+
+    def _note_search(self, t_log_s: float) -> bool:
+        """Log the search's start and end once each; True when it was aborted (the
+        attempt is given up: the operator takes over)."""
+        search = self.pipeline.pilot.search
+        if search is None:
+            return False
+        if search.phase is not None and not getattr(self, "_search_logged", False):
+            self._search_logged = True
+            self.log.write("search", t_log_s, event="start", policy=search.config.policy.value)
+        if search.t_end_s is not None and not getattr(self, "_search_end_logged", False):
+            self._search_end_logged = True
+            self.log.write("search", t_log_s, event="end", outcome=search.phase.value)
+            return search.phase.value == "search_aborted"
+        return False
+
+    def _station_extra(self) -> dict:
+        """The summary's fields both modes give alike: the search and the beacon."""
+        return {
+            "search": self.pipeline.pilot.search_summary(),
+            "beacon": self.pipeline.beacon_summary(),
+        }
 
     def _start_records(self, scenario: Scenario, options: SimOptions) -> None:
         self.log = RunLog(options.run_dir)
@@ -577,7 +609,9 @@ class FastSim(SimBase):
         for m in msgs:
             self.clock.call_at(
                 m.t_arrival_s,
-                lambda m=m: deliver_telemetry(self.pipeline.attitude, m, self.clock.now_s),
+                lambda m=m: deliver_telemetry(
+                    self.pipeline.attitude, m, self.clock.now_s, self.pipeline.height
+                ),
             )
 
     def _capture(self) -> None:
@@ -638,18 +672,12 @@ class FastSim(SimBase):
         )
         if self._disconnected and res.descending:
             self.n_descents_display_down += 1
-        if res.config_id is not None:
+        if res.config_id is not None or res.beacon_flown:
             self._acquired = True
         timeout = self.options.acquire_timeout_s
         search = self.pipeline.pilot.search
-        if search is not None and search.phase is not None and not self._search_logged:
-            self._search_logged = True
-            self.log.write("search", now, event="start", policy=search.config.policy.value)
-        if search is not None and search.t_end_s is not None and not self._search_end_logged:
-            self._search_end_logged = True
-            self.log.write("search", now, event="end", outcome=search.phase.value)
-            if search.phase.value == "search_aborted":
-                self._done = True  # the attempt is given up: the operator takes over
+        if self._note_search(now):
+            self._done = True  # the attempt is given up: the operator takes over
         if search is not None:
             timeout = None  # the search and its policy decide when to give up
         if not self._acquired and timeout is not None and now > timeout:
@@ -718,7 +746,7 @@ class FastSim(SimBase):
             "timeline_margin_ms": round(1000 * self.pipeline.margin_s, 2),
             "descents_while_display_down": self.n_descents_display_down,
             "never_acquired": self.never_acquired or not self._acquired,
-            "search": self.pipeline.pilot.search_summary(),
+            **self._station_extra(),
             "retransmits": self.session.n_retransmits,
             "messages_dropped": self.to_display.stats.dropped + self.to_station.stats.dropped,
             "display_connections": self.display.n_connections,

@@ -432,6 +432,7 @@ class RealtimeSim(SimBase):
             "max_tilt_deg": round(self.vehicle.max_tilt_deg, 2),
             "attitude": self.pipeline.config.attitude,
             "attitude_fallback_frames": self.pipeline.n_attitude_fallbacks,
+            **self._station_extra(),
             "wall_s": round(wall, 3),
         }
         T_final = self.rig.T_cam_marker(self.vehicle.T_world_cam)
@@ -719,7 +720,9 @@ class RealtimeSim(SimBase):
             return
         t = self.now()
         loop = asyncio.get_running_loop()
-        loop.run_in_executor(self._pipe_pool, deliver_telemetry, self.pipeline.attitude, msg, t)
+        loop.run_in_executor(
+            self._pipe_pool, deliver_telemetry, self.pipeline.attitude, msg, t, self.pipeline.height
+        )
 
     def _timesync_poll(self) -> None:
         now = self.now()
@@ -890,6 +893,9 @@ class RealtimeSim(SimBase):
         )
         if self._feed is not None:
             self._publish_operator(res, image, frame)
+        if self._note_search(self.now() - self._t0):
+            self._done.set()  # the search gave up (policy abort): the operator takes over
+            return
         cmd = VelocityCommand(tuple(float(v) for v in res.v_body_mps), float(res.yaw_rate_radps))
         loop = asyncio.get_running_loop()
         if res.land:
