@@ -6,7 +6,9 @@ family change is decided. Guards only decide which event fires:
 
 * NEAR: the distance estimate stayed below the switch distance for
   ``confirm_s`` and ``min_consecutive`` estimates in a row;
-* FAR: it stayed above the exit distance (switch distance + hysteresis) as long;
+* FAR: it stayed above the exit distance (switch distance + hysteresis) as long
+  (showing WhyCon with the beacon enabled: above ``beacon_enter_m``, where the
+  ring is too small to be resolved reliably);
 * LOST: no estimate for ``lost_timeout_s`` (re-acquire with the long-range marker);
 
 and no event is acted on before the state has been held for ``min_dwell_s``.
@@ -76,6 +78,8 @@ BEACON_TRANSITIONS: dict[tuple[MarkerState, MarkerEvent], MarkerState] = {
     **TRANSITIONS,
     (MarkerState.BEACON, MarkerEvent.ACQUIRED): MarkerState.WHYCON,
     (MarkerState.WHYCON, MarkerEvent.LOST): MarkerState.BEACON,
+    # WhyCon seen, but farther than it is resolved reliably (``beacon_enter_m``).
+    (MarkerState.WHYCON, MarkerEvent.FAR): MarkerState.BEACON,
 }
 
 #: WhyCon quiet zone per side as a fraction of the outer diameter (as in specs.WhyCon).
@@ -401,6 +405,9 @@ class MarkerController:
             near, far = fam == "aruco_board", fam != "aruco_board"
         else:
             near, far = distance_m < self.switch_distance_m, distance_m > self.exit_distance_m
+        if self.state == MarkerState.WHYCON and cfg.beacon_acquire:
+            # Far for WhyCon means where its ring is too small to be resolved reliably.
+            far = distance_m > self.beacon_enter_m
         if near:
             self._near_since = now_s if self._near_since is None else self._near_since
             self._near_count += 1

@@ -135,10 +135,11 @@ class LandingOptions:
     #: the marker controller's beacon exit distance). A beacon position rests on the
     #: height report; it never brings the vehicle to the ground.
     beacon_floor_m: float | None = None
-    #: A beacon fix's position is refused when the reported height and the distance
-    #: the beacon's apparent size gives differ by more than this factor (a wrong height
-    #: report: the station holds rather than descend on it).
-    beacon_height_check_factor: float = 2.0
+    #: A beacon fix's position is refused when the distance the reported height gives
+    #: exceeds this factor times the distance the beacon's apparent size gives (a height
+    #: report too high, which would bring the vehicle down faster and lower than it
+    #: thinks: the station holds rather than descend on it).
+    beacon_height_check_factor: float = 1.6
 
 
 @dataclass(frozen=True)
@@ -474,18 +475,22 @@ class StationPipeline:
         return obs
 
     def _height_agrees(self, obs: BeaconObservation, spec: Beacon) -> bool:
-        """Does the beacon's apparent size say about the distance the height report gives?
+        """Is the distance the height report gives no farther than the beacon's apparent
+        size allows?
 
-        The patch's pixel area is a coarse range (blur and the detector's mask make it
-        some tens of percent off), independent of the rangefinder: a height report off
-        by more than ``beacon_height_check_factor`` is a wrong one."""
+        The patch's pixel area is a range independent of the rangefinder, but a
+        one-sided one: the detector's mask can cover part of the patch (seen: a fifth
+        of it for a second), never much more than all of it (blur adds a pixel or two
+        around it). So the size's distance is about an upper bound, and a height
+        report too high (the dangerous direction: the vehicle would come down faster
+        and lower than it believes) is caught beyond ``beacon_height_check_factor``
+        times it. One too low only makes the beacon's descent stop higher up."""
         area_px = obs.fix.area_px
         if not area_px > 0:
             return False
         a_m2 = spec.width_mm * spec.height_mm * 1e-6
         d_size_m = math.sqrt(self.camera.fx * self.camera.fy * a_m2 / area_px)
-        k = self.config.landing.beacon_height_check_factor
-        return d_size_m / k <= obs.distance_m <= d_size_m * k
+        return obs.distance_m <= self.config.landing.beacon_height_check_factor * d_size_m
 
     def tick(self, now_s: float) -> StepResult:
         """No frame arrived (video stalled): run the landing logic without a pose

@@ -49,6 +49,7 @@ from dynmarker.cameras.replay import RecordedRun, ReplayCamera, is_run_folder
 from dynmarker.geometry.camera import CameraModel
 from dynmarker.markers.screen import ScreenGeometry
 from dynmarker.station.recording import RunRecorder, jsonable
+from dynmarker.station.search_options import add_search_arguments, landing_options
 from dynmarker.vehicles import landing_target as lt
 from dynmarker.vehicles.base import CONTROL_MODES, TargetObservation, VelocityCommand
 
@@ -263,6 +264,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=2.0,
         help="after the camera stops: keep the safe state (hover) this long, then exit",
     )
+    # Off by default: a real vehicle flies no pattern it was not asked for.
+    add_search_arguments(p, default="off")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
     p.add_argument("--duration-s", type=float, default=None, help="stop after this long")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -489,6 +492,9 @@ class RunSummary:
     replay_mismatches: list[str] = field(default_factory=list)
     record_dir: str | None = None
     video_latency_ms: float | None = None
+    #: What the search did (``--search-policy``) and the beacon / height report.
+    search: dict = field(default_factory=dict)
+    beacon: dict = field(default_factory=dict)
     wall_s: float = 0.0
 
 
@@ -698,6 +704,12 @@ def run_station(args) -> RunSummary:
 
     t_wall0 = time.monotonic()
     summary = RunSummary()
+    try:
+        landing = landing_options(
+            getattr(args, "search_policy", "off"), getattr(args, "search_timeout_s", None)
+        )
+    except ValueError as exc:
+        raise RunError(str(exc)) from None
     cam, replay_run = _open_camera(args)
     _resolve_vehicle_args(args, replay_run)
     camera = _load_camera_model(args, replay_run)
@@ -721,7 +733,9 @@ def run_station(args) -> RunSummary:
         # one (no vehicle, the dry run, a replay) the camera is taken as level.
         feeds_attitude = hasattr(vehicle, "feed_attitude") and replay_run is None
         config = PipelineConfig(
-            strategy=strategy, attitude="telemetry" if feeds_attitude else "none"
+            strategy=strategy,
+            attitude="telemetry" if feeds_attitude else "none",
+            landing=landing,
         )
         if dictionary is not None:
             config = replace(config, marker=replace(config.marker, aruco_dictionary=dictionary))
@@ -842,7 +856,7 @@ def run_station(args) -> RunSummary:
                 if recorder:
                     recorder.display_event(_event_to_record(event, frame.index))
             if feeds_attitude:
-                vehicle.feed_attitude(pipeline.attitude, now_s)
+                vehicle.feed_attitude(pipeline.attitude, now_s, pipeline.height)
             res = pipeline.process_frame(frame.image, frame.t_capture_s, now_s)
             if feeds_attitude and res.T_cam_marker is not None and res.levelled_by != "telemetry":
                 _warn_attitude(res, frame.index)
@@ -933,6 +947,8 @@ def run_station(args) -> RunSummary:
             recorder.close()
         if isinstance(display, ReplayDisplay):
             summary.replay_mismatches.extend(display.mismatches)
+        summary.search = pipeline.pilot.search_summary()
+        summary.beacon = pipeline.beacon_summary()
         summary.wall_s = time.monotonic() - t_wall0
     return summary
 

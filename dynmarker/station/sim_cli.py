@@ -22,24 +22,14 @@ from pathlib import Path
 
 from dynmarker.sim.scenarios import SCENARIOS
 
-SEARCH_POLICIES = ("strict", "fallback", "abort", "off")
+# Re-exported: the landing bench and older callers import them from here.
+from dynmarker.station.search_options import (
+    SEARCH_POLICIES,
+    add_search_arguments,
+    landing_options,
+)
 
-
-def landing_options(policy: str = "fallback", timeout_s: float | None = None):
-    """The station's LandingOptions for a search policy (``off``: no search)."""
-    from dynmarker.control.search import SearchConfig
-    from dynmarker.station.pipeline import LandingOptions
-
-    if policy not in SEARCH_POLICIES:
-        raise ValueError(f"search policy must be one of {', '.join(SEARCH_POLICIES)}")
-    if policy == "off":
-        return LandingOptions(search=None)
-    if timeout_s is not None and not (math.isfinite(timeout_s) and timeout_s > 0):
-        raise ValueError(f"--search-timeout-s must be > 0, got {timeout_s}")
-    cfg = SearchConfig(policy=policy)
-    if timeout_s is not None:
-        cfg = SearchConfig(policy=policy, timeout_s=timeout_s)
-    return LandingOptions(search=cfg)
+__all__ = ["SEARCH_POLICIES", "landing_options"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -118,18 +108,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="horizontal start offset from the screen centre (beyond the view: a search)",
     )
-    parser.add_argument(
-        "--search-policy",
-        choices=SEARCH_POLICIES,
-        default="fallback",
-        help="nothing seen for 8 s: climb and fly an expanding square; when it times out"
-        " strict: search on, never land without the marker (ArduPilot PLND_STRICT=2);"
-        " fallback: a normal landing where it is (PX4 required mode after PLD_SRCH_TOUT);"
-        " abort: hold and give up; off: no search, hold",
-    )
-    parser.add_argument(
-        "--search-timeout-s", type=float, default=None, help="the search's timeout (40 s)"
-    )
+    add_search_arguments(parser, default="fallback")
     parser.add_argument("--start-yaw-deg", type=float, default=None)
     parser.add_argument("--out", type=Path, default=None, help="run folder (default runs/<time>/)")
     parser.add_argument("--video", action="store_true", help="write the camera video")

@@ -25,7 +25,10 @@ hands them to the pipeline's ``AttitudeTracker`` (``dynmarker.control.attitude``
 and sends a TIMESYNC request when the tracker's clock asks for one. The
 autopilot streams ATTITUDE on its own (ArduPilot's SR*_EXTRA1, PX4's
 default MAVLink streams); with ``request_attitude_hz`` it is also asked for
-it at that rate.
+it at that rate, and for DISTANCE_SENSOR at 20 Hz: a downward rangefinder's
+reading (orientation ``MAV_SENSOR_ROTATION_PITCH_270``; others are ignored)
+goes to the pipeline's ``HeightTracker`` (``feed_attitude(tracker, now_s,
+height)``), the height that places a beacon fix.
 
 One background thread reads telemetry and keeps the heartbeat and setpoint
 streams going, so a slow perception step never starves the autopilot.
@@ -50,6 +53,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # noqa: E402
 
+from dynmarker.control.altitude import HeightTracker, RangeSample  # noqa: E402
 from dynmarker.control.attitude import AttitudeSample, AttitudeTracker  # noqa: E402
 from dynmarker.vehicles import landing_target as lt  # noqa: E402
 from dynmarker.vehicles.base import (  # noqa: E402
@@ -226,6 +230,7 @@ class MavlinkVehicle:
         #: ATTITUDE samples and TIMESYNC answers for the station, with arrival times.
         self._for_station: deque[tuple[str, object, float]] = deque(maxlen=2000)
         self.n_attitude_received = 0
+        self.n_range_received = 0
         self.n_timesync_requests = 0
         self._safe_state_critical = True
         #: What was sent for the last frame (for the run log and replay), and the
@@ -391,10 +396,13 @@ class MavlinkVehicle:
     def latest_attitude(self) -> lt.VehicleAttitude | None:
         return self._attitudes.nearest(self._clock(), self.telemetry_max_age_s)
 
-    def feed_attitude(self, tracker: AttitudeTracker, now_s: float) -> int:
+    def feed_attitude(
+        self, tracker: AttitudeTracker, now_s: float, height: HeightTracker | None = None
+    ) -> int:
         """Hand the ATTITUDE samples and TIMESYNC answers received since the last call
-        to ``tracker``; send a TIMESYNC request if its clock wants one. Returns how
-        many messages were handed over."""
+        to ``tracker``, and the downward rangefinder's DISTANCE_SENSOR readings to
+        ``height`` (dropped without one); send a TIMESYNC request if its clock wants
+        one. Returns how many messages were handed over."""
         n = 0
         while True:
             try:
@@ -404,6 +412,9 @@ class MavlinkVehicle:
             n += 1
             if kind == "attitude":
                 tracker.on_sample(payload, t_arrival)
+            elif kind == "range":
+                if height is not None:
+                    height.on_sample(payload, t_arrival)
             else:
                 ts1_s, tc1_s = payload
                 tracker.clock.on_timesync(ts1_s, tc1_s, t_arrival)
@@ -549,6 +560,20 @@ class MavlinkVehicle:
             0,
             0,
         )
+        # The height report (a downward rangefinder): what places a beacon fix.
+        self._conn.mav.command_long_send(
+            self.target_system,
+            self.target_component,
+            m.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            m.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+            50_000,  # µs: 20 Hz
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
         self._attitude_requested = True
 
     def _handle(self, msg, now_s: float) -> None:
@@ -581,6 +606,17 @@ class MavlinkVehicle:
             self._attitudes.add(
                 now_s, lt.VehicleAttitude(roll, pitch, yaw, np.array([msg.x, msg.y, msg.z]))
             )
+        elif kind == "DISTANCE_SENSOR":
+            if msg.orientation != mavutil.mavlink.MAV_SENSOR_ROTATION_PITCH_270:
+                return  # not looking down: not a height
+            self.n_range_received += 1
+            sample = RangeSample(
+                msg.time_boot_ms / 1000.0,
+                msg.current_distance / 100.0,
+                msg.min_distance / 100.0,
+                msg.max_distance / 100.0,
+            )
+            self._for_station.append(("range", sample, now_s))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             with self._lock:
                 self._conn.mav.timesync_send(int(now_s * 1e9), msg.ts1)

@@ -118,3 +118,23 @@ def test_old_measurements_are_ignored_and_misuse_is_reported():
     pred.commanded(1.0, np.zeros(3))
     with pytest.raises(ValueError, match="older"):
         pred.commanded(0.5, np.zeros(3))
+
+
+def test_a_coarser_measurement_moves_the_estimate_less():
+    """A beacon fix's own noise: fused with its standard deviation, not the filter's."""
+    from dynmarker.geometry.transforms import make_T
+
+    def T_at(x_m):
+        # The camera at x_m in the marker frame, level above it at 5 m: p_cam = -p.
+        return make_T(np.eye(3), np.array([-x_m, 0.0, 5.0]))
+
+    fine, coarse = RelativePosePredictor(), RelativePosePredictor()
+    for p in (fine, coarse):
+        p.update(T_at(0.0), 0.0, yaw_observable=False)
+    fine.update(T_at(0.5), 0.05, yaw_observable=False)
+    coarse.update(T_at(0.5), 0.05, yaw_observable=False, pos_noise_m=(0.3, 0.3, 0.1))
+    x_fine, x_coarse = fine.x[0], coarse.x[0]
+    assert 0.2 < x_fine <= 0.5 and 0.0 < x_coarse < 0.05
+    assert coarse.P[0, 0] > 3 * fine.P[0, 0]  # it learnt less
+    with pytest.raises(ValueError, match="pos_noise_m"):
+        coarse.update(T_at(0.5), 0.1, pos_noise_m=(0.3, -1.0, 0.1))

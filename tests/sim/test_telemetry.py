@@ -21,7 +21,9 @@ def _flying(seed: int = 0) -> Vehicle:
 
 
 def test_stream_rate_clock_latency_and_angles():
-    p = TelemetryParams(noise_deg=0.0, bias_std_deg=0.0, clock_offset_s=100.0, drift_ppm=50.0)
+    p = TelemetryParams(
+        noise_deg=0.0, bias_std_deg=0.0, clock_offset_s=100.0, drift_ppm=50.0, rangefinder=None
+    )
     tel = AutopilotTelemetry(p, seed=1)
     v = _flying()
     msgs, truth = [], []

@@ -510,3 +510,19 @@ def test_replay_reads_hub_events_and_refuses_malformed_ones(rig, tmp_path, capsy
     (rec / "frames.jsonl").write_text("{not json\n")
     assert station_main(["run", "--camera", str(rec)]) == 2
     assert "frames.jsonl:1: not JSON" in capsys.readouterr().err
+
+
+def test_run_takes_the_search_policy_and_refuses_a_bad_one(rig, capsys):
+    base = ["--camera", str(rig["video"]), "--calibration", str(rig["cal"]), "--display", "static"]
+    rc, summary = run_json([*base, "--search-policy", "abort", "--search-timeout-s", "12"], capsys)
+    assert rc == 0
+    assert summary["search"]["configured"] is True and summary["search"]["policy"] == "abort"
+    # Off by default: a real vehicle flies no pattern it was not asked for.
+    rc, summary = run_json(base, capsys)
+    assert rc == 0 and summary["search"] == {"configured": False}
+    assert summary["beacon"]["height_reports"] == 0  # no autopilot: no height report
+    rc, _ = run_json([*base, "--search-policy", "strict", "--search-timeout-s", "-1"], capsys)
+    assert rc == 2 and "--search-timeout-s must be > 0" in run_json.last_err
+    with pytest.raises(SystemExit):
+        station_main(["run", *base, "--search-policy", "sometimes"])
+    assert "invalid choice: 'sometimes'" in capsys.readouterr().err

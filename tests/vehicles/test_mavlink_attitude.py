@@ -130,3 +130,35 @@ def test_without_timesync_answers_the_clock_comes_from_arrivals(peer_and_link):
     err = tracker.clock.to_station_s(peer.t_autopilot_s(10.0)) - 10.0
     assert 0.0 <= err < 0.010
     assert tracker.lookup(time.monotonic() - 0.08).status == "ok"
+
+
+def test_downward_distance_sensor_reaches_the_height_tracker(peer_and_link):
+    """DISTANCE_SENSOR (cm, autopilot ms) becomes the station's height at a capture time;
+    a sensor that does not look down is no height."""
+    from dynmarker.control.altitude import HeightTracker
+
+    peer, v = peer_and_link
+    tracker = AttitudeTracker()
+    height = HeightTracker(tracker.clock)
+    down = mavutil.mavlink.MAV_SENSOR_ROTATION_PITCH_270
+    end = time.monotonic() + 1.2
+    while time.monotonic() < end:
+        peer.pump(0.05)
+        t_ap = peer.t_autopilot_s(time.monotonic())
+        # 8 m falling at 0.5 m/s in autopilot time, and a forward-looking one at 1 m.
+        cm = int(round(100 * (8.0 - 0.5 * (t_ap - BOOT_AGE_S))))
+        peer.conn.mav.distance_sensor_send(int(t_ap * 1000), 10, 4000, cm, 0, 0, down, 0)
+        peer.conn.mav.distance_sensor_send(int(t_ap * 1000), 10, 4000, 100, 0, 1, 0, 0)
+        v.feed_attitude(tracker, time.monotonic(), height)
+    assert v.n_range_received > 10 and height.n_samples == v.n_range_received
+    t = time.monotonic() - 0.1
+    look = height.lookup(t)
+    assert look.status == "ok"
+    assert look.range_m == pytest.approx(8.0 - 0.5 * (peer.t_autopilot_s(t) - BOOT_AGE_S), abs=0.03)
+    # It asked for the height report at 20 Hz beside ATTITUDE.
+    interval = mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    assert (
+        interval,
+        mavutil.mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+        50_000,
+    ) in peer.interval_requests

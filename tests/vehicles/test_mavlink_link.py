@@ -161,7 +161,7 @@ def test_px4_landing_target_in_local_ned_from_telemetry(px4):
             for m in px4.of("COMMAND_LONG")
             if m.command == mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
         ]
-        assert sorted(intervals) == [30, 32]  # ATTITUDE, LOCAL_POSITION_NED
+        assert sorted(intervals) == [30, 32, 132]  # ATTITUDE, LOCAL_POSITION_NED, DISTANCE_SENSOR
         px4.assert_never_armed_or_mode_changed()
     finally:
         v.close()
