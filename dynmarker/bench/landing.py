@@ -177,6 +177,7 @@ def one_landing(
     )
     out = {k: s.get(k) for k in keys}
     out["searched"] = bool((s.get("search") or {}).get("started_s") is not None)
+    out["beacon_fixes_flown"] = (s.get("beacon") or {}).get("fixes_flown", 0)
     out.update(seed=seed, strategy=strategy, variant=variant, wall_s=time.perf_counter() - t0)
     out["sim_s"] = s["duration_s"]
     return out
@@ -245,6 +246,12 @@ def aggregate(runs: list[dict], success_radius_m: float) -> dict:
         "first_aruco_pose_height_m_mean": _mean(
             [r["first_aruco_pose_height_m"] for r in runs if r["first_aruco_pose_height_m"]]
         ),
+        # Landings that flew on the beacon's fixes (acquired beyond WhyCon's range).
+        "beacon_used_rate": round(
+            sum(bool(r.get("beacon_fixes_flown")) for r in runs) / len(runs), 4
+        )
+        if runs
+        else None,
     }
 
 

@@ -39,11 +39,13 @@ class AutopilotLink:
         self.period_s = {
             m.MAVLINK_MSG_ID_ATTITUDE: 1.0 / telemetry_hz,
             m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0 / telemetry_hz,
+            m.MAVLINK_MSG_ID_DISTANCE_SENSOR: 1.0 / 20.0,  # a lidar's usual rate
         }
         self.received: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
         self.timesync_rtt_ms: list[float] = []
         self._next = {"HEARTBEAT": 0.0, "ATTITUDE": 0.0, "LOCAL_POSITION_NED": 0.0}
+        self._next["DISTANCE_SENSOR"] = 0.0
         self._next["TIMESYNC"] = 0.5
         self._mav_autopilot = (
             m.MAV_AUTOPILOT_ARDUPILOTMEGA if autopilot == "ardupilot" else m.MAV_AUTOPILOT_PX4
@@ -95,8 +97,18 @@ class AutopilotLink:
         return out
 
     def send_due(
-        self, now_s: float, *, roll_pitch_yaw_ned, p_ned_m, v_ned_mps, armed: bool
+        self,
+        now_s: float,
+        *,
+        roll_pitch_yaw_ned,
+        p_ned_m,
+        v_ned_mps,
+        armed: bool,
+        range_reading=None,
     ) -> None:
+        """Send what is due. ``range_reading``: a callable giving the downward
+        rangefinder's (current, min, max) distance in cm, read when DISTANCE_SENSOR is
+        due (None: no rangefinder)."""
         m = mavutil.mavlink
         mav = self.conn.mav
         if now_s >= self._next["HEARTBEAT"]:
@@ -132,6 +144,21 @@ class AutopilotLink:
                 float(v_ned_mps[0]),
                 float(v_ned_mps[1]),
                 float(v_ned_mps[2]),
+            )
+        if range_reading is not None and now_s >= self._next["DISTANCE_SENSOR"]:
+            self._next["DISTANCE_SENSOR"] = now_s + self.period_s[m.MAVLINK_MSG_ID_DISTANCE_SENSOR]
+            cm, lo_cm, hi_cm = range_reading()
+            self._send(
+                "DISTANCE_SENSOR",
+                mav.distance_sensor_send,
+                t_ms,
+                lo_cm,
+                hi_cm,
+                cm,
+                m.MAV_DISTANCE_SENSOR_LASER,
+                0,
+                m.MAV_SENSOR_ROTATION_PITCH_270,
+                0,
             )
         if now_s >= self._next["TIMESYNC"]:
             self._next["TIMESYNC"] = now_s + 1.0

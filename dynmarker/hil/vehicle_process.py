@@ -42,6 +42,7 @@ from dynmarker.hil.autopilot_link import AutopilotLink
 from dynmarker.hil.mjpeg_server import MjpegServer
 from dynmarker.markers.screen_presets import screen_preset
 from dynmarker.sim.precland import R_NED_WORLD, PrecisionLander, PrecLandParams
+from dynmarker.sim.rangefinder import Rangefinder, RangefinderParams
 from dynmarker.sim.scenarios import SCENARIOS
 from dynmarker.sim.vehicle import Vehicle, VelocityCommand, screen_pose
 from dynmarker.sim.world import CameraRig, DisplayHistory
@@ -91,6 +92,8 @@ class VehicleWorld:
         self.lander = PrecisionLander(
             args.autopilot, np.array(T_BODY_CAM_FLU_M), PrecLandParams(lag_s=args.lag_s)
         )
+        # The height report the station's beacon fixes are placed with.
+        self.rangefinder = Rangefinder(RangefinderParams(), seed=sc.seed)
         self.t0 = time.monotonic()
         self.link = AutopilotLink(args.mavlink, args.autopilot, t_boot_s=self.t0)
         self.camera = MjpegServer("127.0.0.1", args.camera_port)
@@ -186,6 +189,7 @@ class VehicleWorld:
                 v_b = (c * v_w[0] + sn * v_w[1], -sn * v_w[0] + c * v_w[1], float(v_w[2]))
                 veh.command(VelocityCommand(v_b, 0.0))
                 veh.step(dt)
+                self.rangefinder.step(dt, veh)
             if veh.touchdown_t_s is not None and t_touchdown_wall is None:
                 t_touchdown_wall = now
                 veh.disarm()
@@ -197,6 +201,7 @@ class VehicleWorld:
                 p_ned_m=R_NED_WORLD @ s.p_world_m,
                 v_ned_mps=R_NED_WORLD @ s.v_world_mps,
                 armed=t_touchdown_wall is None,
+                range_reading=lambda: self.rangefinder.reading_cm(veh),
             )
             if t_touchdown_wall is not None and now - t_touchdown_wall >= args.after_touchdown_s:
                 end_reason = "landed"

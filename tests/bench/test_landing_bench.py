@@ -40,6 +40,9 @@ def test_aggregate_counts_success_within_the_radius_and_averages_landed_runs():
     assert a["yaw_error_deg_mean"] == pytest.approx(1.5, abs=1e-4)
     assert a["time_to_land_s_mean"] == pytest.approx(13.0, abs=1e-4)
     assert a["final_error_m_p95"] > 0.25
+    assert a["beacon_used_rate"] == 0.0  # none of these flew on the beacon
+    runs[0]["beacon_fixes_flown"] = 120
+    assert bench.aggregate(runs, success_radius_m=0.10)["beacon_used_rate"] == 0.25
 
 
 def test_bad_arguments_are_refused(capsys):

@@ -57,6 +57,9 @@ def test_px4_precision_landing_through_the_run_path(tmp_path):
     lev = s["station_poses_levelled_by"]
     assert lev.get("telemetry", 0) > 0.8 * st["paired"], lev
     assert got["TIMESYNC"] > 0 and sent["TIMESYNC answer"] > 0
+    # The vehicle's rangefinder (DISTANCE_SENSOR, 20 Hz) reached the station's tracker.
+    assert sent["DISTANCE_SENSOR"] > 100
+    assert st["beacon"]["height_reports"] > 0.8 * sent["DISTANCE_SENSOR"]
     assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
 
 
