@@ -1097,6 +1097,9 @@ class LandingPilot:
             else:
                 self._centred_since = None
         v_b = np.asarray(out.v_body_mps, dtype=np.float64)
+        if floor_hold and v_b[2] < 0.0:
+            # Tracking servos the height too: at the beacon's floor it must not go lower.
+            v_b = np.array([v_b[0], v_b[1], 0.0])
         v_b_xyz = tuple(v_b.tolist())
         w_b_xyz = (0.0, 0.0, float(out.yaw_rate_radps))
         res.v_body_mps = v_b

@@ -29,6 +29,19 @@ async def test_realtime_physics_feeds_attitude_and_timesync():
         assert abs(att.clock.offset_s - true_offset) < 0.02
         got = att.lookup(sim._t0 + 0.5)
         assert got.status == "ok"
+        # The height report (DISTANCE_SENSOR at 20 Hz) on the same link, same clock.
+        h = sim.pipeline.height
+        assert 12 <= h.n_samples <= 26 and h.n_invalid == 0
+        z_true = sim.vehicle.state.p_world_m[2]
+        look = h.lookup(sim._t0 + 0.5)
+        assert look.status == "ok" and abs(look.range_m - z_true) < 0.1
+        height_m, status = sim.pipeline.reported_height_m(sim._t0 + 0.5)
+        assert status == "ok" and abs(height_m - (z_true + 0.06)) < 0.1  # the camera's
+        # The summary's station blocks, as the fast mode gives them.
+        extra = sim._station_extra()
+        assert extra["search"] == {"configured": False}
+        assert extra["beacon"]["height_reports"] == h.n_samples
+        assert extra["beacon"]["fixes_flown"] == 0
     finally:
         sim._render_pool.shutdown(wait=True)
         sim._pipe_pool.shutdown(wait=True)
