@@ -140,6 +140,16 @@ class LandingOptions:
     #: report too high, which would bring the vehicle down faster and lower than it
     #: thinks: the station holds rather than descend on it).
     beacon_height_check_factor: float = 1.6
+    #: Flying on beacon fixes alone the horizontal command changes by at most this
+    #: much per second, m/s^2: an accelerating multirotor tilts (3 m/s^2: 17 deg), and
+    #: a tilting camera's bearing is off by whatever error the tilt's timing has (at
+    #: 20 m a degree is 35 cm; seen: fixes running 3 m off in 0.3 s after a step).
+    beacon_accel_mps2: float = 0.6
+    #: A beacon fix farther than this many standard deviations (its own and the
+    #: prediction's) from the prediction is not fused; after ``beacon_gate_max``
+    #: refused in a row the next one is (the estimate, not the fixes, was wrong).
+    beacon_gate_sigma: float = 4.0
+    beacon_gate_max: int = 8
 
 
 @dataclass(frozen=True)
@@ -301,6 +311,7 @@ class StationPipeline:
             "fixes_unplaced": self.n_beacon_fixes_unplaced,
             "height_inconsistent": self.n_beacon_height_inconsistent,
             "floor_hold_steps": self.pilot.n_beacon_floor_holds,
+            "fixes_gated": self.pilot.n_beacon_fixes_gated,
             "height_reports": h.n_samples,
             "height_reports_invalid": h.n_invalid,
         }
@@ -889,6 +900,11 @@ class LandingPilot:
         #: Whether the newest fix came from the beacon.
         self._last_fix_beacon = False
         self.n_beacon_fixes_flown = 0
+        #: Beacon fixes refused by the innovation gate, and how many in a row now.
+        self.n_beacon_fixes_gated = 0
+        self._gated_in_row = 0
+        #: The horizontal body velocity last commanded (the beacon's slew limit), and when.
+        self._v_xy_last: tuple[float, float, float] | None = None
         #: Steps whose descent was held because only the beacon had been seen at or
         #: below the floor (waiting for WhyCon).
         self.n_beacon_floor_holds = 0
@@ -928,6 +944,21 @@ class LandingPilot:
         res.land = sout.land
         res.descending = False
         res.control_reason = sout.reason
+
+    def _beacon_slew(self, v_b: np.ndarray, now_s: float) -> np.ndarray:
+        """The horizontal command moved towards ``v_b`` by at most the beacon's
+        acceleration since the last step (body FLU, m/s)."""
+        if self._v_xy_last is None:
+            vx0, vy0, dt = 0.0, 0.0, 1.0 / 30.0
+        else:
+            vx0, vy0, t0 = self._v_xy_last
+            dt = max(0.0, now_s - t0)
+        dv = np.array([v_b[0] - vx0, v_b[1] - vy0])
+        lim = self.config.landing.beacon_accel_mps2 * dt
+        n = float(np.hypot(*dv))
+        if n > lim:
+            dv *= lim / n
+        return np.array([vx0 + dv[0], vy0 + dv[1], v_b[2]])
 
     def search_summary(self) -> dict:
         """What the search did, for a run's summary."""
@@ -993,24 +1024,27 @@ class LandingPilot:
 
     def _fly_beacon(self, res: StepResult, now_s: float) -> PoseInput | None:
         """A placed beacon fix as a measurement: the screen's position in the levelled
-        camera frame, yaw unknown (as WhyCon's), fused with its own, larger noise."""
+        camera frame, yaw unknown (as WhyCon's), fused with its own, larger noise.
+        None when the innovation gate refuses it."""
         obs = res.beacon
         p = np.asarray(obs.p_lcam_marker_m, dtype=np.float64)
         T_level = make_T(np.eye(3), p)
-        res.T_levelled_cam_marker = T_level
-        res.levelled_by = "telemetry"
-        res.beacon_flown = True
-        self.n_beacon_fixes_flown += 1
         T_vcam = T_level.copy()
         T_vcam[:3, 3] -= self._d_cam_vcam
-        if self.predictor is None:
-            return PoseInput(T_vcam, res.t_capture_s, yaw_observable=False)
         # Horizontal: the bearing's error (about a pixel, more with blur) times the
         # distance plus the height's error times the offset; vertical: the height's.
         d = float(np.linalg.norm(p))
         lateral = float(math.hypot(p[0], p[1]))
         s_xy = 0.01 + 2.0 * d / self._fx_px + 0.03 * lateral
         s_z = 0.02 + 0.02 * float(p[2])
+        if self.predictor is not None and self._gate_refuses(T_vcam, res.t_capture_s, s_xy):
+            return None
+        res.T_levelled_cam_marker = T_level
+        res.levelled_by = "telemetry"
+        res.beacon_flown = True
+        self.n_beacon_fixes_flown += 1
+        if self.predictor is None:
+            return PoseInput(T_vcam, res.t_capture_s, yaw_observable=False)
         self.predictor.update(
             T_vcam, res.t_capture_s, yaw_observable=False, pos_noise_m=(s_xy, s_xy, s_z)
         )
@@ -1018,6 +1052,26 @@ class LandingPilot:
         self._last_fix = (res.t_capture_s, False, False)
         self._last_fix_beacon = True
         return self._predicted_pose(now_s)
+
+    def _gate_refuses(self, T_vcam: np.ndarray, t_capture_s: float, s_xy: float) -> bool:
+        """Is this beacon fix too far from the prediction at its capture time?"""
+        pred = self.predictor
+        if not pred.initialised or self._last_fix is None:
+            return False
+        at = pred.predict(max(t_capture_s, pred.t_s))
+        P = at.covariance
+        # p_marker_cam = -t_cam_marker for the level, yaw-free pose.
+        k = self.config.landing.beacon_gate_sigma
+        for i in (0, 1):
+            innov = -float(T_vcam[i, 3]) - float(at.p_marker_cam_m[i])
+            if innov * innov > k * k * (P[i, i] + s_xy * s_xy):
+                self._gated_in_row += 1
+                if self._gated_in_row > self.config.landing.beacon_gate_max:
+                    break  # the estimate, not the fixes, is off: take it
+                self.n_beacon_fixes_gated += 1
+                return True
+        self._gated_in_row = 0
+        return False
 
     def control(
         self,
@@ -1040,6 +1094,8 @@ class LandingPilot:
         )
         if beacon_ok:
             pose = self._fly_beacon(res, now_s)
+            if pose is None and self._scheduled() and self._last_fix is not None:
+                pose = self._predicted_pose(now_s)  # refused: fly on the prediction
         elif det is not None:
             self._last_fix_beacon = False
             T_level, hold = self.level(res, det)
@@ -1100,6 +1156,9 @@ class LandingPilot:
         if floor_hold and v_b[2] < 0.0:
             # Tracking servos the height too: at the beacon's floor it must not go lower.
             v_b = np.array([v_b[0], v_b[1], 0.0])
+        if det is None and self._last_fix_beacon and pose is not None:
+            v_b = self._beacon_slew(v_b, now_s)
+        self._v_xy_last = (float(v_b[0]), float(v_b[1]), now_s)
         v_b_xyz = tuple(v_b.tolist())
         w_b_xyz = (0.0, 0.0, float(out.yaw_rate_radps))
         res.v_body_mps = v_b
