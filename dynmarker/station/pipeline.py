@@ -147,7 +147,8 @@ class LandingOptions:
     beacon_accel_mps2: float = 0.6
     #: A beacon fix farther than this many standard deviations (its own and the
     #: prediction's) from the prediction is not fused; after ``beacon_gate_max``
-    #: refused in a row the next one is (the estimate, not the fixes, was wrong).
+    #: refused in a row the estimate starts again from the next one (it, not the
+    #: fixes, was wrong).
     beacon_gate_sigma: float = 4.0
     beacon_gate_max: int = 8
 
@@ -1067,7 +1068,10 @@ class LandingPilot:
             if innov * innov > k * k * (P[i, i] + s_xy * s_xy):
                 self._gated_in_row += 1
                 if self._gated_in_row > self.config.landing.beacon_gate_max:
-                    break  # the estimate, not the fixes, is off: take it
+                    # The fixes agree with each other, not with the estimate: the
+                    # estimate is off. Start it again from this fix.
+                    self.predictor = RelativePosePredictor()
+                    break
                 self.n_beacon_fixes_gated += 1
                 return True
         self._gated_in_row = 0
