@@ -93,6 +93,30 @@ class LocalExecutor:
             self._pool = None
 
 
+#: Dask settings for a LocalCluster this executor starts. Its scheduler, client,
+#: nannies and workers share the cores the landings need; by default a worker samples
+#: its task's stack every 10 ms for the dashboard's profile, polls its memory every
+#: 100 ms and each event loop checks its health every 20 ms. A study has no
+#: dashboard, and a landing's memory is steady: those wake-ups only take CPU from
+#: the landings. The workers are spawned with this configuration (the nanny hands
+#: its own dask config to the worker process).
+QUIET_LOCAL_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "2s",
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.scheduler.work-stealing": False,
+}
+
+
+def _quiet_settings() -> dict:
+    """What a worker reports of :data:`QUIET_LOCAL_CLUSTER` (run on the worker)."""
+    import dask
+
+    return {k: dask.config.get(k) for k in QUIET_LOCAL_CLUSTER}
+
+
 class DaskExecutor:
     def __init__(
         self,
@@ -124,14 +148,17 @@ class DaskExecutor:
             ) from None
         try:
             if self.local_cluster is not None:
-                self.cluster = distributed.LocalCluster(
-                    n_workers=self.local_cluster,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
-                self.client = distributed.Client(self.cluster)
+                import dask
+
+                with dask.config.set(QUIET_LOCAL_CLUSTER):
+                    self.cluster = distributed.LocalCluster(
+                        n_workers=self.local_cluster,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
+                    self.client = distributed.Client(self.cluster)
             else:
                 self.client = distributed.Client(
                     self.scheduler, timeout=self.connect_timeout_s, set_as_default=False

@@ -231,3 +231,18 @@ def test_bad_arguments_are_clear_errors(extra, expect, capsys, tmp_path):
     err = capsys.readouterr().err
     assert rc == 2 and expect in err and "Traceback" not in err
     assert not (tmp_path / "s").exists()  # nothing written for a refused study
+
+
+def test_the_local_cluster_workers_run_without_the_profiler_and_with_slow_monitors():
+    # The settings must reach the spawned workers, not only this process: a worker
+    # left with the 10 ms profiler competes with the landings for the cores.
+    from dynmarker.bench.study_exec import QUIET_LOCAL_CLUSTER, DaskExecutor, _quiet_settings
+
+    ex = DaskExecutor(local_cluster=1)
+    ex.start()
+    try:
+        (on_worker,) = ex.client.run(_quiet_settings).values()
+    finally:
+        ex.close()
+    assert on_worker == QUIET_LOCAL_CLUSTER
+    assert on_worker["distributed.worker.profile.enabled"] is False
