@@ -94,17 +94,22 @@ def success_figure(
     ax.set_ylabel(f"landed within {100 * success_radius_m:.0f} cm [%]")
     ax.set_ylim(-5, 105)
     ax.set_title("Success rate per strategy, Wilson 95 % intervals")
+    return _finish(plt, fig, ax, path)
+
+
+def _runs_label(runs: list[int]) -> str:
+    lo, hi = min(runs), max(runs)
+    return f"n={lo}" if lo == hi else f"n={lo}-{hi} per point"
+
+
+def _finish(plt, fig, ax, path: Path) -> Path:
+    """Grid, legend (or a note that nothing flew), written at the study's one dpi."""
     ax.grid(True, lw=0.3)
     _legend(ax)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
-
-
-def _runs_label(runs: list[int]) -> str:
-    lo, hi = min(runs), max(runs)
-    return f"n={lo}" if lo == hi else f"n={lo}-{hi} per point"
 
 
 def _legend(ax) -> None:
@@ -140,9 +145,4 @@ def error_cdf_figure(path: Path, rows: list[dict], success_radius_m: float) -> P
     ax.set_ylabel("fraction of all runs")
     ax.set_ylim(0, 1.02)
     ax.set_title("Final error CDF per strategy (all conditions pooled)")
-    ax.grid(True, lw=0.3)
-    _legend(ax)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _finish(plt, fig, ax, path)
