@@ -349,29 +349,16 @@ def run(args: argparse.Namespace) -> int:
 def _run_dynamic(sc: Scenario, mode: str, run_dir: Path, *, quiet: bool) -> int | None:
     """The dynamic landing with live progress and its summary; an exit code if it failed."""
     from dynmarker.station.pipeline import PipelineConfig
-    from dynmarker.station.sim_cli import Progress, format_summary, write_plot
+    from dynmarker.station.sim_cli import Progress, fly, format_summary, write_plot
     from dynmarker.station.sim_fast import SimOptions
 
     progress = None if quiet else Progress()
     options = SimOptions(
         pipeline=PipelineConfig(strategy="dynamic"), run_dir=run_dir, progress=progress
     )
-    if mode == "fast":
-        from dynmarker.station.sim_fast import run_fast
-
-        result = run_fast(sc, options)
-    else:
-        from dynmarker.station.sim_realtime import RealtimeError, run_realtime
-
-        try:
-            result = run_realtime(sc, options)
-        except (RealtimeError, OSError) as exc:
-            if progress is not None:
-                progress.done()
-            print(f"dynmarker-station demo: {exc}", file=sys.stderr)
-            return 1
-    if progress is not None:
-        progress.done()
+    result = fly(sc, options, mode, "dynmarker-station demo")
+    if result is None:
+        return 1
     summary = result.summary
     summary["run_dir"] = str(run_dir)
     png = write_plot(run_dir, result)

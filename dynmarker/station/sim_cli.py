@@ -261,6 +261,29 @@ def write_plot(run_dir: Path, result) -> Path | None:
     )
 
 
+def fly(sc, options, mode: str, prog: str, **realtime_kw):
+    """One simulated landing in ``mode`` ("fast" or "realtime"); its result, or None
+    (said on stderr as ``prog: why``) when the real-time rig could not start.
+    ``options.progress``, when set, is ended first either way."""
+    failure = None
+    if mode == "fast":
+        from dynmarker.station.sim_fast import run_fast
+
+        result = run_fast(sc, options)
+    else:
+        from dynmarker.station.sim_realtime import RealtimeError, run_realtime
+
+        try:
+            result = run_realtime(sc, options, **realtime_kw)
+        except (RealtimeError, OSError) as exc:
+            result, failure = None, exc
+    if options.progress is not None:
+        options.progress.done()
+    if failure is not None:
+        print(f"{prog}: {failure}", file=sys.stderr)
+    return result
+
+
 def run(args: argparse.Namespace) -> int:
     from dynmarker.station.pipeline import PipelineConfig
     from dynmarker.station.runlog import default_run_dir
@@ -297,29 +320,19 @@ def run(args: argparse.Namespace) -> int:
         if args.display == "web":
             print("dynmarker-station sim: --display web needs --mode realtime", file=sys.stderr)
             return 2
-        from dynmarker.station.sim_fast import run_fast
-
-        result = run_fast(sc, options)
-    else:
-        from dynmarker.station.sim_realtime import RealtimeError, run_realtime
-
-        try:
-            result = run_realtime(
-                sc,
-                options,
-                display=args.display,
-                host=args.host,
-                port=args.port,
-                token=token,
-                print_qr=not args.no_qr,
-            )
-        except (RealtimeError, OSError) as exc:
-            if progress is not None:
-                progress.done()
-            print(f"dynmarker-station sim: {exc}", file=sys.stderr)
-            return 1
-    if progress is not None:
-        progress.done()
+    result = fly(
+        sc,
+        options,
+        args.mode,
+        "dynmarker-station sim",
+        display=args.display,
+        host=args.host,
+        port=args.port,
+        token=token,
+        print_qr=not args.no_qr,
+    )
+    if result is None:
+        return 1
     summary = result.summary
     summary["run_dir"] = str(run_dir)
     if not args.no_plot:
