@@ -258,6 +258,7 @@ def run_hil(
                 "camera_error",
                 "vehicle_error",
                 "safe_state",
+                "beacon",
             )
         },
         "station_poses_levelled_by": levelled_by_counts(run_dir / "station-run"),

@@ -59,7 +59,9 @@ def test_px4_precision_landing_through_the_run_path(tmp_path):
     assert got["TIMESYNC"] > 0 and sent["TIMESYNC answer"] > 0
     # The vehicle's rangefinder (DISTANCE_SENSOR, 20 Hz) reached the station's tracker.
     assert sent["DISTANCE_SENSOR"] > 100
-    assert st["beacon"]["height_reports"] > 0.8 * sent["DISTANCE_SENSOR"]
+    # (The vehicle sends from its boot, before the station listens, and after it ends.)
+    b = st["beacon"]
+    assert b["height_reports"] > 100 and b["height_reports_invalid"] < 0.1 * b["height_reports"]
     assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
 
 
