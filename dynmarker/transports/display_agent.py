@@ -5,7 +5,9 @@ renderer the browser reproduces, acks ``received`` at once and ``displayed``
 at the next tick of its refresh clock after the frame is ready (refresh 0:
 at once), answers pings, and reconnects with backoff when the station goes
 away. Its clock is ``time.monotonic() + clock_offset_s`` (tests give it an
-offset the station must find). Usable in-process: ``await agent.run()``.
+offset the station must find). A beacon blinks its code after its first
+frame on the same refresh clock (``beacon_blink``; ``beacon_flips`` logs each
+state change), as the browser page does. Usable in-process: ``await agent.run()``.
 
 ``truth_addr`` (simulator only): every presented frame is also reported as
 one UDP datagram to that local address — ``{"config_id", "seq",
@@ -36,11 +38,12 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus, InvalidURI
 
 from dynmarker.markers.render import render
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.markers.specs import MarkerSpec
+from dynmarker.markers.specs import Beacon, MarkerSpec
 from dynmarker.protocol import close_codes
 from dynmarker.protocol.display_session import DisplaySession
 from dynmarker.protocol.events import ErrorReceived, ShowRequested, Welcomed
 from dynmarker.transports.backoff import backoff
+from dynmarker.transports.beacon_blink import BeaconFlip, blink
 
 log = logging.getLogger("dynmarker.display")
 
@@ -100,6 +103,9 @@ class DisplayAgent:
         self._delays = delays or (lambda: backoff())
         self.framebuffer = np.full((screen.height_px, screen.width_px), 255, dtype=np.uint8)
         self.displayed_log: deque[DisplayedFrame] = deque(maxlen=log_max)
+        #: A shown beacon's state changes after its first frame (``beacon_blink``).
+        self.beacon_flips: deque[BeaconFlip] = deque(maxlen=log_max)
+        self._blink_task: asyncio.Task | None = None
         self.session: DisplaySession | None = None
         self.welcomed = asyncio.Event()
         self.n_connections = 0
@@ -201,7 +207,7 @@ class DisplayAgent:
                 raise
             finally:
                 timer.cancel()
-                for task in (self._present_task, self._render_task):
+                for task in (self._present_task, self._render_task, self._blink_task):
                     if task is not None:
                         task.cancel()
                 self._ready = None
@@ -289,9 +295,26 @@ class DisplayAgent:
             return
         event, image = self._ready
         self._ready = None
+        if self._blink_task is not None:
+            self._blink_task.cancel()  # the next show replaces a blinking beacon at once
+            self._blink_task = None
         np.copyto(self.framebuffer, image)
         t_true = time.monotonic()
         t = t_true + self.clock_offset_s
+        if isinstance(event.spec, Beacon):
+            # The beacon's chip 0 is on screen now; the rest of its code follows on
+            # the refresh clock from this presentation instant (the ack's time).
+            self._blink_task = asyncio.create_task(
+                blink(
+                    event.spec,
+                    self.screen,
+                    self.framebuffer,
+                    t,
+                    self.refresh_hz,
+                    self.now,
+                    self.beacon_flips,
+                )
+            )
         self._report_truth(event, t_true)
         self.session.presented(event.seq, t)
         self.displayed_log.append(DisplayedFrame(event.seq, event.config_id, event.spec, t))
