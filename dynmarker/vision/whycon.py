@@ -70,7 +70,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -85,6 +85,7 @@ from dynmarker.geometry.circle_pose import (
     sampson_distances,
 )
 from dynmarker.markers.specs import WhyConModel
+from dynmarker.vision import whycon_fit
 from dynmarker.vision import whycon_robust as robust
 from dynmarker.vision.results import Detection
 
@@ -168,6 +169,9 @@ class _Found:
     occluded: bool = False  # found by the occlusion-tolerant fit
     contrast_grey: float = 255.0  # white - black, encoded grey levels
     from_hull: bool = False  # occluded, and with no track: the prior was its convex hull
+    fitted: bool = False  # the ellipses are the blurred-ring model's (``whycon_fit``)
+    fit_sigma_px: float | None = None  # that model's blur and black (linear), for the next
+    fit_black: float | None = None
 
 
 class WhyConDetector:
@@ -275,6 +279,7 @@ class WhyConDetector:
         occlusion_min_px: float = 14.0,
         cold_occlusion_tries: int = 3,
         track_coast_frames: int = 3,
+        fit_below_px: float = 16.0,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -318,6 +323,7 @@ class WhyConDetector:
         self.occlusion_min_px = float(occlusion_min_px)
         self.cold_occlusion_tries = int(cold_occlusion_tries)
         self.track_coast_frames = int(track_coast_frames)
+        self.fit_below_px = float(fit_below_px)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
@@ -423,6 +429,10 @@ class WhyConDetector:
             for f in gen:
                 if any(_same_ring(f, g) for _, g in dets):
                     continue
+                if f.outer_px < self.fit_below_px and not (f.occluded or f.fitted):
+                    f = self._fit_small(img, f)
+                    if f is None:
+                        continue
                 d = self._make_detection(f, models, ids, ratios, t_capture_s)
                 if d is None:
                     continue
@@ -514,6 +524,11 @@ class WhyConDetector:
                 if f is not None:
                     yield f
                     return
+        if self._last_found.outer_px < self.fit_below_px:
+            f = self._fit_tracked(img, ratios)
+            if f is not None:
+                yield f
+                return
         if self._last_found.outer_px >= self.occlusion_min_px:
             for t in [self._threshold, *thresholds]:
                 f = self._verify_occluded(img, t, ratios)
@@ -1066,6 +1081,160 @@ class WhyConDetector:
             white_grey - black_grey,
             cold,
         )
+
+    def _fit_small(self, img: np.ndarray, f: _Found) -> _Found | None:
+        """A small ring's ellipses from the blurred two-ellipse model (``whycon_fit``).
+
+        The edge points' ellipses seed the fit; its result replaces them (the
+        band of a ring under ~16 px never reaches its black, so the half-way
+        edges are misplaced by a few per cent of the size). Checks in
+        ``_accept_fit``; a ring the model cannot explain is dropped (at these
+        sizes a textured ground's blob is not rare, and a blob is what the
+        model explains worst).
+        """
+        x0, y0, x1, y1 = f.bbox
+        centre = (0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1))  # distorted frame pixels
+        return self._fitted_found(
+            img, f, centre, f.outer_semi_axes_px, f.outer_angle_rad, f.inner_scale, None
+        )
+
+    def _fit_tracked(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
+        """The tracked small ring found by the model fit alone, seeded by the last ring.
+
+        For rings whose band or hole no threshold keeps whole (under ~12 px,
+        JPEG, glare): the segmentation finds no candidate, the pixels still
+        hold the ring. Stricter than a refinement: the ratio must be near a
+        model's, and the contrast twice ``min_contrast``.
+        """
+        last = self._last_found
+        assert last is not None
+        centre, axes, ang, rho = self._tracked_prior()
+        return self._fitted_found(img, last, centre, axes, ang, rho, ratios)
+
+    def _fitted_found(
+        self,
+        img: np.ndarray,
+        f: _Found,
+        centre: tuple[float, float],
+        axes: tuple[float, float],
+        ang: float,
+        rho: float,
+        ratios: list[float] | None,
+    ) -> _Found | None:
+        """Fit the ring model near ``centre`` (distorted frame px) and check it; the result
+        is ``f`` with the fitted ellipses (``ratios`` given: the stricter tracked checks)."""
+        cx, cy = centre
+        a, b = axes
+        r = int(math.ceil(1.5 * a + 2))
+        H, W = img.shape
+        wx0, wy0 = max(0, int(cx) - r), max(0, int(cy) - r)
+        wx1, wy1 = min(W, int(cx) + r + 2), min(H, int(cy) + r + 2)
+        if wx1 - wx0 < 6 or wy1 - wy0 < 6:
+            return None
+        L = self._lin[img[wy0:wy1, wx0:wx1]]
+        last = self._last_found
+        sig_mu = 0.8 if last is None or last.fit_sigma_px is None else last.fit_sigma_px
+        prior_black = None if last is None or last.fit_black is None else (last.fit_black, 0.08)
+        fit = whycon_fit.fit_ring(
+            L,
+            (cx - wx0, cy - wy0),
+            (a, b),
+            ang,
+            rho,
+            sigma_prior=(sig_mu, 0.25),
+            black_prior=prior_black,
+        )
+        if fit is None:
+            return self._reject("fit_small")
+        why = self._accept_fit(fit, (cx - wx0, cy - wy0), a, b, ratios)
+        if why is not None:
+            return self._reject(why)
+        contrast = self._enc(min(fit.white_inner, fit.white_outer)) - self._enc(max(fit.black, 0.0))
+        pts = np.concatenate([fit.ellipse_points(1.0), fit.ellipse_points(fit.inner_scale)]) + (
+            wx0,
+            wy0,
+        )
+        try:
+            und = self._undistort(pts)
+            Co_px, _, (ao, bo), ctr_o, ang_o = self._fit_ellipse(und[:32])
+            Ci_px, _, (ai, bi), _, _ = self._fit_ellipse(und[32:])
+        except ValueError:
+            return self._reject("fit_small")
+        Co = self._K.T @ Co_px @ self._K
+        Ci = self._K.T @ Ci_px @ self._K
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
+        ext = max(ao, bo) + 1.0
+        bbox = (
+            int(math.floor(ctr_o[0] - ext)),
+            int(math.floor(ctr_o[1] - ext)),
+            int(math.ceil(ctr_o[0] + ext)),
+            int(math.ceil(ctr_o[1] + ext)),
+        )
+        grey = self._enc(fit.black) + self.threshold_position * contrast
+        return replace(
+            f,
+            bbox=bbox if ratios is not None else f.bbox,
+            C_outer=Co,
+            C_inner=Ci,
+            fit_rms_px=min(f.fit_rms_px, self.max_fit_rms_px) if ratios is None else 0.0,
+            threshold_next=f.threshold_next if ratios is None else min(max(int(grey), 1), 254),
+            outer_px=2.0 * math.sqrt(ao * bo) if ratios is not None else f.outer_px,
+            outer_semi_axes_px=(max(ao, bo), min(ao, bo)),
+            outer_center_px=ctr_o,
+            outer_angle_rad=ang_o if ao >= bo else ang_o + math.pi / 2,
+            inner_scale=math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
+            contrast_grey=contrast,
+            occluded=False,
+            from_hull=False,
+            fitted=True,
+            fit_sigma_px=fit.sigma_px,
+            fit_black=fit.black,
+        )
+
+    def _accept_fit(
+        self,
+        fit: whycon_fit.RingFit,
+        centre: tuple[float, float],
+        a: float,
+        b: float,
+        ratios: list[float] | None,
+    ) -> str | None:
+        """Why the fitted ring is not a ring (a rejection name), or None.
+
+        The model must explain the pixels (residual within 25 % of the
+        contrast: JPEG and glare leave ~15 %), with a plausible blur, the
+        size and place of its seed, both whites above the black by
+        ``min_contrast`` (twice that from the tracked prior alone) and, from
+        the tracked prior, a ratio near a model's.
+        """
+        fa, fb = fit.semi_axes_px
+        if fit.rms_rel > 0.25:
+            return "fit_small_rms"
+        if not 0.2 <= fit.sigma_px <= 3.0:
+            return "fit_small_blur"
+        # The seed is this frame's segmentation or the last frame's ring: a ring's
+        # size and shape change little from either (a fit that ran off to explain
+        # the surround changes both).
+        # (From the last frame: the ring may have grown or shrunk by a fifth.)
+        lo, hi = (0.87, 1.15) if ratios is None else (0.78, 1.28)
+        if not lo < math.sqrt(fa * fb / (a * b)) < hi:
+            return "fit_small_size"
+        if abs(math.log((fa / fb) / (max(a, b) / min(a, b)))) > 0.25:
+            return "fit_small_shape"
+        if math.hypot(fit.center_px[0] - centre[0], fit.center_px[1] - centre[1]) > 0.5 * b + 1.0:
+            return "fit_small_moved"
+        contrast = self._enc(min(fit.white_inner, fit.white_outer)) - self._enc(max(fit.black, 0.0))
+        need = self.min_contrast if ratios is None else 2.0 * self.min_contrast
+        if contrast < need:
+            return "fit_small_contrast"
+        if ratios is not None:
+            slack = self.accept_ratio_tolerance + self.ratio_slack_px / max(
+                2.0 * math.sqrt(fa * fb), 1.0
+            )
+            if min(abs(r - fit.inner_scale) for r in ratios) > slack:
+                return "fit_small_ratio"
+        return None
 
     def _cold_threshold(self, img: np.ndarray) -> int:
         """40 % (in linear light) of the frame's white: its 99.5th percentile grey.
