@@ -146,6 +146,7 @@ class _FamilyUnderTest:
             raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
         self.model = self.spec.model_3d()
         self.beacon_config: BeaconDetectorConfig | None = None
+        self.whycon_options: dict | None = None
         self.new_detector()
 
     def new_detector(self) -> None:
@@ -159,7 +160,7 @@ class _FamilyUnderTest:
         elif self.family == "whycon":
             from dynmarker.vision.whycon import WhyConDetector
 
-            self.det = WhyConDetector(self.camera)
+            self.det = WhyConDetector(self.camera, **(self.whycon_options or {}))
         else:
             from dynmarker.vision.aruco import ArucoBoardDetector
 
@@ -280,14 +281,17 @@ def false_fixes(
     frames: int,
     seed: int = 0,
     beacon_config: BeaconDetectorConfig | None = None,
+    whycon_options: dict | None = None,
 ) -> dict:
     """Fixes on ``frames`` frames of moving textured ground with no screen in view.
 
     ``beacon_config``: another beacon detector configuration (the weakened one of the
-    tests, whose code check is off, must give false fixes here)."""
+    tests, whose code check is off, must give false fixes here); ``whycon_options``:
+    keyword options of the WhyCon detector (the tests' weakened one)."""
     sc, camera, screen, fut = _setup(rig, family)
     if beacon_config is not None:
         fut.beacon_config = beacon_config
+    fut.whycon_options = whycon_options
     rng = np.random.default_rng([seed, 0xFA15E])
     # The screen far outside the view: only ground is ever seen.
     T_world_marker = screen_pose(x_m=1e4, y_m=1e4)

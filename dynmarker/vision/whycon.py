@@ -231,6 +231,11 @@ class WhyConDetector:
       ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
       the two ellipses agreeing on a plane). 0 disables it.
     * ``track_coast_frames``: missed frames the tracking window stays put.
+    * ``fit_below_px``: rings under this outer diameter get their ellipses
+      from the blurred two-ellipse model (``whycon_fit``), seeded by the edge
+      points' ellipses; in the tracking window, when nothing else finds the
+      last ring, the model is fitted from it alone. 0 disables.
+    * ``small_below_px``: rings under this need twice ``min_contrast``.
 
     The result (``dynmarker.vision.results.Detection``, family "whycon"):
     ``T_cam_marker`` / ``T_cam_marker_alt`` for the two normals,
@@ -250,7 +255,9 @@ class WhyConDetector:
     ``concentric_discrepancy_px`` (primary, alternative), ``threshold``,
     ``bbox_px`` (x0, y0, x1, y1), ``model_id`` (the model used for the
     scale), ``minor_diameter_px``, ``n_edge_points``, ``saturated`` (the
-    white is clipped at 255: the edges, hence the range, are biased).
+    white is clipped at 255: the edges, hence the range, are biased),
+    ``occluded`` (found by the occlusion-tolerant fit), ``fitted`` (the
+    ellipses are the blurred-ring model's).
     """
 
     def __init__(
@@ -280,6 +287,7 @@ class WhyConDetector:
         cold_occlusion_tries: int = 3,
         track_coast_frames: int = 3,
         fit_below_px: float = 16.0,
+        small_below_px: float = 16.0,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -324,6 +332,7 @@ class WhyConDetector:
         self.cold_occlusion_tries = int(cold_occlusion_tries)
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
+        self.small_below_px = float(small_below_px)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
@@ -1184,7 +1193,9 @@ class WhyConDetector:
             outer_center_px=ctr_o,
             outer_angle_rad=ang_o if ao >= bo else ang_o + math.pi / 2,
             inner_scale=math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
-            contrast_grey=contrast,
+            # A refinement keeps the measured contrast (the small-ring floor is set
+            # on it); the fitted black of a thin band can overshoot.
+            contrast_grey=f.contrast_grey if ratios is None else contrast,
             occluded=False,
             from_hull=False,
             fitted=True,
@@ -1403,6 +1414,12 @@ class WhyConDetector:
             # A ring that names no model and barely stands out is more likely
             # ground texture (measured: a 12 px blob of ratio 0.36, contrast 22).
             return self._reject("unnamed_contrast")
+        if f.outer_px < self.small_below_px and f.contrast_grey < 2.0 * self.min_contrast:
+            # A small ring's shape tests rest on a few dozen pixels, so ground
+            # texture passes them now and then (measured: 3 fixes in 4000 moving
+            # ground frames, 5-9 px, contrast 20-25 grey levels); a screen's ring
+            # stands out by >= 44 levels on the default rig at 10 m, >= 65 dim.
+            return self._reject("small_contrast")
         if f.occluded and config_id is None:
             # The occlusion-tolerant fit is trusted only when its ratio names a model.
             return self._reject("occluded_unnamed")
@@ -1435,6 +1452,7 @@ class WhyConDetector:
                 "n_edge_points": f.n_outer_points,
                 "saturated": f.saturated,
                 "occluded": f.occluded,
+                "fitted": f.fitted,
             },
         )
 

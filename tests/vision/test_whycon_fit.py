@@ -1,0 +1,155 @@
+"""Small WhyCon rings: the blurred two-ellipse model fit (``whycon_fit``) and its checks.
+
+Rendered with the synthetic camera (known truth), on seeds the benchmark does
+not use. Asserted: the fit's size against the projected truth, the range
+error with and without it, tracking a 9 px ring through the model fit, and
+the small-ring contrast floor firing (and not firing on a large ring).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from dynmarker.bench.perception_eval import DEGRADATIONS, capture_kwargs, sample_view
+from dynmarker.geometry.camera import preset
+from dynmarker.markers.render import render
+from dynmarker.markers.screen import ScreenGeometry
+from dynmarker.markers.specs import WhyCon
+from dynmarker.sim.synthetic_camera import SyntheticCamera
+from dynmarker.vision import whycon_fit
+from dynmarker.vision.whycon import WhyConDetector
+
+CAM = preset("640x480")
+SCREEN = ScreenGeometry(width_px=1920, height_px=1080, px_per_mm=5.0)  # 384 x 216 mm
+SPEC = WhyCon(outer_diameter_mm=150, inner_diameter_mm=75)  # ratio 0.5
+OTHER = WhyCon(outer_diameter_mm=150, inner_diameter_mm=105)
+MODELS = {1: SPEC.model_3d(), 2: OTHER.model_3d()}
+LIN = ((np.arange(256) / 255.0) ** 2.2).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def sc() -> SyntheticCamera:
+    return SyntheticCamera(CAM, SCREEN, ground_texture_seed=77)
+
+
+@pytest.fixture(scope="module")
+def fb() -> np.ndarray:
+    return render(SPEC, SCREEN)
+
+
+def capture(sc, fb, T, rng, deg="clean"):
+    return sc.capture(fb, T, rng=rng, **capture_kwargs(DEGRADATIONS[deg], CAM, T, 0.15, rng))
+
+
+def rel_err(d, T) -> float:
+    return float(np.linalg.norm(d.t_cam_marker_m - T[:3, 3]) / np.linalg.norm(T[:3, 3]))
+
+
+def projected_diameter_px(T) -> float:
+    """The outer circle's image, from 72 projected points: mean of its two extents."""
+    t = np.linspace(0, 2 * math.pi, 72, endpoint=False)
+    pts = np.column_stack([0.075 * np.cos(t), 0.075 * np.sin(t), np.zeros_like(t), np.ones_like(t)])
+    px = CAM.project_points((pts @ T.T)[:, :3])
+    return float(np.sqrt(np.ptp(px[:, 0]) * np.ptp(px[:, 1])))
+
+
+def test_fit_ring_recovers_a_10px_ring_from_a_poor_seed(sc, fb):
+    rng = np.random.default_rng(4101)
+    errs, rhos = [], []
+    for _ in range(8):
+        T = sample_view(rng, CAM, 0.15, 10.0, float(rng.uniform(0, 15)))
+        img = capture(sc, fb, T, rng)
+        c = CAM.project_points((T @ np.array([0, 0, 0, 1.0]))[None, :3])[0]
+        x0, y0 = int(c[0]) - 10, int(c[1]) - 10
+        L = LIN[img[y0 : y0 + 21, x0 : x0 + 21]]
+        # Seed: 0.8 px off, 10 % too large, the wrong ratio.
+        fit = whycon_fit.fit_ring(L, (c[0] - x0 + 0.8, c[1] - y0 - 0.5), (5.5, 5.5), 0.0, 0.4)
+        assert fit is not None
+        d_fit = 2.0 * math.sqrt(fit.semi_axes_px[0] * fit.semi_axes_px[1])
+        errs.append(d_fit / projected_diameter_px(T) - 1.0)
+        rhos.append(fit.inner_scale)
+        assert math.hypot(fit.center_px[0] + x0 - c[0], fit.center_px[1] + y0 - c[1]) < 0.25
+        assert fit.rms_rel < 0.2
+    assert max(abs(e) for e in errs) < 0.02
+    assert all(abs(r - 0.5) < 0.05 for r in rhos), rhos
+
+
+def test_fit_ring_rejects_bad_input():
+    with pytest.raises(ValueError):
+        whycon_fit.fit_ring(np.zeros(10), (1, 1), (2, 2), 0.0, 0.5)
+    assert whycon_fit.fit_ring(np.zeros((5, 5)), (2, 2), (0.3, 0.3), 0.0, 0.5) is None
+
+
+def test_model_fit_makes_10px_rings_accurate(sc, fb):
+    rng = np.random.default_rng(4102)
+    with_fit, without = [], []
+    for _ in range(12):
+        T = sample_view(rng, CAM, 0.15, 10.0, float(rng.uniform(0, 20)))
+        img = capture(sc, fb, T, rng)
+        d1 = WhyConDetector(CAM).detect(img, MODELS, 0.0)
+        d0 = WhyConDetector(CAM, fit_below_px=0).detect(img, MODELS, 0.0)
+        assert d1 is not None and d1.extra["fitted"] and d1.config_id == 1
+        with_fit.append(rel_err(d1, T))
+        if d0 is not None:
+            assert not d0.extra["fitted"]
+            without.append(rel_err(d0, T))
+    assert max(with_fit) < 0.03
+    assert float(np.mean(with_fit)) < 0.6 * float(np.mean(without))
+
+
+def test_tracking_keeps_a_9px_ring_through_the_model_fit(sc, fb):
+    """Acquired at 18 px, the camera backs away to 9 px: the window keeps it."""
+    rng = np.random.default_rng(4103)
+    ok = n = n_fit = 0
+    for _ in range(4):
+        T0 = sample_view(rng, CAM, 0.15, 9.0, float(rng.uniform(0, 15)))
+        det = WhyConDetector(CAM)
+        for k in range(4):
+            T = T0.copy()
+            T[:3, 3] *= 0.5 * 2.0 ** (k / 4.0)
+            det.detect(capture(sc, fb, T, rng, "rolling_shutter"), MODELS, 0.033 * k)
+        for k in range(6):
+            T = T0.copy()
+            T[0, 3] += 0.002 * k * T0[2, 3]
+            d = det.detect(capture(sc, fb, T, rng, "rolling_shutter"), MODELS, 0.033 * (k + 4))
+            n += 1
+            if d is not None and d.config_id == 1 and rel_err(d, T) < 0.05:
+                ok += 1
+                n_fit += d.extra["fitted"]
+    assert ok >= 0.9 * n
+    assert n_fit == ok  # every 9 px ring's pose came from the model
+
+
+def _drawn_ring(diameter_px: float, ring_grey: int, bg_grey: int, seed: int) -> np.ndarray:
+    """A ring drawn at 16x and area-averaged (so its edges are sub-pixel), plus noise."""
+    s = 16
+    big = np.full((CAM.height_px * s // 4, CAM.width_px * s // 4), bg_grey, np.float32)
+    c = (big.shape[1] // 2, big.shape[0] // 2)
+    r_out = int(round(diameter_px * s / 2))
+    cv2.circle(big, c, r_out, ring_grey, -1)
+    cv2.circle(big, c, r_out // 2, bg_grey, -1)
+    small = cv2.resize(big, (CAM.width_px // 4, CAM.height_px // 4), interpolation=cv2.INTER_AREA)
+    img = np.full((CAM.height_px, CAM.width_px), bg_grey, np.float32)
+    img[180 : 180 + small.shape[0], 240 : 240 + small.shape[1]] = small
+    img += np.random.default_rng(seed).normal(0, 1.5, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_small_low_contrast_ring_is_rejected_large_one_kept():
+    """Ground texture's ring-like blobs stand out by 20-25 grey levels (a screen's small
+    ring by >= 44): a 12 px ring of 30 levels is rejected, the same at 48 px kept."""
+    for diameter, kept in ((12.0, False), (48.0, True)):
+        img = _drawn_ring(diameter, 100, 130, seed=int(diameter))
+        det = WhyConDetector(CAM)
+        got = [det.detect(img, MODELS, 0.1 * k) for k in range(8)]  # 3 thresholds a frame
+        if kept:
+            d = next(g for g in got if g is not None)
+            assert d.outer_diameter_px == pytest.approx(diameter, rel=0.03)
+            assert det.rejections["small_contrast"] == 0
+        else:
+            assert got == [None] * 8
+            assert det.rejections["small_contrast"] >= 1
