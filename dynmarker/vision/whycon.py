@@ -231,10 +231,16 @@ class WhyConDetector:
       ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
       the two ellipses agreeing on a plane). 0 disables it.
     * ``track_coast_frames``: missed frames the tracking window stays put.
-    * ``fit_below_px``: rings under this outer diameter get their ellipses
-      from the blurred two-ellipse model (``whycon_fit``), seeded by the edge
-      points' ellipses; in the tracking window, when nothing else finds the
-      last ring, the model is fitted from it alone. 0 disables.
+    * ``fit_below_px``: in the tracking window, when nothing else finds a
+      last ring under this outer diameter, the blurred two-ellipse model
+      (``whycon_fit``) is fitted from it alone. 0 disables.
+    * ``fit_refine``: rings under ``fit_below_px`` found by segmentation get
+      their ellipses from that model too. Off by default: on the synthetic
+      camera it makes 10 px rings accurate (realistic degradation: the
+      smallest size kept at >= 95 % goes from 12 to 11 px, clean 8 px), but on
+      the default rig's laptop screen, whose ring leaves a quiet zone of a
+      fifth of its radius, it gave wrong fixes at 6-8 m (acquisition rate at
+      6 m 0.92 with 20 wrong fixes, against 1.0 and none without).
     * ``small_below_px``: rings under this need twice ``min_contrast``.
 
     The result (``dynmarker.vision.results.Detection``, family "whycon"):
@@ -287,6 +293,7 @@ class WhyConDetector:
         cold_occlusion_tries: int = 3,
         track_coast_frames: int = 3,
         fit_below_px: float = 16.0,
+        fit_refine: bool = False,
         small_below_px: float = 16.0,
     ) -> None:
         if thresholds_per_frame < 1:
@@ -332,6 +339,7 @@ class WhyConDetector:
         self.cold_occlusion_tries = int(cold_occlusion_tries)
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
+        self.fit_refine = bool(fit_refine)
         self.small_below_px = float(small_below_px)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
@@ -438,7 +446,11 @@ class WhyConDetector:
             for f in gen:
                 if any(_same_ring(f, g) for _, g in dets):
                     continue
-                if f.outer_px < self.fit_below_px and not (f.occluded or f.fitted):
+                if (
+                    self.fit_refine
+                    and f.outer_px < self.fit_below_px
+                    and not (f.occluded or f.fitted)
+                ):
                     f = self._fit_small(img, f)
                     if f is None:
                         continue

@@ -94,7 +94,7 @@ def fit_ring(
     inner_scale0: float,
     *,
     sigma0_px: float = 0.8,
-    reach: float = 1.3,
+    reach: float = 1.2,
     max_nfev: int = 60,
     sigma_prior: tuple[float, float] | None = None,
     black_prior: tuple[float, float] | None = None,
@@ -129,7 +129,7 @@ def fit_ring(
         return None
     ring = z[(q0[use] < 1.0) & (q0[use] > inner_scale0**2)]
     hole = z[q0[use] < (0.5 * inner_scale0) ** 2]
-    outer = z[q0[use] > 1.1**2]
+    outer = z[q0[use] > 1.05**2]
     if ring.size == 0 or outer.size == 0:
         return None
     black = float(np.percentile(ring, 10))

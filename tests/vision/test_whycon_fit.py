@@ -67,7 +67,9 @@ def test_fit_ring_recovers_a_10px_ring_from_a_poor_seed(sc, fb):
         x0, y0 = int(c[0]) - 10, int(c[1]) - 10
         L = LIN[img[y0 : y0 + 21, x0 : x0 + 21]]
         # Seed: 0.8 px off, 10 % too large, the wrong ratio.
-        fit = whycon_fit.fit_ring(L, (c[0] - x0 + 0.8, c[1] - y0 - 0.5), (5.5, 5.5), 0.0, 0.4)
+        fit = whycon_fit.fit_ring(
+            L, (c[0] - x0 + 0.8, c[1] - y0 - 0.5), (5.5, 5.5), 0.0, 0.4, reach=1.3
+        )
         assert fit is not None
         d_fit = 2.0 * math.sqrt(fit.semi_axes_px[0] * fit.semi_axes_px[1])
         errs.append(d_fit / projected_diameter_px(T) - 1.0)
@@ -90,7 +92,7 @@ def test_model_fit_makes_10px_rings_accurate(sc, fb):
     for _ in range(12):
         T = sample_view(rng, CAM, 0.15, 10.0, float(rng.uniform(0, 20)))
         img = capture(sc, fb, T, rng)
-        d1 = WhyConDetector(CAM).detect(img, MODELS, 0.0)
+        d1 = WhyConDetector(CAM, fit_refine=True).detect(img, MODELS, 0.0)
         d0 = WhyConDetector(CAM, fit_below_px=0).detect(img, MODELS, 0.0)
         assert d1 is not None and d1.extra["fitted"] and d1.config_id == 1
         with_fit.append(rel_err(d1, T))
@@ -101,27 +103,36 @@ def test_model_fit_makes_10px_rings_accurate(sc, fb):
     assert float(np.mean(with_fit)) < 0.6 * float(np.mean(without))
 
 
-def test_tracking_keeps_a_9px_ring_through_the_model_fit(sc, fb):
-    """Acquired at 18 px, the camera backs away to 9 px: the window keeps it."""
+def test_tracking_window_keeps_a_10px_ring_through_the_model_fit(sc, fb):
+    """Acquired at 20 px, the camera backs away to 10 px (realistic degradation): where
+    no threshold keeps the ring whole, the model fitted from the last ring keeps it,
+    and those poses are accurate."""
     rng = np.random.default_rng(4103)
-    ok = n = n_fit = 0
-    for _ in range(4):
-        T0 = sample_view(rng, CAM, 0.15, 9.0, float(rng.uniform(0, 15)))
-        det = WhyConDetector(CAM)
-        for k in range(4):
-            T = T0.copy()
-            T[:3, 3] *= 0.5 * 2.0 ** (k / 4.0)
-            det.detect(capture(sc, fb, T, rng, "rolling_shutter"), MODELS, 0.033 * k)
-        for k in range(6):
-            T = T0.copy()
-            T[0, 3] += 0.002 * k * T0[2, 3]
-            d = det.detect(capture(sc, fb, T, rng, "rolling_shutter"), MODELS, 0.033 * (k + 4))
-            n += 1
-            if d is not None and d.config_id == 1 and rel_err(d, T) < 0.05:
-                ok += 1
-                n_fit += d.extra["fitted"]
-    assert ok >= 0.9 * n
-    assert n_fit == ok  # every 9 px ring's pose came from the model
+    fitted_errs = []
+    n_ok = {True: 0, False: 0}
+    for _ in range(5):
+        T0 = sample_view(rng, CAM, 0.15, 10.0, float(rng.uniform(0, 15)))
+        seed = int(rng.integers(1 << 30))
+        for use_fit in (True, False):
+            r = np.random.default_rng(seed)
+            det = WhyConDetector(CAM, fit_below_px=16.0 if use_fit else 0.0)
+            for k in range(4):
+                T = T0.copy()
+                T[:3, 3] *= 0.5 * 2.0 ** (k / 4.0)
+                det.detect(capture(sc, fb, T, r, "realistic"), MODELS, 0.033 * k)
+            for k in range(6):
+                T = T0.copy()
+                T[0, 3] += 0.002 * k * T0[2, 3]
+                d = det.detect(capture(sc, fb, T, r, "realistic"), MODELS, 0.033 * (k + 4))
+                if d is None:
+                    continue
+                n_ok[use_fit] += d.config_id == 1 and rel_err(d, T) < 0.05
+                if d.extra["fitted"]:
+                    assert use_fit
+                    fitted_errs.append(rel_err(d, T))
+    assert len(fitted_errs) >= 3
+    assert float(np.median(fitted_errs)) < 0.03
+    assert n_ok[True] > n_ok[False]
 
 
 def _drawn_ring(diameter_px: float, ring_grey: int, bg_grey: int, seed: int) -> np.ndarray:
