@@ -52,6 +52,61 @@ def _conic_through(p5: np.ndarray) -> np.ndarray | None:
     return np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
 
 
+def _sample_indices(
+    rng: np.random.Generator, n: int, by_sector: list[np.ndarray], filled: list[int], n_iter: int
+) -> np.ndarray:
+    """The five point indices of every RANSAC sample (n_iter, 5), drawn in the same
+    order as one sample per iteration would draw them (the draws never depend on a fit)."""
+    out = np.empty((n_iter, 5), dtype=np.intp)
+    sizes = np.array([b.size for b in by_sector])
+    # Every sector's indices in a row: by_sector[s][k] is flat[start[s] + k].
+    flat = np.concatenate(by_sector)
+    start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    for i in range(n_iter):
+        if len(filled) >= 5:
+            secs = rng.choice(filled, 5, replace=False)
+            # One draw of five bounded integers takes the same values from the
+            # stream as five scalar draws in a row (tested against that loop).
+            out[i] = flat[start[secs] + rng.integers(sizes[secs])]
+        else:
+            out[i] = rng.choice(n, 5, replace=False)
+    return out
+
+
+def _inlier_counts(
+    pts: np.ndarray, samples: np.ndarray, inlier_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inlier counts (k,) of each sample's 5-point conic among ``pts`` (N, 2), -1 where
+    the sample gives no ellipse (or a non-finite conic), and the inlier masks (k, N).
+
+    All samples at once: numpy's stacked SVD runs the same LAPACK routine per
+    matrix as one call each, and the Sampson distances are the same element-wise
+    operations as ``sampson_distances`` on every conic, so the counts equal the
+    one-sample-at-a-time loop's (tested against it) at a fraction of the
+    per-call overhead (48 SVDs and distance passes on ~100 points each).
+    """
+    p5 = pts[samples]  # (k, 5, 2)
+    x, y = p5[..., 0], p5[..., 1]
+    # float64 ones, as np.ones(5) in _conic_through: the stack is float64 whatever pts is.
+    A = np.stack([x * x, x * y, y * y, x, y, np.ones(x.shape)], axis=-1)  # (k, 5, 6)
+    _, _, vt = np.linalg.svd(A)
+    a, b, c, d, e, f = (vt[:, -1, j][:, None] for j in range(6))
+    ok = (b * b - 4 * a * c < 0)[:, 0]
+    # The conic matrix as _conic_through builds it, symmetrised as _check_conic does
+    # ((m + m) * 0.5 is m exactly): entries a, b/2, c, d/2, e/2, f.
+    b2, d2, e2 = b / 2, d / 2, e / 2
+    ok &= np.isfinite(np.hstack([a, b2, c, d2, e2, f])).all(axis=1)
+    p = np.asarray(pts, dtype=np.float64)  # as sampson_distances converts them
+    px, py = p[:, 0][None, :], p[:, 1][None, :]
+    with np.errstate(all="ignore"):
+        gx = a * px + b2 * py + d2
+        gy = b2 * px + c * py + e2
+        alg = px * gx + py * gy + d2 * px + e2 * py + f
+        dist = np.abs(alg / np.maximum(2.0 * np.hypot(gx, gy), 1e-300))
+    counts = np.count_nonzero(dist < inlier_px, axis=1)
+    return np.where(ok, counts, -1), dist < inlier_px
+
+
 def ransac_ellipse(
     pts: np.ndarray,
     center_prior: tuple[float, float],
@@ -74,25 +129,14 @@ def ransac_ellipse(
     sector = ((ang + math.pi) / (2 * math.pi) * 10).astype(int) % 10
     by_sector = [np.flatnonzero(sector == s) for s in range(10)]
     filled = [s for s in range(10) if by_sector[s].size]
-    best: np.ndarray | None = None
-    best_n = 0
-    for _ in range(n_iter):
-        if len(filled) >= 5:
-            secs = rng.choice(filled, 5, replace=False)
-            idx = np.array([by_sector[s][rng.integers(by_sector[s].size)] for s in secs])
-        else:
-            idx = rng.choice(n, 5, replace=False)
-        C = _conic_through(pts[idx])
-        if C is None:
-            continue
-        try:
-            d = np.abs(sampson_distances(C, pts))
-        except (ValueError, FloatingPointError):
-            continue
-        inl = d < inlier_px
-        k = int(np.count_nonzero(inl))
-        if k > best_n:
-            best, best_n = inl, k
+    counts, inliers = _inlier_counts(
+        pts, _sample_indices(rng, n, by_sector, filled, n_iter), inlier_px
+    )
+    # The first sample with the most inliers (the loop kept a new best only when
+    # strictly larger), and none if no sample had any.
+    i_best = int(np.argmax(counts))
+    best_n = int(counts[i_best])
+    best = inliers[i_best] if best_n > 0 else None
     if best is None or best_n < 6:
         return None
     inl = best
