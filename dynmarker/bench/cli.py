@@ -11,6 +11,10 @@ BENCHES = {
     "perception": ("dynmarker.bench.perception", "detector speed, range and accuracy"),
     "timing": ("dynmarker.bench.timing", "invalidated frames and wrong-model poses per mode"),
     "landing": ("dynmarker.bench.landing", "Monte Carlo landings in fast mode"),
+    "frame-cost": (
+        "dynmarker.bench.frame_cost",
+        "one landing's CPU per frame by stage, and the floor of a faithful frame",
+    ),
     "study": ("dynmarker.bench.study", "a resumable grid of landings, local or on a Dask cluster"),
     "faults": ("dynmarker.bench.faults", "landings under injected faults"),
     "hil": ("dynmarker.bench.hil", "landings through run over MAVLink (separate vehicle process)"),
