@@ -157,15 +157,44 @@ class CameraModel:
         # rational denominator 1.0, is exact in floating point, so the result is
         # bit-identical, at a third of the cost (the synthetic camera's setup
         # undistorts every sensor pixel).
-        k1, k2, k3 = d[0], d[1], d[4]
+        k1, k2, k3 = float(d[0]), float(d[1]), float(d[4])
         tx, ty = target[:, 0].copy(), target[:, 1].copy()
-        x, y = tx, ty
-        for _ in range(iterations):
-            r2 = x * x + y * y
-            r4 = r2 * r2
-            radial = 1 + k1 * r2 + k2 * r4 + k3 * (r4 * r2)
-            x, y = x + (tx - x * radial), y + (ty - y * radial)
-        return np.column_stack([x, y])
+        out = np.empty_like(target)
+        # In place on chunks that stay in cache, four scratch rows: the same
+        # operations in the same order as
+        #   r2 = x*x + y*y; r4 = r2*r2; radial = 1 + k1 r2 + k2 r4 + k3 (r4 r2)
+        #   x, y = x + (tx - x radial), y + (ty - y radial)
+        # (products commute exactly), so bit-identical, about 4x faster on the
+        # 300k pixels of a sensor than whole-array temporaries (tested).
+        chunk = 8192
+        n = tx.size
+        scratch = np.empty((4, min(chunk, n)))
+        for s in range(0, n, chunk):
+            e = min(n, s + chunk)
+            txc, tyc = tx[s:e], ty[s:e]
+            x, y = txc.copy(), tyc.copy()
+            r2, r4, radial, t = (b[: e - s] for b in scratch)
+            for _ in range(iterations):
+                np.multiply(x, x, out=r2)
+                np.multiply(y, y, out=t)
+                r2 += t
+                np.multiply(r2, r2, out=r4)
+                np.multiply(r2, k1, out=radial)
+                radial += 1.0
+                np.multiply(r4, k2, out=t)
+                radial += t
+                np.multiply(r4, r2, out=t)
+                t *= k3
+                radial += t
+                np.multiply(x, radial, out=t)
+                np.subtract(txc, t, out=t)
+                x += t
+                np.multiply(y, radial, out=t)
+                np.subtract(tyc, t, out=t)
+                y += t
+            out[s:e, 0] = x
+            out[s:e, 1] = y
+        return out
 
     def scaled(self, factor: float, name: str | None = None) -> CameraModel:
         """The same lens on a sensor read out at ``factor`` times the resolution."""

@@ -110,3 +110,13 @@ def test_radial_fast_undistort_is_bit_identical_to_the_general_iteration(dist):
     u, v = np.meshgrid(np.arange(0.0, 640.0, 7.0), np.arange(0.0, 480.0, 5.0))
     uv = np.column_stack([u.ravel(), v.ravel()])
     np.testing.assert_array_equal(cam.undistort_pixels(uv), _plain_undistort(cam, uv))
+
+
+def test_chunked_undistort_of_every_sensor_pixel_is_bit_identical():
+    # The synthetic camera's use: every pixel of the sensor, many chunks of the
+    # in-place iteration and a short last one.
+    cam = preset("640x480")
+    u, v = np.meshgrid(np.arange(640.0), np.arange(481.0))  # one row more: a ragged chunk
+    uv = np.column_stack([u.ravel(), v.ravel()])
+    np.testing.assert_array_equal(cam.undistort_pixels(uv), _plain_undistort(cam, uv))
+    assert cam.undistort_pixels(uv[:0]).shape == (0, 2)
