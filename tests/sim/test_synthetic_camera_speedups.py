@@ -142,3 +142,20 @@ def test_a_screen_filling_the_canvas_is_warped_in_place():
     # Contrast loss pulls white towards mid grey away from the axis, not at the centre.
     assert abs(int(lit[120, 160]) - int(img[120, 160])) <= 1
     assert int(lit[5, 5]) < int(img[5, 5]) - 3
+
+
+def test_screen_radiance_by_cv2_lut_equals_the_table_indexed_by_numpy():
+    sc = SyntheticCamera(preset("320x240"), SCREEN, bezel_mm=0.0)
+    rng = np.random.default_rng(5)
+    fb = rng.integers(0, 256, (SCREEN.height_px, SCREEN.width_px), dtype=np.uint8)
+    levels = sc._screen_levels(fb)
+    np.testing.assert_array_equal(levels[0], sc._display_lut[fb])
+    assert levels[0].dtype == np.float32
+    # Every grey level, through the bezel path too.
+    ramp = np.tile(np.arange(256, dtype=np.uint8), SCREEN.width_px * SCREEN.height_px // 256)
+    ramp = ramp.reshape(SCREEN.height_px, SCREEN.width_px)
+    framed = SyntheticCamera(preset("320x240"), SCREEN, bezel_mm=4.0)
+    b = framed._bezel_px
+    np.testing.assert_array_equal(
+        framed._screen_levels(ramp)[0][b:-b, b:-b], framed._display_lut[ramp]
+    )
