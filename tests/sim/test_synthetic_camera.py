@@ -213,9 +213,11 @@ def test_steep_view_shows_sky_above_horizon(cam640, white_fb):
 def test_half_resolution_ground_keeps_the_screen_and_the_texture(cam640, white_fb):
     T = viewing_T_cam_marker(0.8, tilt_rad=0.3)
     full = SyntheticCamera(cam640, SCREEN).capture(white_fb, T, noise=False).astype(float)
-    half = SyntheticCamera(cam640, SCREEN, ground_resolution=0.5).capture(
-        white_fb, T, noise=False
-    ).astype(float)
+    half = (
+        SyntheticCamera(cam640, SCREEN, ground_resolution=0.5)
+        .capture(white_fb, T, noise=False)
+        .astype(float)
+    )
     # The screen (drawn at full resolution) is the same; the ground is the same
     # texture, only softer.
     assert np.abs(full[200:280, 280:360] - half[200:280, 280:360]).max() < 2
