@@ -148,12 +148,6 @@ class MarkerControllerConfig:
     #: ``beacon_handover_px`` (well inside WhyCon's reliable range).
     beacon_exit_m: float | None = None
     beacon_handover_px: float = 30.0
-    #: The beacon gave no fix for this long (from its start or its last fix): back to
-    #: WhyCon, and no beacon again for ``beacon_retry_s``. A camera that cannot decode
-    #: the blinking (its rate aliasing with the display's, glare) must not hold the
-    #: landing on a marker it never fixes; WhyCon may still be seen from there.
-    beacon_no_fix_s: float = 8.0
-    beacon_retry_s: float = 20.0
     #: "distance": family by the switch distance (and beacon_exit_m); "accuracy": the
     #: family with the best expected pose from the measured curves (family_choice).
     choice: str = "distance"
@@ -167,9 +161,6 @@ class MarkerControllerConfig:
             "separation_cells",
         )
         for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("beacon_no_fix_s", "beacon_retry_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         for name in ("confirm_s", "min_dwell_s", "lost_timeout_s", "min_change_interval_s"):
@@ -295,8 +286,6 @@ class MarkerController:
         self._far_count = 0
         self._last_estimate_s: float | None = None
         self._last_command_s: float | None = None
-        #: No beacon before this time (it gave no fix when last shown).
-        self._beacon_retry_s: float | None = None
         self._next_config_id = 0
         self._last_bank: dict[str, BankKey | None] = {"aruco_board": None, "whycon": None}
         self._aruco_level: int | None = None
@@ -355,29 +344,12 @@ class MarkerController:
             first = "beacon" if self.state == MarkerState.BEACON else "WhyCon"
             return self._issue(now_s, f"initial {first} (long range)", distance_m)
 
-        if self._beacon_without_fix(distance_m, now_s):
-            self.state = MarkerState.WHYCON
-            self._entered_s = now_s
-            self._reset_guards()
-            self._whycon_level = None
-            self._beacon_retry_s = now_s + self.config.beacon_retry_s
-            return self._issue(
-                now_s,
-                f"beacon gave no fix for {self.config.beacon_no_fix_s:g} s: back to WhyCon",
-                distance_m,
-            )
         event = self._event(distance_m, now_s)
         reason = None
         if event is not None and now_s - self._entered_s >= self.config.min_dwell_s:
             nxt = self._table.get((self.state, event))
             if self._auto_beacon and nxt == MarkerState.BEACON and not self.beacon_needed(height_m):
                 nxt = None  # WhyCon can be resolved from here: keep looking for it
-            if (
-                nxt == MarkerState.BEACON
-                and self._beacon_retry_s is not None
-                and now_s < self._beacon_retry_s
-            ):
-                nxt = None  # the beacon just failed: give WhyCon its time first
             if nxt is not None and self._rate_ok(now_s):
                 self.state = nxt
                 self._entered_s = now_s
@@ -396,14 +368,6 @@ class MarkerController:
         return self._issue(now_s, reason, distance_m)
 
     # -- guards ---------------------------------------------------------------------
-
-    def _beacon_without_fix(self, distance_m: float | None, now_s: float) -> bool:
-        """On the beacon, and no fix since it was shown (or since its last fix) for
-        ``beacon_no_fix_s``, with a command allowed now."""
-        if self.state != MarkerState.BEACON or distance_m is not None:
-            return False
-        since = max(self._entered_s, self._last_estimate_s or self._entered_s)
-        return now_s - since >= self.config.beacon_no_fix_s and self._rate_ok(now_s)
 
     def _reset_guards(self) -> None:
         self._near_since = self._far_since = None

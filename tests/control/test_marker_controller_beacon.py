@@ -105,39 +105,3 @@ def test_beacon_acquire_must_be_a_known_value():
         MarkerControllerConfig(beacon_acquire="sometimes")
     with pytest.raises(ValueError, match="beacon_enter_px"):
         MarkerControllerConfig(beacon_enter_px=0.0)
-
-
-def test_a_beacon_that_gives_no_fix_hands_back_to_whycon_and_waits_before_again():
-    # CI-like case from the 10 m bench (seed 8): the beacon was shown for 48 s and
-    # never fixed; the landing must not wait on it.
-    cfg = MarkerControllerConfig(beacon_no_fix_s=8.0, beacon_retry_s=20.0)
-    ctl = MarkerController(CAM, SCREEN, cfg)
-    high = 2.0 * ctl.beacon_enter_m
-    assert isinstance(ctl.update(None, 0.0, height_m=high).model_spec, Beacon)
-    got, t = _feed(ctl, 0.0, 75, None, high)  # 7.5 s: still waiting for a fix
-    assert got is None and ctl.state == MarkerState.BEACON
-    got, t = _feed(ctl, t, 10, None, high)
-    assert isinstance(got.model_spec, WhyCon) and got.reason.startswith("beacon gave no fix")
-    handed_back_s = t  # within the last second
-    # Lost on WhyCon from high up would bring the beacon at once; not within the retry time.
-    got, t = _feed(ctl, t, 150, None, high)
-    assert got is None and ctl.state == MarkerState.WHYCON
-    got, t = _feed(ctl, t, 60, None, high)
-    assert isinstance(got.model_spec, Beacon) and t - handed_back_s >= 20.0
-
-
-def test_a_beacon_with_fixes_is_kept():
-    ctl = MarkerController(CAM, SCREEN, MarkerControllerConfig(beacon_no_fix_s=8.0))
-    high = 2.0 * ctl.beacon_enter_m
-    ctl.update(None, 0.0, height_m=high)
-    t = 0.0
-    for k in range(200):  # 20 s, a fix every 5th frame (0.5 s apart)
-        t += 0.1
-        got = ctl.update(high if k % 5 == 0 else None, t, height_m=high)
-        assert got is None or isinstance(got.model_spec, Beacon)
-    assert ctl.state == MarkerState.BEACON
-
-
-def test_beacon_timeouts_must_be_positive():
-    with pytest.raises(ValueError, match="beacon_no_fix_s"):
-        MarkerControllerConfig(beacon_no_fix_s=0.0)
