@@ -143,7 +143,10 @@ class MarkerControllerConfig:
     #: ``beacon_enter_px`` (too small to be resolved: the beacon needs a few pixels).
     #: Without a height report "auto" never shows it.
     beacon_acquire: bool | str = "auto"
-    beacon_enter_px: float = 15.0
+    #: 10 px: WhyCon's measured floor (>= 95 % correct at 8-11 px over the default
+    #: rig's degradations). At 15 px a 320x240 camera 2.5 m over a laptop (14 px)
+    #: already began on the beacon, where WhyCon lands it faster and surer.
+    beacon_enter_px: float = 10.0
     #: Beacon -> WhyCon below this distance; None: where the largest WhyCon spans
     #: ``beacon_handover_px`` (well inside WhyCon's reliable range).
     beacon_exit_m: float | None = None

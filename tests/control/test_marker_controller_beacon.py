@@ -65,8 +65,8 @@ def test_auto_shows_the_beacon_only_from_where_whycon_cannot_be_resolved():
     ctl = MarkerController(CAM, SCREEN)
     assert ctl.config.beacon_acquire == "auto"
     enter = ctl.beacon_enter_m
-    # Where the largest WhyCon spans beacon_enter_px (15 px) on this camera.
-    assert enter == pytest.approx(CAM.fx * ctl.max_whycon_outer_mm / 1000 / 15.0)
+    # Where the largest WhyCon spans beacon_enter_px (10 px) on this camera.
+    assert enter == pytest.approx(CAM.fx * ctl.max_whycon_outer_mm / 1000 / 10.0)
     assert isinstance(ctl.update(None, 0.0, height_m=2.0 * enter).model_spec, Beacon)
     # From low enough (the 2.5 m demo) it starts with WhyCon and, lost, stays on it.
     low = MarkerController(CAM, SCREEN)

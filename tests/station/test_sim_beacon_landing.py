@@ -59,14 +59,17 @@ def test_the_beacon_lands_the_paper_rig_from_6_m(tmp_path):
 
 def test_a_height_report_too_high_holds_instead_of_descending(tmp_path):
     # The rangefinder reads twice the height: the beacon's apparent size disagrees.
+    # From 8 m: above where the default rig's largest WhyCon spans 10 px (6.3 m).
     bad = RangefinderParams(scale=2.0)
-    sim, s, frames, shows = _run(tmp_path, "default", 6.0, 12.0, bad)
+    sim, s, frames, shows = _run(tmp_path, "default", 8.0, 12.0, bad)
     b = s["beacon"]
     t_beacon = next(x["t_s"] for x in shows if x["spec"]["kind"] == "beacon")
-    assert b["height_inconsistent"] > 50 and b["fixes_flown"] == 0
+    # Nearly every fix refused (from 8 m a few pass the one-sided size check); none of
+    # them may bring the vehicle down.
+    assert b["height_inconsistent"] > 50 and b["fixes_flown"] < 0.05 * b["height_inconsistent"]
     after = [f for f in frames if f["t_capture_s"] > t_beacon + 0.5]
     assert len(after) > 100 and not any(f["descending"] for f in after)
-    assert min(f["p_world_m"][2] for f in after) > 5.3 and not s["landed"]
+    assert min(f["p_world_m"][2] for f in after) > 7.3 and not s["landed"]
 
 
 def test_a_height_report_gone_stale_stops_the_beacon_descent(tmp_path):
