@@ -87,6 +87,7 @@ from dynmarker.geometry.circle_pose import (
 from dynmarker.markers.specs import WhyConModel
 from dynmarker.vision import whycon_fit
 from dynmarker.vision import whycon_robust as robust
+from dynmarker.vision import whycon_tilt
 from dynmarker.vision.results import Detection
 
 
@@ -145,6 +146,10 @@ _ANG = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
 _OUTLINE = np.column_stack([np.cos(_ANG), np.sin(_ANG), np.zeros_like(_ANG)])
 _EYE4 = np.eye(4)
 _EYE4.flags.writeable = False
+# The inner-support test of a cold robust fit (``WhyConDetector._inner_supports``).
+TILT_INNER_TOL_PX = 0.5
+TILT_INNER_FRAC = 0.6
+TILT_INNER_COVERAGE = 0.6
 _ZERO3 = np.zeros(3)  # rvec and tvec of the camera frame itself
 _ZERO3.flags.writeable = False
 
@@ -172,6 +177,9 @@ class _Found:
     fitted: bool = False  # the ellipses are the blurred-ring model's (``whycon_fit``)
     fit_sigma_px: float | None = None  # that model's blur and black (linear), for the next
     fit_black: float | None = None
+    # Cold robust fits only: every inner edge point (M, 2), undistorted pixels, for the
+    # inner-support test of a steeply tilted ring (``whycon_tilt``).
+    inner_points_px: np.ndarray | None = None
 
 
 class WhyConDetector:
@@ -1000,7 +1008,10 @@ class WhyConDetector:
         G = img[y0:y1, x0:x1]
         prior_w = ((pcx - x0, pcy - y0), (pa, pb), pth)
         rho = robust.elliptical_radius_map(G.shape, prior_w)
-        grow = 1.35 + 3.0 / max(min(pa, pb), 1.0)
+        # Tracked, the ring may have moved a frame's worth; a hull prior is this frame's
+        # own ring, so only its outline's uncertainty is allowed (a wider window takes
+        # in the ground beyond a tilted screen's narrow quiet zone: outlier edges).
+        grow = (1.12 + 2.0 / max(min(pa, pb), 1.0)) if cold else 1.35 + 3.0 / max(min(pa, pb), 1.0)
         mid = 0.5 * (1.0 + inner_scale)
         if thr is None:
             # The cut that found the broken ring may sit near its black (a ring seen
@@ -1101,6 +1112,7 @@ class WhyConDetector:
             True,
             white_grey - black_grey,
             cold,
+            inner_points_px=self._undistort(pi + (x0, y0)) if cold else None,
         )
 
     def _fit_small(self, img: np.ndarray, f: _Found) -> _Found | None:
@@ -1259,6 +1271,28 @@ class WhyConDetector:
                 return "fit_small_ratio"
         return None
 
+    def _inner_supports(self, f: _Found, ratios: list[float], best: int) -> bool:
+        """A cold robust fit's inner edge follows the inner circle that one of its outer
+        ellipse's two poses predicts, with the ratio of the model it names (``whycon_tilt``).
+
+        Most inner points (``TILT_INNER_FRAC``) within ``TILT_INNER_TOL_PX`` of the
+        prediction, around most of its outline (``TILT_INNER_COVERAGE``), and clearly
+        fewer (half) for any other model's ratio.
+        """
+        if f.inner_points_px is None:
+            return False
+        s = whycon_tilt.inner_support(
+            f.C_outer, f.inner_points_px, ratios, self._K, tol_px=TILT_INNER_TOL_PX
+        )
+        self.last_inner_support = s
+        return (
+            s is not None
+            and s.ratio_index == best
+            and s.inlier_frac >= TILT_INNER_FRAC
+            and s.coverage >= TILT_INNER_COVERAGE
+            and s.runner_up_ratio_frac <= 0.5 * s.inlier_frac
+        )
+
     def _cold_threshold(self, img: np.ndarray) -> int:
         """40 % (in linear light) of the frame's white: its 99.5th percentile grey.
 
@@ -1360,10 +1394,16 @@ class WhyConDetector:
         # centre coincides with the outer's.
         disc_a = math.hypot(cia[0] - ca[0], cia[1] - ca[1]) * self._f_px
         disc_b = math.hypot(cib[0] - cb[0], cib[1] - cb[1]) * self._f_px
-        if f.from_hull and min(disc_a, disc_b) > 0.6 + 0.005 * f.outer_px:
+        if (
+            f.from_hull
+            and min(disc_a, disc_b) > 0.6 + 0.005 * f.outer_px
+            and not self._inner_supports(f, ratios, best)
+        ):
             # A cold robust fit whose inner and outer ellipses agree on no plane
             # is biased by what is left of the occluder (measured at 70 deg with
-            # glare: > 1 px here went with 6-9 % range errors, < 0.7 px with < 2.5 %).
+            # glare: > 1 px here went with 6-9 % range errors, < 0.7 px with < 2.5 %),
+            # unless the inner edge follows the inner circle one of the outer
+            # ellipse's two poses predicts (the free inner fit was the biased one).
             # (Tracked, the prior pins the fit: 25 % occlusions keep < 2 % there.)
             return self._reject("occ_discrepancy")
         cos_ab = float(na @ nb)
@@ -1512,6 +1552,13 @@ def _hull_prior(
         return None
     ang = math.atan2(v[1, 1], v[0, 1])
     outer = ((cx, cy), (a + 0.5, b + 0.5), ang)
+    arc = _hull_arc_ellipse(hull.reshape(-1, 2), mo["m00"])
+    if arc is not None:
+        # The gap cut off a cap of the ellipse (glare at the end of a thin ring's
+        # major axis): the moments give a shorter, off-centre ellipse, the hull's
+        # vertices (all on the outer boundary) the whole one.
+        (cx, cy), (a, b), ang = arc
+        outer = arc
     # The band a ring of the smallest model's ratio would have must be mostly
     # dark, its middle mostly bright (ground blobs with a notch are not).
     inner = ((cx, cy), (inner_scale * a, inner_scale * b), ang)
@@ -1519,6 +1566,35 @@ def _hull_prior(
     if band_dark < 0.6 or hole_bright < 0.6:
         return None
     return (cx, cy), (a + 0.5, b + 0.5), ang, inner_scale
+
+
+def _hull_arc_ellipse(
+    hull_px: np.ndarray, hull_area: float
+) -> tuple[tuple[float, float], tuple[float, float], float] | None:
+    """The ellipse through a convex hull's vertices (K, 2), pixel centres, grown by half a
+    pixel to the outline: (centre, semi-axes (major, minor), major axis angle), or None.
+
+    A ring broken open keeps its whole outer boundary but a gap; every hull
+    vertex lies on that boundary (the gap is one chord). Kept only when the
+    vertices lie on it (RMS <= 0.7 px), the hull fills 60-100 % of it and it
+    is larger than the hull's moments say (otherwise the moments are as good).
+    """
+    if len(hull_px) < 6:
+        return None
+    (cx, cy), (w, h), ang_deg = cv2.fitEllipseDirect(hull_px.astype(np.float32))
+    if not (w > 0 and h > 0 and math.isfinite(w) and math.isfinite(h)):
+        return None
+    a, b, ang = w / 2.0, h / 2.0, math.radians(ang_deg)
+    if b > a:
+        a, b, ang = b, a, ang + math.pi / 2
+    C = conic_from_ellipse((cx, cy), (a, b), ang)
+    res = sampson_distances(C, hull_px.astype(np.float64))
+    if math.sqrt(float(res @ res) / res.size) > 0.7:
+        return None
+    fill = hull_area / (math.pi * a * b)
+    if not 0.6 < fill < 1.0:
+        return None
+    return (float(cx), float(cy)), (a + 0.5, b + 0.5), ang
 
 
 def _same_ring(a: _Found, b: _Found) -> bool:
