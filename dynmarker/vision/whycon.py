@@ -238,6 +238,10 @@ class WhyConDetector:
       hole leaks out) per call get the occlusion-tolerant fit, its prior the
       ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
       the two ellipses agreeing on a plane). 0 disables it.
+    * ``cold_recut_tries``: in a whole-frame search, how many large
+      candidates (from ``occlusion_min_px``) that fail verification per call
+      are searched again at their own cut, half-way between their window's
+      black and white (a ring seen at 70 deg has lost contrast). 0 disables.
     * ``track_coast_frames``: missed frames the tracking window stays put.
     * ``fit_below_px``: in the tracking window, when nothing else finds a
       last ring under this outer diameter, the blurred two-ellipse model
@@ -299,6 +303,7 @@ class WhyConDetector:
         upsample_below_px: float = 16.0,
         occlusion_min_px: float = 14.0,
         cold_occlusion_tries: int = 3,
+        cold_recut_tries: int = 2,
         track_coast_frames: int = 3,
         fit_below_px: float = 16.0,
         fit_refine: bool = False,
@@ -345,6 +350,10 @@ class WhyConDetector:
         self.upsample_below_px = float(upsample_below_px)
         self.occlusion_min_px = float(occlusion_min_px)
         self.cold_occlusion_tries = int(cold_occlusion_tries)
+        if cold_recut_tries < 0:
+            raise ValueError(f"cold_recut_tries must be >= 0, got {cold_recut_tries}")
+        self.cold_recut_tries = int(cold_recut_tries)
+        self._recut_budget = 0
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
         self.fit_refine = bool(fit_refine)
@@ -437,6 +446,7 @@ class WhyConDetector:
             raise ValueError("models is empty: need at least one WhyConModel")
         self._img = img  # for the occlusion-tolerant fit from inside a region's verification
         self._robust_budget = self.cold_occlusion_tries
+        self._recut_budget = self.cold_recut_tries
         self._robust_tried: set[tuple[int, int, int]] = set()
         # Rings accepted so far this call: the searches stop escalating (more
         # thresholds, more effort) once one is, not merely once one is verified.
@@ -523,10 +533,12 @@ class WhyConDetector:
         # The hull-prior fit is for rings with no track: here the last ring is a
         # better prior (the tracked occlusion-tolerant fit below).
         budget, self._robust_budget = self._robust_budget, 0
+        recut, self._recut_budget = self._recut_budget, 0  # it has its own thresholds
         try:
             yield from self._iter_window_stages(img, ratios)
         finally:
             self._robust_budget = budget
+            self._recut_budget = recut
 
     def _iter_window_stages(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
         assert self._last_bbox is not None and self._last_found is not None
@@ -704,6 +716,8 @@ class WhyConDetector:
             f = self._verify(
                 sub, labels, int(i) + 1, st[i], cents[i + 1], thr, x0, y0, ratios, scale
             )
+            if f is None and scale == 1 and self._recut_budget > 0:
+                f = self._recut(sub, st[i], thr, x0, y0, ratios)
             if f is not None:
                 yield f
 
@@ -716,6 +730,40 @@ class WhyConDetector:
         sub = img[y0:y1, x0:x1]
         up = cv2.resize(sub, (sub.shape[1] * s, sub.shape[0] * s), interpolation=cv2.INTER_LINEAR)
         return next(self._iter_region(up, x0, y0, x1, y1, thr, ratios, scale=s), None)
+
+    def _recut(
+        self, sub: np.ndarray, st: np.ndarray, thr: int, ox: int, oy: int, ratios: list[float]
+    ) -> _Found | None:
+        """A large candidate that failed at the frame's cut, searched again at its own.
+
+        The frame's cut assumes a black ring (40 % of the frame's white, then a
+        fixed sequence); a ring seen 70 deg off its normal has lost contrast
+        (its black is raised toward its white), and a cut near its band's grey
+        frays the thin band (the hole leaks, noise specks change the areas). The
+        window around the candidate is cut half-way in linear light between
+        its own black and white (5th and 95th percentiles of its bounding box)
+        and verified with every test unchanged. Rings from ``occlusion_min_px``.
+        """
+        bx, by, bw, bh, _ = (int(v) for v in st)
+        if max(bw, bh) < self.occlusion_min_px:
+            return None
+        g = np.sort(sub[by : by + bh, bx : bx + bw], axis=None)
+        lo, hi = int(g[int(0.05 * g.size)]), int(g[int(0.95 * g.size)])
+        t = int(round(self._enc(0.5 * float(self._lin[lo] + self._lin[hi]))))
+        if abs(t - thr) < 8 or self._enc(float(self._lin[hi])) - lo < 2.0 * self.min_contrast:
+            return None
+        self._recut_budget -= 1
+        img = self._img
+        assert img is not None
+        H, W = img.shape
+        m = max(6, int(math.ceil(0.25 * max(bw, bh))))
+        X0, Y0 = max(0, ox + bx - m), max(0, oy + by - m)
+        X1, Y1 = min(W, ox + bx + bw + m), min(H, oy + by + bh + m)
+        budget, self._recut_budget = self._recut_budget, 0  # once, not recursively
+        try:
+            return self._search_region(img, X0, Y0, X1, Y1, t, ratios)
+        finally:
+            self._recut_budget = budget
 
     def _candidates_many(
         self, st: np.ndarray, cents: np.ndarray, dark: np.ndarray, ww: int, hh: int, scale: int = 1

@@ -134,3 +134,4 @@ def inner_support(
         coverage=_coverage(conics[k][j], pts[masks[k, j]]),
         runner_up_ratio_frac=float(max(others)) if others else 0.0,
     )
+
