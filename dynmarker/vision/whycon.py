@@ -1091,7 +1091,13 @@ class WhyConDetector:
         level = 0.5 * (black + white)
         L = cv2.LUT(G, lin)
         po, pi, _, _ = _edge_points(L, ring, inner, level)
-        inl_px = 0.45 + 0.01 * a_max
+        if cold:
+            # No track pins the fit: each point at its own edge's half-way level
+            # (a glare spot raises both sides of the edges under it).
+            po, ok_o = whycon_tilt.local_level_edges(L, po)
+            pi, ok_i = whycon_tilt.local_level_edges(L, pi)
+            po, pi = po[ok_o], pi[ok_i]
+        inl_px = (0.3 + 0.005 * a_max) if cold else 0.45 + 0.01 * a_max
         c0 = prior_w[0]
         fo = robust.ransac_ellipse(po, c0, inlier_px=inl_px, seed=len(po))
         fi = robust.ransac_ellipse(pi, c0, inlier_px=inl_px, seed=len(pi) + 1)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from dynmarker.geometry.circle_pose import (
@@ -135,3 +136,66 @@ def inner_support(
         runner_up_ratio_frac=float(max(others)) if others else 0.0,
     )
 
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``img`` (float32) sampled at (x, y) of any shape, bilinear, border replicated."""
+    shape = x.shape
+    out = cv2.remap(
+        img,
+        x.reshape(-1, 1).astype(np.float32),
+        y.reshape(-1, 1).astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    return out.reshape(shape).astype(np.float64)
+
+
+def local_level_edges(
+    L: np.ndarray, pts: np.ndarray, reach_px: float = 3.0, step_px: float = 0.25
+) -> tuple[np.ndarray, np.ndarray]:
+    """Edge points (N, 2) moved to the half-way crossing of their own profile's levels.
+
+    Along the image gradient at each point, ``L`` (h, w, linear light) is
+    sampled from ``-reach_px`` to ``+reach_px``; the dark side's minimum and
+    the bright side's maximum are the edge's own black and white, and the
+    point moves to where the profile crosses half-way between them (the
+    crossing nearest the point). A glare spot adds light to both sides of
+    the edges under it, so a crossing of one global level there is pulled
+    toward the dark side; the local level follows the added light.
+
+    Returns the moved points and a mask (N,) of those with a crossing and an
+    edge rise of at least half the median rise (the rest are washed out).
+    """
+    p = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    n = len(p)
+    if n == 0:
+        return p.copy(), np.zeros(0, bool)
+    Lf = np.ascontiguousarray(L, dtype=np.float32)
+    gx = cv2.Sobel(Lf, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(Lf, cv2.CV_32F, 0, 1, ksize=3)
+    g = np.stack([_bilinear(gx, p[:, 0], p[:, 1]), _bilinear(gy, p[:, 0], p[:, 1])], axis=1)
+    g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+    s = np.arange(-reach_px, reach_px + 1e-9, step_px)
+    xs = p[:, 0:1] + s[None, :] * g[:, 0:1]
+    ys = p[:, 1:2] + s[None, :] * g[:, 1:2]
+    v = _bilinear(Lf, xs, ys)  # (N, S), rising with s
+    i0 = int(np.argmin(np.abs(s)))
+    lo = v[:, : i0 + 1].min(axis=1)
+    hi = v[:, i0:].max(axis=1)
+    mid = 0.5 * (lo + hi)
+    above = v >= mid[:, None]
+    # Crossings between samples k and k + 1 (below, then at or above).
+    cross = ~above[:, :-1] & above[:, 1:]
+    k_idx = np.arange(len(s) - 1)[None, :]
+    dist = np.where(cross, np.abs(k_idx + 0.5 - i0), np.inf)
+    k = np.argmin(dist, axis=1)
+    ok = np.isfinite(dist[np.arange(n), k])
+    va, vb = v[np.arange(n), k], v[np.arange(n), k + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(vb > va, (mid - va) / (vb - va), 0.5)
+    s_cross = s[k] + np.clip(t, 0.0, 1.0) * step_px
+    moved = p + s_cross[:, None] * g
+    rise = hi - lo
+    ok &= rise >= 0.5 * float(np.median(rise))
+    return moved, ok
