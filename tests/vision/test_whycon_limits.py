@@ -125,19 +125,64 @@ def test_70_degree_view_clean(sc, fb):
         assert best < 3.0
 
 
-def test_70_degree_view_with_glare_is_found_or_nothing(sc, fb):
-    """Under the default rig's camera the glare spot breaks the ring open at 70 deg: the
-    occlusion-tolerant fit finds some of these, and every pose it gives is within 5 %."""
-    found = 0
-    for seed in range(8):
+@pytest.mark.parametrize("camera_name", ["640x480", "320x240"])
+def test_70_degree_view_realistic_gives_a_correct_pose(fb, camera_name):
+    """60 px seen 70 deg off the normal on the default rig's camera conditions (glare
+    spot on the band, contrast lost to the angle, rolling shutter, JPEG), any tilt
+    direction and in-plane rotation, on both rigs' cameras: found cold with the pose
+    within 5 % and the right config in at least 9 of 10 frames, never a wrong one.
+    (Before the steep-view work: 3 in 10.)"""
+    cam = preset(camera_name)
+    sc_ = SyntheticCamera(cam, SCREEN)
+    correct = 0
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        T = view_for_size(
+            cam,
+            0.15,
+            60,
+            tilt_deg=70,
+            tilt_azimuth_rad=float(rng.uniform(0, 2 * math.pi)),
+            yaw_rad=float(rng.uniform(-math.pi, math.pi)),
+        )
         rng = np.random.default_rng(seed)
-        az = float(rng.uniform(0, 6.28))
-        T = view_for_size(CAM, 0.15, 60, tilt_deg=70, tilt_azimuth_rad=az, yaw_rad=0.4)
-        d = WhyConDetector(CAM).detect(capture(sc, fb, T, 10 + seed), MODELS, 0.0, track=False)
+        img = sc_.capture(fb, T, rng=rng, **capture_kwargs(REALISTIC, cam, T, 0.15, rng))
+        d = WhyConDetector(cam).detect(img, MODELS, 0.0, track=False)
         if d is not None:
             assert d.config_id == 1 and rel_err(d, T) < 0.05
-            found += 1
-    assert found >= 2
+            correct += 1
+    assert correct >= 9
+
+
+def test_70_degree_view_with_glare_in_the_middle_of_the_band(sc, fb):
+    """The glare spot centred on the band, at four places round it, 60 and 90 px: the
+    ring is broken open and found by the cold robust fit, its pose within 3 %."""
+    from dynmarker.sim.synthetic_camera import Glare
+
+    for k, d_px in enumerate((60, 90, 60, 90)):
+        T = view_for_size(CAM, 0.15, d_px, tilt_deg=70, tilt_azimuth_rad=0.3 + k, yaw_rad=0.2)
+        rng = np.random.default_rng(k)
+        kw = capture_kwargs(REALISTIC, CAM, T, 0.15, rng)
+        b = 0.7 + 1.6 * k
+        kw["glare"] = Glare((0.045 * math.cos(b), 0.045 * math.sin(b)), 0.019, 0.6)
+        det = WhyConDetector(CAM)
+        d = det.detect(sc.capture(fb, T, rng=rng, **kw), MODELS, 0.0, track=False)
+        assert d is not None and d.config_id == 1
+        assert rel_err(d, T) < 0.03
+        assert d.extra["occluded"]
+
+
+def test_every_ring_in_view_is_returned_at_60_degrees(sc):
+    """detect_all at a steep view: both rings (ratios 0.5 and 0.7) with their configs."""
+    a, b, fb2 = _two_rings(0.7)
+    models = {1: a.model_3d(), 2: b.model_3d()}
+    for seed, az in ((1, 0.0), (2, 1.2)):
+        T = view_for_size(CAM, 0.3, 120, tilt_deg=60, tilt_azimuth_rad=az)
+        img = capture(sc, fb2, T, seed, DEGRADATIONS["clean"])
+        dets = WhyConDetector(CAM).detect_all(img, models, 0.0)
+        assert sorted(d.config_id for d in dets) == [1, 2]
+        for d in dets:
+            assert rel_err(d, T, models[d.config_id]) < 0.03
 
 
 @pytest.mark.parametrize("d_px", [8.0, 9.0])
