@@ -85,9 +85,8 @@ from dynmarker.geometry.circle_pose import (
     sampson_distances,
 )
 from dynmarker.markers.specs import WhyConModel
-from dynmarker.vision import whycon_fit
+from dynmarker.vision import whycon_fit, whycon_tilt
 from dynmarker.vision import whycon_robust as robust
-from dynmarker.vision import whycon_tilt
 from dynmarker.vision.results import Detection
 
 

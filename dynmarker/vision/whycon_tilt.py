@@ -137,7 +137,6 @@ def inner_support(
     )
 
 
-
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``img`` (float32) sampled at (x, y) of any shape, bilinear, border replicated."""
     shape = x.shape

@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dynmarker.geometry.circle_pose import conic_from_circle, sampson_distances
 from dynmarker.geometry.camera import preset
+from dynmarker.geometry.circle_pose import conic_from_circle, sampson_distances
 from dynmarker.vision import whycon_tilt
 
 CAM = preset("640x480")
@@ -109,8 +109,8 @@ def test_local_level_edges_follow_the_glare():
     """Under a glare spot a crossing of the global half-way level (0.5) moves into the
     dark side; each profile's own half-way level keeps the edge in place."""
     img = _edge_image(0.15)
-    # The right end of the ellipse (x = 120.5: OpenCV fills pixel centres to 120) along the row y = 60: the global level's
-    # crossing, found on the profile.
+    # The right end of the ellipse (x = 120.5: OpenCV fills pixel centres up to 120)
+    # along the row y = 60: the global level's crossing, found on the profile.
     row = img[60].astype(np.float64)
     x = np.arange(160)
     k = int(np.flatnonzero((row[:-1] < 0.5) & (row[1:] >= 0.5) & (x[:-1] > 100))[0])
