@@ -238,9 +238,10 @@ class WhyConDetector:
       ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
       the two ellipses agreeing on a plane). 0 disables it.
     * ``cold_recut_tries``: in a whole-frame search, how many large
-      candidates (from ``occlusion_min_px``) that fail verification per call
-      are searched again at their own cut, half-way between their window's
-      black and white (a ring seen at 70 deg has lost contrast). 0 disables.
+      candidates (from ``occlusion_min_px`` and ``small_below_px``) that fail
+      verification per call are searched again at their own cut, half-way
+      between their window's black and white (a ring seen at 70 deg has lost
+      contrast). 0 disables.
     * ``track_coast_frames``: missed frames the tracking window stays put.
     * ``fit_below_px``: in the tracking window, when nothing else finds a
       last ring under this outer diameter, the blurred two-ellipse model
@@ -353,6 +354,8 @@ class WhyConDetector:
             raise ValueError(f"cold_recut_tries must be >= 0, got {cold_recut_tries}")
         self.cold_recut_tries = int(cold_recut_tries)
         self._recut_budget = 0
+        #: Diagnostics: the last inner-support test of a cold robust fit (``whycon_tilt``).
+        self.last_inner_support: whycon_tilt.InnerSupport | None = None
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
         self.fit_refine = bool(fit_refine)
@@ -741,10 +744,11 @@ class WhyConDetector:
         frays the thin band (the hole leaks, noise specks change the areas). The
         window around the candidate is cut half-way in linear light between
         its own black and white (5th and 95th percentiles of its bounding box)
-        and verified with every test unchanged. Rings from ``occlusion_min_px``.
+        and verified with every test unchanged. Candidates from ``occlusion_min_px``
+        and ``small_below_px`` (small rings keep the frame's cuts).
         """
         bx, by, bw, bh, _ = (int(v) for v in st)
-        if max(bw, bh) < self.occlusion_min_px:
+        if max(bw, bh) < max(self.occlusion_min_px, self.small_below_px):
             return None
         g = np.sort(sub[by : by + bh, bx : bx + bw], axis=None)
         lo, hi = int(g[int(0.05 * g.size)]), int(g[int(0.95 * g.size)])
@@ -1611,7 +1615,7 @@ def _hull_prior(
         # major axis): the moments give a shorter, off-centre ellipse, the hull's
         # vertices (all on the outer boundary) the whole one.
         (cx, cy), (a, b), ang = arc
-        outer = arc
+        outer = ((cx, cy), (a + 0.5, b + 0.5), ang)
     # The band a ring of the smallest model's ratio would have must be mostly
     # dark, its middle mostly bright (ground blobs with a notch are not).
     inner = ((cx, cy), (inner_scale * a, inner_scale * b), ang)
@@ -1624,13 +1628,12 @@ def _hull_prior(
 def _hull_arc_ellipse(
     hull_px: np.ndarray, hull_area: float
 ) -> tuple[tuple[float, float], tuple[float, float], float] | None:
-    """The ellipse through a convex hull's vertices (K, 2), pixel centres, grown by half a
-    pixel to the outline: (centre, semi-axes (major, minor), major axis angle), or None.
+    """The ellipse through a convex hull's vertices (K, 2), pixel centres: (centre,
+    semi-axes (major, minor), major axis angle), or None.
 
     A ring broken open keeps its whole outer boundary but a gap; every hull
     vertex lies on that boundary (the gap is one chord). Kept only when the
-    vertices lie on it (RMS <= 0.7 px), the hull fills 60-100 % of it and it
-    is larger than the hull's moments say (otherwise the moments are as good).
+    vertices lie on it (RMS <= 0.7 px) and the hull fills 60-100 % of it.
     """
     if len(hull_px) < 6:
         return None
@@ -1647,7 +1650,7 @@ def _hull_arc_ellipse(
     fill = hull_area / (math.pi * a * b)
     if not 0.6 < fill < 1.0:
         return None
-    return (float(cx), float(cy)), (a + 0.5, b + 0.5), ang
+    return (float(cx), float(cy)), (a, b), ang
 
 
 def _same_ring(a: _Found, b: _Found) -> bool:
