@@ -313,7 +313,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     res["whycon_min_diameter_px_tilt40"] = min_diameter_px(
         cap640, cam, fb, models, 1, tilt_deg=40.0, n_frames=n
     )
-    for d_px, tilt in ((20, 0.0), (20, 40.0), (50, 40.0), (80, 40.0)):
+    # 60 px at 70 deg: issue 14's steep view (the thin, low-contrast band).
+    for d_px, tilt in ((20, 0.0), (20, 40.0), (50, 40.0), (80, 40.0), (60, 70.0)):
         T = pose_for_diameter(cam, 0.15, d_px, tilt_deg=tilt, off=(0.1, 0.05))
         st = evaluate_pose(cap640, cam, fb, models, 1, T, n_frames=10 if q else 30)
         key = f"whycon_{d_px}px_tilt{int(tilt)}"
