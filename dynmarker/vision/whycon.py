@@ -49,6 +49,11 @@ of three), it wins. On synthetic images the true normal's discrepancy is
 below ~0.04 px and the wrong one's ~0.1 px at 22 px and 15 degrees, growing
 with size and tilt (~1 px at 60 px and 40 degrees); so this decides from
 ~20 px unless the view is nearly head-on, where both normals are close.
+(a') *inner support* (rings whose major axis spans twice ``small_below_px``):
+seen 60-75 deg off the normal, both discrepancies are ~1 px (the short inner
+outline's free fit is that uncertain), but each normal, with the named model's ratio, predicts the
+inner ellipse exactly (``whycon_tilt``); the one whose prediction holds more
+of the inner edge points (by ``TILT_NORMAL_MARGIN`` of them) wins.
 (b) *continuity*: the normal closer to the previous detection's normal, if
 that is at most ``continuity_timeout_s`` old. (c) *facing*: the normal that
 points most along the line of sight (the less oblique view). The rule used is
@@ -149,6 +154,8 @@ _EYE4.flags.writeable = False
 TILT_INNER_TOL_PX = 0.5
 TILT_INNER_FRAC = 0.6
 TILT_INNER_COVERAGE = 0.6
+# ... and how much larger one normal's inlier fraction must be to decide the ambiguity.
+TILT_NORMAL_MARGIN = 0.15
 _ZERO3 = np.zeros(3)  # rvec and tvec of the camera frame itself
 _ZERO3.flags.writeable = False
 
@@ -176,8 +183,8 @@ class _Found:
     fitted: bool = False  # the ellipses are the blurred-ring model's (``whycon_fit``)
     fit_sigma_px: float | None = None  # that model's blur and black (linear), for the next
     fit_black: float | None = None
-    # Cold robust fits only: every inner edge point (M, 2), undistorted pixels, for the
-    # inner-support test of a steeply tilted ring (``whycon_tilt``).
+    # Every inner edge point (M, 2), undistorted pixels (rings from ``small_below_px``
+    # and cold robust fits): the inner-support tests of a steep view (``whycon_tilt``).
     inner_points_px: np.ndarray | None = None
 
 
@@ -269,7 +276,7 @@ class WhyConDetector:
     ``center_px_alt`` (the same for the other normal), ``ellipse_center_px``
     (the raw centre of the outer ellipse), ``center_cam_m`` (circle centre,
     camera frame), ``normal_cam`` / ``normal_cam_alt``, ``ambiguity``
-    ("concentric", "continuity", "facing" or "none"),
+    ("concentric", "inner_support", "continuity", "facing" or "none"),
     ``concentric_discrepancy_px`` (primary, alternative), ``threshold``,
     ``bbox_px`` (x0, y0, x1, y1), ``model_id`` (the model used for the
     scale), ``minor_diameter_px``, ``n_edge_points``, ``saturated`` (the
@@ -356,6 +363,7 @@ class WhyConDetector:
         self._recut_budget = 0
         #: Diagnostics: the last inner-support test of a cold robust fit (``whycon_tilt``).
         self.last_inner_support: whycon_tilt.InnerSupport | None = None
+        self._support_of: _Found | None = None
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
         self.fit_refine = bool(fit_refine)
@@ -992,6 +1000,7 @@ class WhyConDetector:
             math.sqrt(max(ai * bi, 0.0) / max(ao * bo, 1e-9)),
             False,
             contrast,
+            inner_points_px=both[len(po) :] if diam >= self.small_below_px else None,
         )
 
     @staticmethod
@@ -1328,6 +1337,17 @@ class WhyConDetector:
                 return "fit_small_ratio"
         return None
 
+    def _inner_support(self, f: _Found, ratios: list[float]) -> whycon_tilt.InnerSupport | None:
+        """``whycon_tilt.inner_support`` of ``f``'s inner edge (once per ring and call)."""
+        if f.inner_points_px is None:
+            return None
+        if self._support_of is not f:
+            self._support_of = f
+            self.last_inner_support = whycon_tilt.inner_support(
+                f.C_outer, f.inner_points_px, ratios, self._K, tol_px=TILT_INNER_TOL_PX
+            )
+        return self.last_inner_support
+
     def _inner_supports(self, f: _Found, ratios: list[float], best: int) -> bool:
         """A cold robust fit's inner edge follows the inner circle that one of its outer
         ellipse's two poses predicts, with the ratio of the model it names (``whycon_tilt``).
@@ -1336,12 +1356,7 @@ class WhyConDetector:
         prediction, around most of its outline (``TILT_INNER_COVERAGE``), and clearly
         fewer (half) for any other model's ratio.
         """
-        if f.inner_points_px is None:
-            return False
-        s = whycon_tilt.inner_support(
-            f.C_outer, f.inner_points_px, ratios, self._K, tol_px=TILT_INNER_TOL_PX
-        )
-        self.last_inner_support = s
+        s = self._inner_support(f, ratios)
         return (
             s is not None
             and s.ratio_index == best
@@ -1470,6 +1485,17 @@ class WhyConDetector:
             disc_a, disc_b
         ):
             primary_a, rule = disc_a < disc_b, "concentric"
+        elif (
+            f.outer_semi_axes_px[0] >= self.small_below_px
+            and (sup := self._inner_support(f, ratios)) is not None
+            and abs(sup.normal_fracs[0] - sup.normal_fracs[1]) >= TILT_NORMAL_MARGIN
+        ):
+            # Steep views: both centre discrepancies are ~1 px, but the inner edge
+            # follows the inner circle of the true plane's pose more closely. Rings
+            # from twice ``small_below_px`` across (at 20 px the edge noise decided
+            # wrongly as often as not: 4 right in 12 where "facing" had 7).
+            primary_a = sup.normal_fracs[0] > sup.normal_fracs[1]
+            rule = "inner_support"
         elif (
             self._prev_normal is not None
             and self._prev_t_s is not None

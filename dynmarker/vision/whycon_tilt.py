@@ -46,7 +46,10 @@ class InnerSupport:
     points within the tolerance of the predicted inner ellipse; ``coverage``:
     fraction of that ellipse's outline (36 bins of its parametric angle) with
     an inlier; ``runner_up_ratio_frac``: the best inlier fraction of any other
-    ratio (1.0 when the ratios cannot be told apart, 0.0 with one ratio).
+    ratio (1.0 when the ratios cannot be told apart, 0.0 with one ratio);
+    ``normal_fracs``: the inlier fraction of each normal's prediction at that
+    ratio (the two poses' inner ellipses differ by up to ~1 px at 60 px and 70
+    deg: which normal is the true one).
     """
 
     normal_index: int
@@ -54,6 +57,7 @@ class InnerSupport:
     inlier_frac: float
     coverage: float
     runner_up_ratio_frac: float
+    normal_fracs: tuple[float, float] = (0.0, 0.0)  # each normal's, at ``ratio_index``
 
 
 def predicted_inner_conics_px(
@@ -134,6 +138,7 @@ def inner_support(
         inlier_frac=float(frac[k, j]),
         coverage=_coverage(conics[k][j], pts[masks[k, j]]),
         runner_up_ratio_frac=float(max(others)) if others else 0.0,
+        normal_fracs=(float(frac[0, j]), float(frac[1, j])),
     )
 
 

@@ -130,8 +130,10 @@ def test_70_degree_view_realistic_gives_a_correct_pose(fb, camera_name):
     """60 px seen 70 deg off the normal on the default rig's camera conditions (glare
     spot on the band, contrast lost to the angle, rolling shutter, JPEG), any tilt
     direction and in-plane rotation, on both rigs' cameras: found cold with the pose
-    within 5 % and the right config in at least 9 of 10 frames, never a wrong one.
-    (Before the steep-view work: 3 in 10.)"""
+    within 5 % and the right config in at least 9 of 10 frames, never a wrong one, and
+    the primary normal the true one (within 3 deg; the other is ~40 deg off).
+    (Before the steep-view work: 3 in 10 found; without the inner-support rule the
+    "facing" fallback gives the wrong normal in some of these frames.)"""
     cam = preset(camera_name)
     sc_ = SyntheticCamera(cam, SCREEN)
     correct = 0
@@ -150,6 +152,8 @@ def test_70_degree_view_realistic_gives_a_correct_pose(fb, camera_name):
         d = WhyConDetector(cam).detect(img, MODELS, 0.0, track=False)
         if d is not None:
             assert d.config_id == 1 and rel_err(d, T) < 0.05
+            cos_n = min(1.0, abs(float(d.extra["normal_cam"] @ T[:3, 2])))
+            assert math.degrees(math.acos(cos_n)) < 3.0, d.extra["ambiguity"]
             correct += 1
     assert correct >= 9
 
