@@ -244,7 +244,7 @@ class WhyConDetector:
       hole leaks out) per call get the occlusion-tolerant fit, its prior the
       ring's convex hull (stricter: twice the contrast, 60 % of both outlines,
       the two ellipses agreeing on a plane). 0 disables it.
-    * ``cold_recut_tries``: in a whole-frame search with no track, how many large
+    * ``cold_recut_tries``: in a whole-frame search, how many large
       candidates (from ``occlusion_min_px`` and ``small_below_px``) that fail
       verification per call are searched again at their own cut, half-way
       between their window's black and white (a ring seen at 70 deg has lost
@@ -456,10 +456,7 @@ class WhyConDetector:
             raise ValueError("models is empty: need at least one WhyConModel")
         self._img = img  # for the occlusion-tolerant fit from inside a region's verification
         self._robust_budget = self.cold_occlusion_tries
-        # Only with no track: a tracked ring's window has its own thresholds, and its
-        # whole-frame fallback stays as it was (measured: recuts there lost a 25 %
-        # occluded frame in 45).
-        self._recut_budget = 0 if track and self._last_found is not None else self.cold_recut_tries
+        self._recut_budget = self.cold_recut_tries
         self._robust_tried: set[tuple[int, int, int]] = set()
         # Rings accepted so far this call: the searches stop escalating (more
         # thresholds, more effort) once one is, not merely once one is verified.
