@@ -894,11 +894,7 @@ class WhyConDetector:
             Co_px = conic_from_ellipse(ctr_o, (ao * ko, bo * ko), ang_o)
             Ci_px = conic_from_ellipse(ctr_i, (ai * ki, bi * ki), ang_i)
             ao, bo = ao * ko, bo * ko
-        # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
+        Co, Ci = self._conics_normalised(Co_px, Ci_px)
         if scale == 1:
             bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
         else:
@@ -1073,17 +1069,7 @@ class WhyConDetector:
         rms = math.sqrt(float(res @ res) / res.size)
         if rms > self.max_fit_rms_px + 0.01 * 2 * a_max:
             return self._reject("occ_fit_rms")
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
-        ext = max(ao, bo) + 1.0
-        bbox = (
-            int(math.floor(ctr_o[0] - ext)),
-            int(math.floor(ctr_o[1] - ext)),
-            int(math.ceil(ctr_o[0] + ext)),
-            int(math.ceil(ctr_o[1] + ext)),
-        )
+        Co, Ci, bbox = self._to_camera(Co_px, Ci_px, ctr_o, max(ao, bo))
         return _Found(
             bbox,
             Co,
@@ -1102,6 +1088,37 @@ class WhyConDetector:
             white_grey - black_grey,
             cold,
         )
+
+    def _conics_normalised(
+        self, Co_px: np.ndarray, Ci_px: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The outer and inner conics (3, 3) from undistorted pixels to normalised camera
+        coordinates (x_px = K x_n, so C_n = K^T C_px K), each scaled to unit Frobenius norm."""
+        Co = self._K.T @ Co_px @ self._K
+        Ci = self._K.T @ Ci_px @ self._K
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
+        return Co, Ci
+
+    def _to_camera(
+        self,
+        Co_px: np.ndarray,
+        Ci_px: np.ndarray,
+        center_px: tuple[float, float],
+        semi_major_px: float,
+    ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]]:
+        """Both conics in normalised coordinates and the tracking bounding box
+        (x0, y0, x1, y1, pixels) of a ring found from ellipses rather than a component:
+        the outer ellipse's circumscribed square grown by one pixel."""
+        Co, Ci = self._conics_normalised(Co_px, Ci_px)
+        ext = semi_major_px + 1.0
+        bbox = (
+            int(math.floor(center_px[0] - ext)),
+            int(math.floor(center_px[1] - ext)),
+            int(math.ceil(center_px[0] + ext)),
+            int(math.ceil(center_px[1] + ext)),
+        )
+        return Co, Ci, bbox
 
     def _fit_small(self, img: np.ndarray, f: _Found) -> _Found | None:
         """A small ring's ellipses from the blurred two-ellipse model (``whycon_fit``).
@@ -1181,17 +1198,7 @@ class WhyConDetector:
             Ci_px, _, (ai, bi), _, _ = self._fit_ellipse(und[32:])
         except ValueError:
             return self._reject("fit_small")
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
-        ext = max(ao, bo) + 1.0
-        bbox = (
-            int(math.floor(ctr_o[0] - ext)),
-            int(math.floor(ctr_o[1] - ext)),
-            int(math.ceil(ctr_o[0] + ext)),
-            int(math.ceil(ctr_o[1] + ext)),
-        )
+        Co, Ci, bbox = self._to_camera(Co_px, Ci_px, ctr_o, max(ao, bo))
         grey = self._enc(fit.black) + self.threshold_position * contrast
         return replace(
             f,

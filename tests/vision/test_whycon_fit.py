@@ -164,3 +164,70 @@ def test_small_low_contrast_ring_is_rejected_large_one_kept():
         else:
             assert got == [None] * 8
             assert det.rejections["small_contrast"] >= 1
+
+
+def _streaked_ring(diameter_px: float, aspect: float, streak_px: float, seed: int) -> np.ndarray:
+    """A ring of ratio 0.5 (grey 30 on 220) at the image centre, with known size.
+
+    Drawn at 16x in linear light and area-averaged (sub-pixel edges, the blur of
+    a real lens: 0.7 px), plus noise. Its axes are diameter / sqrt(aspect) and
+    diameter * sqrt(aspect) (the same area at every aspect); ``streak_px``: a
+    bright horizontal streak that wide (a glare line) across its right band, which
+    breaks the band so that no threshold keeps the ring whole.
+    """
+    s = 16
+    big = np.full((64 * s, 64 * s), LIN[220], np.float32)
+    c = (32 * s, 32 * s)
+    r = diameter_px * s / 2
+    axes = (int(round(r / math.sqrt(aspect))), int(round(r * math.sqrt(aspect))))
+    cv2.ellipse(big, c, axes, 0, 0, 360, float(LIN[30]), -1)
+    cv2.ellipse(big, c, (axes[0] // 2, axes[1] // 2), 0, 0, 360, float(LIN[220]), -1)
+    if streak_px > 0:
+        x_from, x_to = c[0] + axes[0] * 2 // 5, c[0] + axes[0] * 13 // 10
+        cv2.line(big, (x_from, c[1]), (x_to, c[1]), float(LIN[220]), int(round(streak_px * s)))
+    small = cv2.GaussianBlur(cv2.resize(big, (64, 64), interpolation=cv2.INTER_AREA), (0, 0), 0.7)
+    lin = np.full((CAM.height_px, CAM.width_px), LIN[220], np.float32)
+    lin[208:272, 288:352] = small
+    grey = 255.0 * lin ** (1 / 2.2) + np.random.default_rng(seed).normal(0, 1.5, lin.shape)
+    return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
+
+
+def _track_then(diameter_px: float, aspect: float, streak_px: float):
+    """Track a whole round ring of ``diameter_px``, then look at the streaked one."""
+    det = WhyConDetector(CAM)
+    first = det.detect(_streaked_ring(diameter_px, 1.0, 0.0, seed=1), MODELS, 0.0)
+    assert first is not None and not first.extra["fitted"] and first.config_id == 1
+    assert first.outer_diameter_px == pytest.approx(diameter_px, rel=0.03)
+    return det, det.detect(_streaked_ring(diameter_px, aspect, streak_px, seed=2), MODELS, 0.033)
+
+
+def test_tracked_model_fit_keeps_a_broken_small_ring():
+    """The same 12 px ring with a 3 px glare streak across its band: segmentation finds
+    nothing, the model fitted from the tracked ring keeps it, named, its size right."""
+    det, d = _track_then(12.0, 1.0, 3.0)
+    assert d is not None and d.extra["fitted"] and d.config_id == 1
+    assert d.outer_diameter_px == pytest.approx(12.0, rel=0.05)
+    assert not any(k.startswith("fit_small") for k in det.rejections)
+    # Without the model fit the broken ring is lost: the fit is what kept it.
+    det0 = WhyConDetector(CAM, fit_below_px=0.0)
+    det0.detect(_streaked_ring(12.0, 1.0, 0.0, seed=1), MODELS, 0.0)
+    assert det0.detect(_streaked_ring(12.0, 1.0, 3.0, seed=2), MODELS, 0.033) is None
+
+
+def test_fit_small_shape_fires_when_the_ring_changes_shape():
+    """Tracked round, the next frame holds a broken ring of the same area but aspect 0.6:
+    the fit finds that ellipse (log aspect change ~0.37 > 0.25), which is not the
+    tracked ring seen one frame later, so it is dropped."""
+    det, d = _track_then(12.0, 0.6, 3.0)
+    assert d is None
+    assert det.rejections["fit_small_shape"] == 1
+    assert det.rejections["fit_small_rms"] == 0
+
+
+def test_fit_small_rms_fires_when_the_model_cannot_explain_the_pixels():
+    """A 10 px ring, then an elongated one with a 3.5 px streak: the model's residual
+    exceeds a quarter of the contrast (the streak and the shape it cannot follow)."""
+    det, d = _track_then(10.0, 0.6, 3.5)
+    assert d is None
+    assert det.rejections["fit_small_rms"] == 1
+    assert det.rejections["fit_small_shape"] == 0
