@@ -248,8 +248,18 @@ def _correct(got, T_cam_marker: np.ndarray, fut: _FamilyUnderTest, camera: Camer
     return float(np.linalg.norm(val - true_t)) <= POSE_REL_TOL * float(np.linalg.norm(true_t))
 
 
-def acquisition_rate(rig: str, family: str, distance_m: float, trials: int, seed: int = 0) -> dict:
+def acquisition_rate(
+    rig: str,
+    family: str,
+    distance_m: float,
+    trials: int,
+    seed: int = 0,
+    whycon_options: dict | None = None,
+) -> dict:
+    """Correct fixes within 1 s over ``trials`` flights at ``distance_m`` (``whycon_options``:
+    keyword options of the WhyCon detector, to measure a variant)."""
     sc, camera, screen, fut = _setup(rig, family)
+    fut.whycon_options = whycon_options
     res = [trial(sc, camera, screen, fut, distance_m, seed * 1000 + k) for k in range(trials)]
     ok = sum(r["ok"] for r in res)
     return {
@@ -260,13 +270,15 @@ def acquisition_rate(rig: str, family: str, distance_m: float, trials: int, seed
     }
 
 
-def acquisition_range(rig: str, family: str, trials: int, seed: int = 0) -> dict:
+def acquisition_range(
+    rig: str, family: str, trials: int, seed: int = 0, whycon_options: dict | None = None
+) -> dict:
     """The farthest grid distance with >= 95 % correct fixes within 1 s (walk out, stop at
     the first failure), and the points measured."""
     points = []
     best = None
     for d in GRIDS_M[family]:
-        p = acquisition_rate(rig, family, d, trials, seed)
+        p = acquisition_rate(rig, family, d, trials, seed, whycon_options)
         points.append(p)
         print(f"acquisition {rig} {family} {d:g} m: {p}", file=sys.stderr, flush=True)
         if p["rate"] < MIN_RATE:

@@ -295,6 +295,11 @@ class WhyConDetector:
         fit_below_px: float = 16.0,
         fit_refine: bool = False,
         small_below_px: float = 16.0,
+        fit_fixed_ratio: bool = False,
+        fit_glare: bool = False,
+        fit_sigma_px: float = 0.8,
+        fit_sigma_sd_px: float = 0.25,
+        fit_reach: float = 1.2,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -341,6 +346,11 @@ class WhyConDetector:
         self.fit_below_px = float(fit_below_px)
         self.fit_refine = bool(fit_refine)
         self.small_below_px = float(small_below_px)
+        self.fit_fixed_ratio = bool(fit_fixed_ratio)
+        self.fit_glare = bool(fit_glare)
+        self.fit_sigma_px = float(fit_sigma_px)
+        self.fit_sigma_sd_px = float(fit_sigma_sd_px)
+        self.fit_reach = float(fit_reach)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
@@ -451,7 +461,7 @@ class WhyConDetector:
                     and f.outer_px < self.fit_below_px
                     and not (f.occluded or f.fitted)
                 ):
-                    f = self._fit_small(img, f)
+                    f = self._fit_small(img, f, ratios)
                     if f is None:
                         continue
                 d = self._make_detection(f, models, ids, ratios, t_capture_s)
@@ -1120,7 +1130,7 @@ class WhyConDetector:
         )
         return Co, Ci, bbox
 
-    def _fit_small(self, img: np.ndarray, f: _Found) -> _Found | None:
+    def _fit_small(self, img: np.ndarray, f: _Found, ratios: list[float]) -> _Found | None:
         """A small ring's ellipses from the blurred two-ellipse model (``whycon_fit``).
 
         The edge points' ellipses seed the fit; its result replaces them (the
@@ -1133,7 +1143,7 @@ class WhyConDetector:
         x0, y0, x1, y1 = f.bbox
         centre = (0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1))  # distorted frame pixels
         return self._fitted_found(
-            img, f, centre, f.outer_semi_axes_px, f.outer_angle_rad, f.inner_scale, None
+            img, f, centre, f.outer_semi_axes_px, f.outer_angle_rad, f.inner_scale, None, ratios
         )
 
     def _fit_tracked(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
@@ -1147,7 +1157,38 @@ class WhyConDetector:
         last = self._last_found
         assert last is not None
         centre, axes, ang, rho = self._tracked_prior()
-        return self._fitted_found(img, last, centre, axes, ang, rho, ratios)
+        return self._fitted_found(img, last, centre, axes, ang, rho, ratios, ratios)
+
+    def _fit_ring_models(
+        self,
+        L: np.ndarray,
+        centre: tuple[float, float],
+        axes: tuple[float, float],
+        ang: float,
+        rho: float,
+        sigma_prior: tuple[float, float],
+        black_prior: tuple[float, float] | None,
+        model_ratios: list[float],
+    ) -> whycon_fit.RingFit | None:
+        """The model fit: with ``fit_fixed_ratio``, one fit per model ratio (rho held),
+        the one with the smallest residual; otherwise one fit with rho free."""
+        kw = {
+            "sigma_prior": sigma_prior,
+            "black_prior": black_prior,
+            "glare": self.fit_glare,
+            "reach": self.fit_reach,
+        }
+        if not self.fit_fixed_ratio:
+            return whycon_fit.fit_ring(L, centre, axes, ang, rho, **kw)
+        fits = []
+        for r in sorted({round(v, 6) for v in model_ratios if 0.15 <= v <= 0.92}):
+            fr = whycon_fit.fit_ring(L, centre, axes, ang, r, inner_scale_fixed=r, **kw)
+            if fr is not None:
+                fits.append(fr)
+        if not fits:
+            return None
+        fits.sort(key=lambda fr: fr.rms_rel)
+        return fits[0]
 
     def _fitted_found(
         self,
@@ -1158,9 +1199,11 @@ class WhyConDetector:
         ang: float,
         rho: float,
         ratios: list[float] | None,
+        model_ratios: list[float],
     ) -> _Found | None:
         """Fit the ring model near ``centre`` (distorted frame px) and check it; the result
-        is ``f`` with the fitted ellipses (``ratios`` given: the stricter tracked checks)."""
+        is ``f`` with the fitted ellipses (``ratios`` given: the stricter tracked checks;
+        ``model_ratios``: the models' ratios, for ``fit_fixed_ratio``)."""
         cx, cy = centre
         a, b = axes
         r = int(math.ceil(1.5 * a + 2))
@@ -1171,16 +1214,19 @@ class WhyConDetector:
             return None
         L = self._lin[img[wy0:wy1, wx0:wx1]]
         last = self._last_found
-        sig_mu = 0.8 if last is None or last.fit_sigma_px is None else last.fit_sigma_px
+        sig_mu = (
+            self.fit_sigma_px if last is None or last.fit_sigma_px is None else last.fit_sigma_px
+        )
         prior_black = None if last is None or last.fit_black is None else (last.fit_black, 0.08)
-        fit = whycon_fit.fit_ring(
+        fit = self._fit_ring_models(
             L,
             (cx - wx0, cy - wy0),
             (a, b),
             ang,
             rho,
-            sigma_prior=(sig_mu, 0.25),
-            black_prior=prior_black,
+            (sig_mu, self.fit_sigma_sd_px),
+            prior_black,
+            model_ratios,
         )
         if fit is None:
             return self._reject("fit_small")

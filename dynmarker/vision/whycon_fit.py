@@ -55,6 +55,7 @@ class RingFit:
     rms_rel: float  # residual RMS over (min white - black)
     n_px: int
     nfev: int
+    glare_amp: float = 0.0  # the fitted glare spot's peak (linear light), 0 without one
 
     def ellipse_points(self, scale: float = 1.0, n: int = 32) -> np.ndarray:
         """n points (n, 2) on the outer ellipse (``scale`` 1) or a scaled copy (rho: inner)."""
@@ -68,7 +69,7 @@ class RingFit:
 
 
 def _model(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = p
+    cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = p[:_N_PARAMS]
     dx, dy = x - cx, y - cy
     mx = m11 * dx + m12 * dy
     my = m12 * dx + m22 * dy
@@ -83,7 +84,11 @@ def _model(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     s2 = 0.5 * sig * sig
     d_o = (1.0 - r) * g - s2 / g0
     d_i = (rho - r) * g - s2 / max(rho * g0, 1e-6)
-    return w_out + (black - w_out) * ndtr(d_o / sig) + (w_in - black) * ndtr(d_i / sig)
+    out = w_out + (black - w_out) * ndtr(d_o / sig) + (w_in - black) * ndtr(d_i / sig)
+    if p.size > _N_PARAMS:  # a glare spot: amplitude, centre, sigma (``_with_glare``)
+        ga, gx, gy, gs = p[_N_PARAMS:]
+        out = out + ga * np.exp(-((x - gx) ** 2 + (y - gy) ** 2) / (2.0 * gs * gs))
+    return out
 
 
 def fit_ring(
@@ -98,6 +103,9 @@ def fit_ring(
     max_nfev: int = 60,
     sigma_prior: tuple[float, float] | None = None,
     black_prior: tuple[float, float] | None = None,
+    inner_scale_fixed: float | None = None,
+    glare: bool = False,
+    glare_gain: float = 0.8,
 ) -> RingFit | None:
     """Fit the model to ``L`` (h, w) linear light, from a first guess of the outer ellipse.
 
@@ -109,6 +117,12 @@ def fit_ring(
     from the same ring in the last frames. A thin blurred band alone cannot tell
     a darker black and more blur from a wider band: the priors (weighted like a
     tenth of the pixels) keep that trade-off from running off.
+
+    ``inner_scale_fixed``: rho held at this value (a model's inner/outer ratio)
+    instead of fitted. A thin blurred band's width trades against its black
+    (a greyer black and a wider band look alike), and with rho free that
+    trade moves both ellipses: the outer out, the inner in. With rho known,
+    the band's width is tied to the outline and only the black is left free.
     """
     L = np.asarray(L, dtype=np.float64)
     if L.ndim != 2:
@@ -154,33 +168,40 @@ def fit_ring(
     m_lo, m_hi = 0.25 / (a0 * a0), 4.0 / (b0 * b0)
     lo = np.array([center0[0] - a0, center0[1] - a0, m_lo, -m_hi, m_lo, 0.15, -0.05, 0.0, 0.0, 0.2])
     hi = np.array([center0[0] + a0, center0[1] + a0, m_hi, m_hi, m_hi, 0.92, 1.0, 1.5, 1.5, 3.0])
+    if inner_scale_fixed is not None:
+        if not 0.15 <= inner_scale_fixed <= 0.92:
+            raise ValueError(f"inner_scale_fixed must be in [0.15, 0.92], got {inner_scale_fixed}")
     p0 = np.clip(p0, lo + 1e-9, hi - 1e-9)
+    free = np.ones(_N_PARAMS, bool)
+    if inner_scale_fixed is not None:
+        free[5] = False
+        p0[5] = float(inner_scale_fixed)
     priors = [(9, sigma_prior), (6, black_prior)]
     priors = [(i, pr) for i, pr in priors if pr is not None]
     w_prior = math.sqrt(0.1 * z.size) * _TYPICAL_RMS
     for i, (mu, _) in priors:
         p0[i] = min(max(mu, lo[i] + 1e-9), hi[i] - 1e-9)
 
-    def residuals(p: np.ndarray) -> np.ndarray:
-        res = _model(p, x, y) - z
-        if not priors:
-            return res
-        extra = [w_prior * (p[i] - mu) / sd for i, (mu, sd) in priors]
-        return np.concatenate([res, extra])
-
-    try:
-        sol = least_squares(
-            residuals,
-            p0,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale="jac",
-            max_nfev=max_nfev,
-        )
-    except (ValueError, np.linalg.LinAlgError):
+    sol = _solve(p0, lo, hi, free, priors, w_prior, x, y, z, max_nfev)
+    if sol is None:
         return None
-    p = sol.x
-    cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = (float(v) for v in p)
+    p, res, nfev = sol
+    glare_amp = 0.0
+    if glare:
+        # A specular spot on the glass brightens part of the band: the one-black
+        # model then moves the outline toward or away from it (measured: 8-10 px
+        # rings under the realistic degradation, range errors of -15..-24 %).
+        # Seeded at the band's brightest excess over the ring-only fit, a
+        # Gaussian spot is added; it is kept only if it explains much more.
+        pg = _with_glare(p, lo, hi, x, y, res, a0, b0)
+        if pg is not None:
+            p0g, log, hig = pg
+            freeg = np.concatenate([free, np.ones(4, bool)])
+            solg = _solve(p0g, log, hig, freeg, priors, w_prior, x, y, z, max_nfev)
+            if solg is not None and _rms(solg[1]) < glare_gain * _rms(res):
+                p, res, nfev = solg[0], solg[1], nfev + solg[2]
+                glare_amp = float(p[10])
+    cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = (float(v) for v in p[:_N_PARAMS])
     M = np.array([[m11, m12], [m12, m22]])
     ev, evec = np.linalg.eigh(M)
     if not (np.all(np.isfinite(p)) and ev[0] > 0):
@@ -188,8 +209,7 @@ def fit_ring(
     a, b = 1.0 / math.sqrt(ev[0]), 1.0 / math.sqrt(ev[1])  # ev[0] smallest: the major axis
     ang = math.atan2(evec[1, 0], evec[0, 0])
     contrast = min(w_in, w_out) - black
-    res = sol.fun[: z.size]
-    rms = math.sqrt(float(res @ res) / res.size)
+    rms = _rms(res)
     return RingFit(
         center_px=(cx, cy),
         semi_axes_px=(a, b),
@@ -201,5 +221,80 @@ def fit_ring(
         sigma_px=abs(sig),
         rms_rel=rms / contrast if contrast > 0 else math.inf,
         n_px=int(z.size),
-        nfev=int(sol.nfev),
+        nfev=int(nfev),
+        glare_amp=glare_amp,
     )
+
+
+def _rms(res: np.ndarray) -> float:
+    return math.sqrt(float(res @ res) / max(res.size, 1))
+
+
+def _solve(
+    p0: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    free: np.ndarray,
+    priors: list,
+    w_prior: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    max_nfev: int,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """Least squares over the ``free`` parameters: (all parameters, pixel residuals, nfev)."""
+
+    def full(q: np.ndarray) -> np.ndarray:
+        if free.all():
+            return q
+        p = p0.copy()
+        p[free] = q
+        return p
+
+    def residuals(q: np.ndarray) -> np.ndarray:
+        p = full(q)
+        res = _model(p, x, y) - z
+        if not priors:
+            return res
+        extra = [w_prior * (p[i] - mu) / sd for i, (mu, sd) in priors]
+        return np.concatenate([res, extra])
+
+    try:
+        sol = least_squares(
+            residuals,
+            p0[free],
+            bounds=(lo[free], hi[free]),
+            method="trf",
+            x_scale="jac",
+            max_nfev=max_nfev,
+        )
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    return full(sol.x), sol.fun[: z.size], int(sol.nfev)
+
+
+def _with_glare(
+    p: np.ndarray,
+    lo_ring: np.ndarray,
+    hi_ring: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    res: np.ndarray,
+    a0: float,
+    b0: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Start values and bounds with a glare spot (amplitude, centre, sigma) appended,
+    seeded at the largest positive excess (pixels brighter than the ring-only model)
+    within the outer ellipse; None when nothing there is brighter than the model."""
+    cx, cy, m11, m12, m22 = p[:5]
+    dx, dy = x - cx, y - cy
+    q = m11 * dx * dx + 2 * m12 * dx * dy + m22 * dy * dy
+    excess = np.where(q < 1.1, -res, -np.inf)  # res = model - data: data brighter is < 0
+    k = int(np.argmax(excess))
+    if not excess[k] > 0:
+        return None
+    r = math.sqrt(a0 * b0)
+    p0 = np.concatenate([p, [float(excess[k]), float(x[k]), float(y[k]), 0.25 * r + 0.5]])
+    lo = np.concatenate([lo_ring, [0.0, cx - a0, cy - a0, 0.4]])
+    hi = np.concatenate([hi_ring, [1.5, cx + a0, cy + a0, 0.6 * r + 0.5]])
+    return np.clip(p0, lo + 1e-9, hi - 1e-9), lo, hi

@@ -231,3 +231,63 @@ def test_fit_small_rms_fires_when_the_model_cannot_explain_the_pixels():
     assert d is None
     assert det.rejections["fit_small_rms"] == 1
     assert det.rejections["fit_small_shape"] == 0
+
+
+def _ring_window(sc, fb, T, rng, deg):
+    """The linear-light window around the ring's centre and that centre (window px)."""
+    img = capture(sc, fb, T, rng, deg)
+    c = CAM.project_points((T @ np.array([0, 0, 0, 1.0]))[None, :3])[0]
+    x0, y0 = int(c[0]) - 10, int(c[1]) - 10
+    return LIN[img[y0 : y0 + 21, x0 : x0 + 21]], (c[0] - x0, c[1] - y0)
+
+
+def _size_err(fit, T) -> float:
+    return 2.0 * math.sqrt(fit.semi_axes_px[0] * fit.semi_axes_px[1]) / projected_diameter_px(T) - 1
+
+
+def test_fixed_ratio_removes_the_black_width_trade_under_jpeg(sc, fb):
+    """8 px rings over the paper's link (blur 0.9 px, JPEG 50): with rho free the band's
+    width trades against its black and the size comes out biased; with the model's
+    ratio held, the size is within a few per cent."""
+    rng = np.random.default_rng(4104)
+    free, fixed = [], []
+    for _ in range(8):
+        T = sample_view(rng, CAM, 0.15, 8.0, float(rng.uniform(0, 15)))
+        L, c = _ring_window(sc, fb, T, rng, "paper_link")
+        kw = {"sigma_prior": (1.0, 0.6)}
+        f0 = whycon_fit.fit_ring(L, (c[0] + 0.3, c[1] - 0.3), (4.2, 4.2), 0.0, 0.45, **kw)
+        f1 = whycon_fit.fit_ring(
+            L, (c[0] + 0.3, c[1] - 0.3), (4.2, 4.2), 0.0, 0.5, inner_scale_fixed=0.5, **kw
+        )
+        assert f0 is not None and f1 is not None
+        assert f1.inner_scale == pytest.approx(0.5, abs=1e-9)
+        free.append(abs(_size_err(f0, T)))
+        fixed.append(abs(_size_err(f1, T)))
+    assert float(np.mean(fixed)) < 0.04
+    assert float(np.mean(fixed)) < 0.7 * float(np.mean(free))
+
+
+def test_glare_spot_term_keeps_the_size_of_a_glared_ring(sc, fb):
+    """A glare spot on 10 % of a 9 px marker (on the band): the ring-only model moves the
+    outline; with the spot in the model the size error is smaller, and the spot is found."""
+    rng = np.random.default_rng(4105)
+    plain, glared, amps = [], [], []
+    for _ in range(8):
+        T = sample_view(rng, CAM, 0.15, 9.0, float(rng.uniform(0, 15)))
+        L, c = _ring_window(sc, fb, T, rng, "glare")
+        kw = {"sigma_prior": (1.0, 0.6), "inner_scale_fixed": 0.5}
+        f0 = whycon_fit.fit_ring(L, c, (4.7, 4.7), 0.0, 0.5, **kw)
+        f1 = whycon_fit.fit_ring(L, c, (4.7, 4.7), 0.0, 0.5, glare=True, **kw)
+        assert f0 is not None and f1 is not None
+        assert f0.glare_amp == 0.0
+        plain.append(abs(_size_err(f0, T)))
+        glared.append(abs(_size_err(f1, T)))
+        amps.append(f1.glare_amp)
+    assert float(np.mean(glared)) < 0.7 * float(np.mean(plain))
+    assert float(np.mean(glared)) < 0.04
+    assert sum(a > 0.1 for a in amps) >= 6, amps
+
+
+def test_fit_ring_rejects_an_impossible_fixed_ratio():
+    with pytest.raises(ValueError, match="inner_scale_fixed"):
+        whycon_fit.fit_ring(np.zeros((12, 12)), (6, 6), (4, 4), 0.0, 0.5, inner_scale_fixed=1.2)
