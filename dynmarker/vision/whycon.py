@@ -242,6 +242,29 @@ class WhyConDetector:
       fifth of its radius, it gave wrong fixes at 6-8 m (acquisition rate at
       6 m 0.92 with 20 wrong fixes, against 1.0 and none without).
     * ``small_below_px``: rings under this need twice ``min_contrast``.
+    * ``fit_fixed_ratio``, ``fit_glare`` (off by default; the blur prior
+      1.0 +- 0.6 px goes with them): measured with all three on, the smallest
+      ring kept at >= 95 % under the realistic degradation goes from > 12 px
+      to 11 px, but on the paper rig's camera at 4 m (8.6 px, JPEG 50, thin
+      quiet zone) the tracked fit gave 46 wrong fixes in 20 acquisitions
+      against 19 (acquisition rate 0.85 against 0.80).
+    * ``fit_fixed_ratio``: the model fit holds the inner/outer ratio at each
+      model's (one fit per model, the smallest residual wins) instead of
+      fitting it: with it free, a thin blurred band's width trades against its
+      black and both ellipses move (8 px rings over JPEG 50: range -5..-7 %).
+    * ``fit_glare``: the model fit may add a Gaussian glare spot (kept only
+      when it explains much more): a spot on the band moved the fitted
+      outline by 15-25 % of the size at 8-10 px (the realistic degradation).
+    * ``fit_sigma_px`` / ``fit_sigma_sd_px``: the blur prior of the first fit
+      of a track (later fits start from the last one's blur). The realistic
+      degradation's blur fits at 1.1-1.3 px; a prior of 0.8 +- 0.25 pulled it
+      down and the black up.
+    * ``fit_reach``: the pixels fitted lie within this times the guessed
+      outer ellipse. With ``fit_refine`` on the laptop (a quiet zone of a
+      fifth of the radius) 1.2 lets its bezel pull the outline out (refined
+      fixes 6-10 % short at 7 m) and 1.1 does not, but 1.1 doubles the error
+      of refined 10 px rings on a wide quiet zone (0.5 -> 1.3 %); 1.05 leaves
+      too little surround to fit.
 
     The result (``dynmarker.vision.results.Detection``, family "whycon"):
     ``T_cam_marker`` / ``T_cam_marker_alt`` for the two normals,

@@ -21,6 +21,12 @@ unblurred ones. The inner disk's white and the surround's are separate
 slightly non-concentric; at the sizes this is for (< 20 px) that is far
 below a pixel.
 
+Two options for what the ring alone does not explain: ``inner_scale_fixed``
+holds rho at a model's ratio (with rho free, a thin band's width and its black
+trade against each other), and ``glare`` adds a Gaussian spot on the glass,
+amplitude, centre and width free, kept only when it lowers the residual RMS
+by a fifth (a spot on the band otherwise drags the outline).
+
 Pure numpy/scipy: no camera, no clock. Pixel coordinates are the window's,
 (0, 0) the centre of its first pixel.
 """

@@ -166,14 +166,17 @@ def test_small_low_contrast_ring_is_rejected_large_one_kept():
             assert det.rejections["small_contrast"] >= 1
 
 
-def _streaked_ring(diameter_px: float, aspect: float, streak_px: float, seed: int) -> np.ndarray:
+def _streaked_ring(
+    diameter_px: float, aspect: float, streak_px: float, seed: int, noise_grey: float = 1.5
+) -> np.ndarray:
     """A ring of ratio 0.5 (grey 30 on 220) at the image centre, with known size.
 
     Drawn at 16x in linear light and area-averaged (sub-pixel edges, the blur of
     a real lens: 0.7 px), plus noise. Its axes are diameter / sqrt(aspect) and
     diameter * sqrt(aspect) (the same area at every aspect); ``streak_px``: a
     bright horizontal streak that wide (a glare line) across its right band, which
-    breaks the band so that no threshold keeps the ring whole.
+    breaks the band so that no threshold keeps the ring whole; ``noise_grey``: the
+    sensor noise's sd, grey levels.
     """
     s = 16
     big = np.full((64 * s, 64 * s), LIN[220], np.float32)
@@ -188,17 +191,22 @@ def _streaked_ring(diameter_px: float, aspect: float, streak_px: float, seed: in
     small = cv2.GaussianBlur(cv2.resize(big, (64, 64), interpolation=cv2.INTER_AREA), (0, 0), 0.7)
     lin = np.full((CAM.height_px, CAM.width_px), LIN[220], np.float32)
     lin[208:272, 288:352] = small
-    grey = 255.0 * lin ** (1 / 2.2) + np.random.default_rng(seed).normal(0, 1.5, lin.shape)
+    noise = np.random.default_rng(seed).normal(0, noise_grey, lin.shape)
+    grey = 255.0 * lin ** (1 / 2.2) + noise
     return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
 
 
-def _track_then(diameter_px: float, aspect: float, streak_px: float):
-    """Track a whole round ring of ``diameter_px``, then look at the streaked one."""
-    det = WhyConDetector(CAM)
+def _track_then(
+    diameter_px: float, aspect: float, streak_px: float, noise_grey: float = 1.5, **options
+):
+    """Track a whole round ring of ``diameter_px``, then look at the streaked one
+    (``options``: the detector's keyword options)."""
+    det = WhyConDetector(CAM, **options)
     first = det.detect(_streaked_ring(diameter_px, 1.0, 0.0, seed=1), MODELS, 0.0)
     assert first is not None and not first.extra["fitted"] and first.config_id == 1
     assert first.outer_diameter_px == pytest.approx(diameter_px, rel=0.03)
-    return det, det.detect(_streaked_ring(diameter_px, aspect, streak_px, seed=2), MODELS, 0.033)
+    later = _streaked_ring(diameter_px, aspect, streak_px, seed=2, noise_grey=noise_grey)
+    return det, det.detect(later, MODELS, 0.033)
 
 
 def test_tracked_model_fit_keeps_a_broken_small_ring():
@@ -225,12 +233,34 @@ def test_fit_small_shape_fires_when_the_ring_changes_shape():
 
 
 def test_fit_small_rms_fires_when_the_model_cannot_explain_the_pixels():
-    """A 10 px ring, then an elongated one with a 3.5 px streak: the model's residual
-    exceeds a quarter of the contrast (the streak and the shape it cannot follow)."""
+    """A tracked 10 px ring, then an elongated one with a 3.5 px streak: the ring-only
+    model's residual exceeds a quarter of the contrast (the streak and the shape it
+    cannot follow), so the fit is not trusted."""
     det, d = _track_then(10.0, 0.6, 3.5)
     assert d is None
     assert det.rejections["fit_small_rms"] == 1
     assert det.rejections["fit_small_shape"] == 0
+
+
+FIXED_AND_GLARE = {
+    "fit_fixed_ratio": True,
+    "fit_glare": True,
+    "fit_sigma_px": 1.0,
+    "fit_sigma_sd_px": 0.6,
+}
+
+
+def test_fit_small_rms_fires_with_the_glare_model_on_a_noisy_frame():
+    """With the glare spot in the model a streak is explained (kept, right size); sensor
+    noise of 40 grey levels (a dark frame at full gain) is not: the residual exceeds a
+    quarter of the contrast. At 25 grey levels the same broken ring is kept."""
+    det, d = _track_then(10.0, 1.0, 3.0, noise_grey=40.0, **FIXED_AND_GLARE)
+    assert d is None
+    assert det.rejections["fit_small_rms"] == 1
+    det, d = _track_then(10.0, 1.0, 3.0, noise_grey=25.0, **FIXED_AND_GLARE)
+    assert d is not None and d.extra["fitted"] and d.config_id == 1
+    assert d.outer_diameter_px == pytest.approx(10.0, rel=0.05)
+    assert det.rejections["fit_small_rms"] == 0
 
 
 def _ring_window(sc, fb, T, rng, deg):
