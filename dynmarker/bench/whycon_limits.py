@@ -63,12 +63,15 @@ SEQ_LEN = 6
 
 
 class _Rig:
-    def __init__(self, camera_name: str = "640x480", ground_seed: int = 0) -> None:
+    def __init__(
+        self, camera_name: str = "640x480", ground_seed: int = 0, options: dict | None = None
+    ) -> None:
         self.camera = preset(camera_name)
         self.sc = SyntheticCamera(self.camera, SCREEN, ground_texture_seed=ground_seed)
         self.models = {TRUE_ID: SPEC.model_3d(), WRONG_ID: OTHER.model_3d()}
         self.fb = render(SPEC, SCREEN)
-        self.det = WhyConDetector(self.camera)
+        # ``options``: WhyCon detector keyword options, to measure a variant.
+        self.det = WhyConDetector(self.camera, **(options or {}))
 
     def capture(self, T, rng, deg, fb=None) -> np.ndarray:
         kw = capture_kwargs(deg, self.camera, T, MARKER_M, rng)
@@ -197,8 +200,10 @@ def _rate_kept(rig: _Rig, size: float, deg, frames: int, seed: int) -> float:
     return ok / n
 
 
-def min_diameters(frames: int = 40, seed: int = 2, degs=MIN_SIZE_DEGS) -> dict:
-    rig = _Rig()
+def min_diameters(
+    frames: int = 40, seed: int = 2, degs=MIN_SIZE_DEGS, options: dict | None = None
+) -> dict:
+    rig = _Rig(options=options)
     out: dict = {}
     for di, name in enumerate(degs):
         deg = DEGRADATIONS[name]
@@ -223,7 +228,11 @@ def min_diameters(frames: int = 40, seed: int = 2, degs=MIN_SIZE_DEGS) -> dict:
 
 
 def false_fixes(
-    n_frames: int = 1000, seed: int = 2024, n_textures: int = 5, detail: list | None = None
+    n_frames: int = 1000,
+    seed: int = 2024,
+    n_textures: int = 5,
+    detail: list | None = None,
+    options: dict | None = None,
 ) -> dict:
     """Detections on marker-free frames of moving textured ground (see the module doc)."""
     blank = render(Blank(), SCREEN)
@@ -232,7 +241,7 @@ def false_fixes(
     count = done = 0
     rng = np.random.default_rng(seed)
     for t in range(n_textures):
-        rig = _Rig(ground_seed=100 + t)
+        rig = _Rig(ground_seed=100 + t, options=options)
         model = rig.models[TRUE_ID]
         rig.det.reset()
         h = float(rng.uniform(0.6, 6.0))
@@ -345,13 +354,28 @@ if __name__ == "__main__":
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--false-fix-frames", type=int, default=1000)
     ap.add_argument("--part", choices=("all", "occ", "tilt", "size", "ff", "cost"), default="all")
+    ap.add_argument(
+        "--whycon-options",
+        type=json.loads,
+        default=None,
+        help="detector options as JSON for --part size / ff, e.g. '{\"fit_glare\": true}'",
+    )
     a = ap.parse_args()
+    if a.whycon_options is not None:
+        import inspect
+
+        if not isinstance(a.whycon_options, dict):
+            ap.error("--whycon-options must be a JSON object")
+        known = set(inspect.signature(WhyConDetector).parameters) - {"camera"}
+        unknown = sorted(set(a.whycon_options) - known)
+        if unknown:
+            ap.error(f"unknown WhyCon option(s) {unknown}; known: {', '.join(sorted(known))}")
     fn = {
         "all": lambda: run(a.frames, 0, a.false_fix_frames),
         "occ": lambda: occluded_rates(frames=a.frames),
         "tilt": lambda: tilt70_rate(a.frames),
-        "size": lambda: min_diameters(a.frames),
-        "ff": lambda: false_fixes(a.false_fix_frames),
+        "size": lambda: min_diameters(a.frames, options=a.whycon_options),
+        "ff": lambda: false_fixes(a.false_fix_frames, options=a.whycon_options),
         "cost": lambda: cost_ms(),
     }[a.part]
     print(json.dumps(fn(), indent=1))
