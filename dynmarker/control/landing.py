@@ -44,9 +44,9 @@ from dynmarker.control.pbvs import (
     camera_position_marker_xyz,
     check_T,
     desired_T_cstar_marker,
-    pbvs_twist_xyz,
+    pbvs_raw_twist_xyz,
 )
-from dynmarker.geometry.vec3 import Vec3
+from dynmarker.geometry.vec3 import Vec3, saturated
 
 
 class LandingState(StrEnum):
@@ -264,16 +264,23 @@ class LandingController:
         ):
             self.state = LandingState.TOUCHDOWN
             return self._zero_output("touchdown", height, lateral)
-        v, w = pbvs_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
+        # The law unsaturated: the parts of v that are dropped below must not shrink
+        # the rest through the norm cap (``pbvs_raw_twist_xyz``).
+        v, w = pbvs_raw_twist_xyz(T, self._T_cstar_marker, cfg.gains, pose.yaw_observable)
+        w = saturated(w, cfg.gains.w_max_radps)
+        v_max = cfg.gains.v_max_mps
         if self.state == LandingState.TRACK:
             if height >= cfg.climb_ceiling_m or cfg.hover_height_m >= cfg.climb_ceiling_m:
                 v = self._no_climb(v, T)
-            return self._output(v, w, "tracking at hover height", height, lateral)
+            return self._output(saturated(v, v_max), w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
         # n_cam: marker z (into the screen) in the camera frame: towards the marker.
+        # The lateral part is capped on its own: PBVS's normal part is the way back up
+        # to the hover height, which grows as the vehicle comes down and, capped
+        # together, starved the centring (from 10 m to 1 m: 1/9 of its speed).
         n0, n1, n2 = float(T[0, 2]), float(T[1, 2]), float(T[2, 2])
         d = v[0] * n0 + v[1] * n1 + v[2] * n2
-        v = (v[0] - d * n0, v[1] - d * n1, v[2] - d * n2)
+        v = saturated((v[0] - d * n0, v[1] - d * n1, v[2] - d * n2), v_max)
         if not descent_allowed:
             reason = "descent held: display link down"
         elif centred:

@@ -104,6 +104,19 @@ def pbvs_twist_xyz(
     T_cam_marker: np.ndarray, T_cstar_marker: np.ndarray, gains: PbvsGains, yaw_observable: bool
 ) -> tuple[Vec3, Vec3]:
     """``pbvs_twist`` on validated transforms, as float tuples (v_cam_mps, w_cam_radps)."""
+    v, w = pbvs_raw_twist_xyz(T_cam_marker, T_cstar_marker, gains, yaw_observable)
+    return saturated(v, gains.v_max_mps), saturated(w, gains.w_max_radps)
+
+
+def pbvs_raw_twist_xyz(
+    T_cam_marker: np.ndarray, T_cstar_marker: np.ndarray, gains: PbvsGains, yaw_observable: bool
+) -> tuple[Vec3, Vec3]:
+    """The law before saturation, as float tuples (v_cam_mps, w_cam_radps).
+
+    For callers that replace a part of v before the cap: capping the whole v by
+    its norm first lets a part they then drop shrink the rest (a descent from
+    10 m has 8 m of height error along the normal, and the cap scaled the lateral
+    correction down ~10x with it)."""
     R_cm, t_cm = split_T(T_cam_marker)
     R_sm, t_sm = split_T(T_cstar_marker)
     # T_cstar_cam = T_cstar_marker @ inv(T_cam_marker)
@@ -119,7 +132,7 @@ def pbvs_twist_xyz(
         n_cam = (R_cm[0][2], R_cm[1][2], R_cm[2][2])
         d = w[0] * n_cam[0] + w[1] * n_cam[1] + w[2] * n_cam[2]
         w = (w[0] - d * n_cam[0], w[1] - d * n_cam[1], w[2] - d * n_cam[2])
-    return saturated(v, gains.v_max_mps), saturated(w, gains.w_max_radps)
+    return v, w
 
 
 def pbvs_twist(
