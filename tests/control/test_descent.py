@@ -146,3 +146,59 @@ def test_final_approach_goes_on_down_where_the_uncertainty_factor_would_hold():
     out = c.step(0.2, _pose(0.6, 0.15, 13.0, 0.05))
     assert out.reason == "holding height: estimate too uncertain"
     assert abs(_vz_down(out)) < 1e-9
+
+
+def test_an_explicit_fix_age_bound_replaces_the_height_one():
+    assert speed(height_m=10.0, fix_age_s=2.5).reason == "newest fix too old"
+    assert speed(height_m=10.0, fix_age_s=2.5, max_fix_age_s=4.0).speed_mps == pytest.approx(1.0)
+    v = speed(height_m=10.0, fix_age_s=4.1, max_fix_age_s=4.0)
+    assert v.speed_mps == 0.0 and v.reason == "newest fix too old"
+
+
+def _bearing_pose(h, t_fix, rate, sigma, radius=None):
+    return PoseInput(
+        make_T(np.eye(3), np.array([0.0, 0.0, h])),
+        t_fix,
+        yaw_observable=False,
+        fix_rate_hz=rate,
+        sigma_xy_m=sigma,
+        bearing_only=True,
+        sigma_radius_m=radius,
+    )
+
+
+def test_a_bearing_only_estimate_rides_out_a_gap_between_bursts_of_fixes():
+    # The beacon's fixes come in bursts: 2.5 s after the newest one a WhyCon-like
+    # estimate holds (too old) and counts as lost at 1.5 s; a bearing-only one goes
+    # on descending on the prediction, until bearing_gap_s.
+    c = _controller()
+    assert c.config.bearing_gap_s == pytest.approx(4.0)
+    c.step(0.1, _bearing_pose(10.0, 0.0, 6.0, 0.01))
+    out = c.step(2.5, _bearing_pose(9.0, 0.0, 6.0, 0.01))
+    assert out.state == LandingState.DESCEND and out.reason == "descending"
+    assert _vz_down(out) == pytest.approx(0.9, abs=0.05)
+    out = c.step(3.9, _bearing_pose(8.0, 0.0, 6.0, 0.01))
+    assert out.reason == "descending"
+    # past the gap: lost, no descent on it
+    out = c.step(4.2, _bearing_pose(8.0, 0.0, 6.0, 0.01))
+    assert out.state == LandingState.LOST and abs(_vz_down(out)) < 1e-9
+    # the same gap on a plain estimate: lost long before
+    c = _controller()
+    c.step(0.1, _pose(10.0, 0.0, 6.0, 0.01))
+    out = c.step(1.2, _pose(9.0, 0.0, 6.0, 0.01))
+    assert out.reason == "holding: stale pose"
+    out = c.step(2.5, _pose(9.0, 0.0, 6.0, 0.01))
+    assert out.state == LandingState.LOST
+
+
+def test_a_bearing_only_estimate_is_bounded_by_its_own_radius():
+    # 2 sigma of 0.6 m: far beyond the centring tolerance at 8 m (0.44 m), well
+    # inside a 2 m view radius (full speed below 2 sigma = half of it).
+    c = _controller()
+    c.step(0.1, _bearing_pose(10.0, 0.0, 6.0, 0.01))
+    out = c.step(1.0, _bearing_pose(8.0, 0.9, 6.0, 0.3, radius=2.0))
+    assert out.reason == "descending" and _vz_down(out) == pytest.approx(0.8, abs=0.05)
+    out = c.step(1.1, _bearing_pose(8.0, 1.0, 6.0, 0.3))
+    assert out.reason == "holding height: estimate too uncertain"
+    out = c.step(1.2, _bearing_pose(8.0, 1.1, 6.0, 1.0, radius=2.0))
+    assert out.reason == "holding height: estimate too uncertain"

@@ -134,3 +134,31 @@ def test_descent_held_while_not_allowed_then_resumes():
     assert ctl.state == LandingState.DESCEND
     again = ctl.step(0.4, _Pose(T, 0.4))
     assert again.reason == "descending"
+
+
+def test_the_descent_centres_at_full_gain_far_below_the_hover_height():
+    # Hover height 10 m, now at 2 m, 0.1 m off: PBVS's way back up (8 m along the
+    # normal) is dropped in DESCEND, and must not shrink the lateral correction
+    # through the speed cap (it did: 1/8 of it).
+    ctrl = LandingController(_cfg(hover_height_m=10.0, auto_land=True, descent_speed_mps=0.3))
+    out = ctrl.step(0.0, PoseInput(inv_T(_camera((0.0, 0.0, -10.0))), 0.0))
+    assert ctrl.state == LandingState.DESCEND
+    out = ctrl.step(0.05, PoseInput(inv_T(_camera((0.1, 0.0, -2.0))), 0.05))
+    assert out.reason == "descending"
+    v = out.twist.v_cam_mps
+    assert v[0] == pytest.approx(-0.1, abs=1e-9) and v[1] == pytest.approx(0.0, abs=1e-9)
+    assert v[2] == pytest.approx(0.3, abs=1e-9)
+    # a lateral error beyond the cap is capped on its own: 1 m/s sideways
+    out = ctrl.step(0.1, PoseInput(inv_T(_camera((1.5, 0.0, -2.0))), 0.1))
+    assert out.reason.startswith("off-centre")
+    assert np.linalg.norm(out.twist.v_cam_mps) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_tracking_high_up_drops_the_climb_before_the_cap():
+    # Above the climb ceiling: PBVS's climb (to a hover height above) is dropped, and the
+    # lateral part keeps its full size (0.2 m/s for 0.2 m), not 1/16 of it.
+    ctrl = LandingController(_cfg(hover_height_m=20.0))
+    out = ctrl.step(0.0, PoseInput(inv_T(_camera((0.2, 0.0, -6.0))), 0.0))
+    assert out.state == LandingState.TRACK
+    v = out.twist.v_cam_mps
+    assert v[0] == pytest.approx(-0.2, abs=1e-9) and abs(v[2]) < 1e-9
