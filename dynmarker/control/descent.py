@@ -105,10 +105,8 @@ class DescentSchedule:
         sigma_xy_m: float,
         accept_radius_m: float,
         fix_age_s: float,
-        max_fix_age_s: float | None = None,
     ) -> DescentRate:
-        """The scheduled descent speed (>= 0, m/s) and why. ``max_fix_age_s`` replaces
-        ``max_fix_age_s(height_m)`` when given (an estimate whose fixes come in bursts)."""
+        """The scheduled descent speed (>= 0, m/s) and why."""
         for name, v in (
             ("height_m", height_m),
             ("fix_rate_hz", fix_rate_hz),
@@ -118,8 +116,7 @@ class DescentSchedule:
         ):
             if not math.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v}")
-        limit_s = self.max_fix_age_s(height_m) if max_fix_age_s is None else max_fix_age_s
-        if fix_age_s > limit_s:
+        if fix_age_s > self.max_fix_age_s(height_m):
             return DescentRate(0.0, 0.0, 0.0, "newest fix too old")
         f_rate = self.rate_factor(fix_rate_hz)
         f_sigma = self.sigma_factor(sigma_xy_m, accept_radius_m)

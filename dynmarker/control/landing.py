@@ -91,16 +91,6 @@ class LandingConfig:
     #: With a schedule: how old the newest fix behind a predicted pose may be for
     #: the vehicle still to centre on it, s (the descent has its own, tighter bound).
     predict_timeout_s: float = 1.0
-    #: With a schedule, for a bearing-only estimate (``PoseInput.bearing_only``: the
-    #: beacon): how old its newest fix may be for the vehicle to go on centring and
-    #: descending on the prediction, and to count as lost, s. A beacon gives its
-    #: fixes in bursts (only while the frames' sure windows line up with the code's
-    #: flips; measured from 10 m: 0.4-1.4 s of fixes, then up to 3.1 s of none),
-    #: and it is flown only while the rangefinder reports the height now, so the
-    #: gap is bridged laterally on the prediction and vertically on the height
-    #: report, until its uncertainty factor stops the descent (PX4's PLD_BTOUT is
-    #: the same idea: 5 s by default).
-    bearing_gap_s: float = 4.0
     gains: PbvsGains = field(default_factory=PbvsGains)
     T_body_cam: np.ndarray = field(default_factory=lambda: T_BODY_CAM_DOWN_FRD.copy())
 
@@ -112,7 +102,6 @@ class LandingConfig:
             "stale_after_s",
             "lost_timeout_s",
             "climb_speed_mps",
-            "bearing_gap_s",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -143,12 +132,6 @@ class PoseInput:
     #: plain measured pose).
     fix_rate_hz: float | None = None
     sigma_xy_m: float | None = None
-    #: A bearing-only estimate (the beacon's fixes, placed with a height report that
-    #: is valid now): rides out gaps up to ``LandingConfig.bearing_gap_s``.
-    bearing_only: bool = False
-    #: The radius the schedule compares 2σ of the estimate with, m (None: the
-    #: centring tolerance at that height).
-    sigma_radius_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -171,7 +154,6 @@ class LandingController:
         self.state = LandingState.ACQUIRE
         self.land_requested = self.config.auto_land
         self._last_good_capture_s: float | None = None
-        self._last_good_bearing_only = False
         self._lost_since_s: float | None = None
         self._last_height_m: float | None = None
         #: Has a descent begun (only then does a lost marker call for a climb)?
@@ -223,22 +205,20 @@ class LandingController:
         bound = cfg.stale_after_s
         if cfg.schedule is not None and pose is not None and pose.fix_rate_hz is not None:
             bound = max(bound, cfg.predict_timeout_s)
-            if pose.bearing_only:
-                bound = max(bound, cfg.bearing_gap_s)
         fresh = pose is not None and not pose.ambiguous and 0.0 <= now_s - pose.t_capture_s <= bound
         if fresh:
             self._last_good_capture_s = pose.t_capture_s
-            self._last_good_bearing_only = pose.bearing_only and cfg.schedule is not None
             self._lost_since_s = None
             return self._with_pose(now_s, pose, descent_allowed)
         why = "no pose" if pose is None else ("ambiguous frame" if pose.ambiguous else "stale pose")
         if self.state == LandingState.ACQUIRE:
             return self._zero_output(f"acquiring: {why}")
         last = self._last_good_capture_s
-        lost_timeout_s = cfg.lost_timeout_s
-        if self._last_good_bearing_only:
-            lost_timeout_s = max(lost_timeout_s, cfg.bearing_gap_s)
-        if self.state != LandingState.LOST and last is not None and now_s - last > lost_timeout_s:
+        if (
+            self.state != LandingState.LOST
+            and last is not None
+            and now_s - last > cfg.lost_timeout_s
+        ):
             self.state = LandingState.LOST
             self._lost_since_s = now_s
         if self.state == LandingState.LOST:
@@ -330,23 +310,19 @@ class LandingController:
                 return 0.0, "holding height: pose too old"
             return cfg.descent_speed_mps, "descending"
         accept_m = cfg.centre_tolerance_m + cfg.centre_tolerance_frac * max(height_m, 0.0)
-        max_age_s = cfg.schedule.max_fix_age_s(height_m)
-        if pose.bearing_only:
-            max_age_s = max(max_age_s, cfg.bearing_gap_s)
         rate = cfg.schedule.speed(
             height_m=height_m,
             fix_rate_hz=pose.fix_rate_hz,
             sigma_xy_m=pose.sigma_xy_m,
-            accept_radius_m=accept_m if pose.sigma_radius_m is None else pose.sigma_radius_m,
+            accept_radius_m=accept_m,
             fix_age_s=age_s,
-            max_fix_age_s=max_age_s,
         )
         if rate.speed_mps <= 0.0:
             if (
                 rate.reason == "estimate too uncertain"
                 and height_m <= cfg.final_approach_m
                 and lateral_m <= accept_m
-                and age_s <= max_age_s
+                and age_s <= cfg.schedule.max_fix_age_s(height_m)
             ):
                 return cfg.schedule.min_speed_mps, "descending: final approach"
             return 0.0, f"holding height: {rate.reason}"

@@ -854,7 +854,6 @@ class LandingPilot:
     ) -> None:
         self.config = config
         self._fx_px = float(fx_px)
-        self._half_fov_min_rad = half_fov_min_rad
         lo = config.landing
         # The landing logic centres its camera over the marker; give it a virtual
         # camera on the body's vertical axis so the body (not the lens) is centred.
@@ -979,15 +978,8 @@ class LandingPilot:
     def _scheduled(self) -> bool:
         return self.predictor is not None and self.config.landing.schedule is not None
 
-    def _predicted_pose(self, now_s: float, height_now_m: float | None = None) -> PoseInput:
-        """The predictor's pose at ``now_s`` from the newest fix, with its worth.
-
-        On beacon fixes with a height report valid now (``height_now_m``) the pose is
-        bearing-only: the landing logic rides out the gaps between the beacon's bursts
-        of fixes (``LandingConfig.bearing_gap_s``), its height resting on the report,
-        and the descent's uncertainty bound is that the screen stays well inside the
-        view (half the narrowest half-footprint), not the centring tolerance: the
-        beacon never brings the vehicle below its floor, where WhyCon re-centres it."""
+    def _predicted_pose(self, now_s: float) -> PoseInput:
+        """The predictor's pose at ``now_s`` from the newest fix, with its worth."""
         t_fix, yaw_observable, _ = self._last_fix
         pred = self.predictor.predict(now_s)
         T_use = pred.T_cam_marker
@@ -997,18 +989,12 @@ class LandingPilot:
             return PoseInput(T_use, t_fix, yaw_observable=yaw_observable)
         P = pred.covariance
         sigma_xy_m = math.sqrt(max(P[0, 0], P[1, 1], 0.0))
-        bearing_only = self._last_fix_beacon and height_now_m is not None and height_now_m > 0
-        radius_m = None
-        if bearing_only and self._half_fov_min_rad is not None:
-            radius_m = 0.5 * height_now_m * math.tan(self._half_fov_min_rad)
         return PoseInput(
             T_use,
             t_fix,
             yaw_observable=yaw_observable,
             fix_rate_hz=self.fix_rate.rate_hz(now_s),
             sigma_xy_m=sigma_xy_m,
-            bearing_only=bearing_only,
-            sigma_radius_m=radius_m,
         )
 
     def level(self, res: StepResult, det: Detection) -> tuple[np.ndarray, bool]:
@@ -1037,9 +1023,7 @@ class LandingPilot:
         res.levelled_by = "assumed"
         return levelled_T_cam_marker(det), True
 
-    def _fly_beacon(
-        self, res: StepResult, now_s: float, height_now_m: float | None = None
-    ) -> PoseInput | None:
+    def _fly_beacon(self, res: StepResult, now_s: float) -> PoseInput | None:
         """A placed beacon fix as a measurement: the screen's position in the levelled
         camera frame, yaw unknown (as WhyCon's), fused with its own, larger noise.
         None when the innovation gate refuses it."""
@@ -1068,7 +1052,7 @@ class LandingPilot:
         self.fix_rate.on_fix(res.t_capture_s)
         self._last_fix = (res.t_capture_s, False, False)
         self._last_fix_beacon = True
-        return self._predicted_pose(now_s, height_now_m)
+        return self._predicted_pose(now_s)
 
     def _gate_refuses(self, T_vcam: np.ndarray, t_capture_s: float, s_xy: float) -> bool:
         """Is this beacon fix too far from the prediction at its capture time?"""
@@ -1113,10 +1097,9 @@ class LandingPilot:
             det is None and res.beacon is not None and res.beacon.p_lcam_marker_m is not None
         )
         if beacon_ok:
-            pose = self._fly_beacon(res, now_s, height_now_m)
+            pose = self._fly_beacon(res, now_s)
             if pose is None and self._scheduled() and self._last_fix is not None:
-                # refused: fly on the prediction
-                pose = self._predicted_pose(now_s, height_now_m)
+                pose = self._predicted_pose(now_s)  # refused: fly on the prediction
         elif det is not None:
             self._last_fix_beacon = False
             T_level, hold = self.level(res, det)
@@ -1129,25 +1112,20 @@ class LandingPilot:
                 self.predictor.update(T_vcam, res.t_capture_s, yaw_observable=det.yaw_observable)
                 self.fix_rate.on_fix(res.t_capture_s)
                 self._last_fix = (res.t_capture_s, det.yaw_observable, hold)
-                pose = self._predicted_pose(now_s, height_now_m)
+                pose = self._predicted_pose(now_s)
             else:
                 pose = PoseInput(T_use, res.t_capture_s, yaw_observable=det.yaw_observable)
         elif self._scheduled() and self._last_fix is not None:
             # No fix in this frame: fly on the prediction from the newest one (the
             # landing logic bounds how old it may be, the schedule how fast to descend).
             hold = self._last_fix[2]
-            pose = self._predicted_pose(now_s, height_now_m)
+            pose = self._predicted_pose(now_s)
         res.attitude_hold = hold
         floor_hold = False
         if pose is not None and det is None and self._last_fix_beacon:
             # Only the beacon: its position rests on the height report, so it brings
             # the vehicle down to where WhyCon takes over and no lower.
-            # The estimate's height, or the rangefinder's now when it reads lower (the
-            # estimate rests on the reports at the fixes; between them it is predicted).
-            h_m = float(pose.T_cam_marker[2, 3])
-            if height_now_m is not None:
-                h_m = min(h_m, height_now_m)
-            if h_m <= self.beacon_floor_m:
+            if float(pose.T_cam_marker[2, 3]) <= self.beacon_floor_m:
                 floor_hold = True
                 self.n_beacon_floor_holds += 1
         if pose is not None:
