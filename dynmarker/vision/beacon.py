@@ -102,6 +102,10 @@ class _Frame:
     t_presented_s: float | None
     code: str | None
     chip_s: float | None
+    #: ``_row_labels`` of this frame, computed once: they depend on the frame's own
+    #: times and the detector's timing only, and every evaluation in the window asks.
+    labels: np.ndarray | None = None
+    labels_key: tuple | None = None
 
 
 class BeaconDetector:
@@ -181,16 +185,23 @@ class BeaconDetector:
     # --- labels ---------------------------------------------------------
 
     def _row_labels(self, f: _Frame, h: int) -> np.ndarray:
-        """Expected state per row of frame ``f``: +1 dark, -1 light, 0 unknown, (h,)."""
+        """Expected state per row of frame ``f``: +1 dark, -1 light, 0 unknown, (h,).
+        Cached on the frame (the caller must not modify the array)."""
+        key = (h, self.timing)
+        if f.labels is not None and f.labels_key == key:
+            return f.labels
         if f.t_presented_s is None:
-            return np.zeros(h, dtype=np.int8)
-        tm = self.timing
-        rows = (np.arange(h) + 0.5) / h - 0.5
-        t_row = f.t_capture_s - f.t_presented_s + tm.readout_s * rows
-        half = tm.exposure_max_s / 2.0
-        return chip_label(
-            f.code, f.chip_s, t_row - half, t_row + half, tm.timing_error_s, tm.refresh_s
-        )
+            labels = np.zeros(h, dtype=np.int8)
+        else:
+            tm = self.timing
+            rows = (np.arange(h) + 0.5) / h - 0.5
+            t_row = f.t_capture_s - f.t_presented_s + tm.readout_s * rows
+            half = tm.exposure_max_s / 2.0
+            labels = chip_label(
+                f.code, f.chip_s, t_row - half, t_row + half, tm.timing_error_s, tm.refresh_s
+            )
+        f.labels, f.labels_key = labels, key
+        return labels
 
     # --- the detector -----------------------------------------------------
 
@@ -265,12 +276,13 @@ class BeaconDetector:
             if xs.stop <= xs.start or ys.stop <= ys.start:
                 continue
             xd = slice(xs.start + dx, xs.stop + dx)
-            rows = np.arange(ys.start, ys.stop)
-            for sign, acc, cnt in ((1, s_dark, n_dark), (-1, s_light, n_light)):
-                r = rows[rl[rows] == sign]
-                if r.size:
-                    acc[r + dy, xd] += f.gray[r, xs]
-                    cnt[r + dy, xd] += 1.0
+            # The labels change only at chip boundaries: a few runs of rows, each
+            # added as one slice (the same sums as row by row, much cheaper than
+            # gathering and scattering the rows by index).
+            for r0, r1, sign in _label_runs(rl, ys.start, ys.stop):
+                acc, cnt = (s_dark, n_dark) if sign == 1 else (s_light, n_light)
+                acc[r0 + dy : r1 + dy, xd] += f.gray[r0:r1, xs]
+                cnt[r0 + dy : r1 + dy, xd] += 1.0
         enough = (n_dark >= cfg.min_frames_per_state) & (n_light >= cfg.min_frames_per_state)
         with np.errstate(invalid="ignore", divide="ignore"):
             diff = np.where(enough, s_light / n_light - s_dark / n_dark, 0.0)
@@ -372,6 +384,20 @@ class BeaconDetector:
             t_stat=t_stat,
             n_frames=n_frames,
         )
+
+
+def _label_runs(labels: np.ndarray, start: int, stop: int) -> list[tuple[int, int, int]]:
+    """The runs [r0, r1) of equal, non-zero label within rows [start, stop): (r0, r1, label)."""
+    seg = labels[start:stop]
+    if seg.size == 0:
+        return []
+    cuts = np.flatnonzero(seg[1:] != seg[:-1]) + 1
+    bounds = [0, *cuts.tolist(), seg.size]
+    return [
+        (start + a, start + b, int(seg[a]))
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        if seg[a] != 0
+    ]
 
 
 def _code_fit(Y: np.ndarray, S: np.ndarray, tau: np.ndarray, W: np.ndarray):

@@ -86,3 +86,17 @@ def test_bad_input_is_a_clear_error(default_rig):
         det.detect(np.zeros((4, 4, 4, 4), np.uint8), 0.0, None)
     with pytest.raises(ValueError, match="schedule"):
         det.detect(np.zeros((48, 64), np.uint8), 0.0, 0.0)
+
+
+def test_label_runs_are_the_rows_of_each_nonzero_label():
+    from dynmarker.vision.beacon import _label_runs
+
+    rl = np.array([0, 1, 1, -1, -1, 0, 1, 1, 1, 0], dtype=np.int8)
+    assert _label_runs(rl, 0, 10) == [(1, 3, 1), (3, 5, -1), (6, 9, 1)]
+    # clipped to the overlap's rows
+    assert _label_runs(rl, 2, 7) == [(2, 3, 1), (3, 5, -1), (6, 7, 1)]
+    assert _label_runs(rl, 4, 4) == []
+    # every row of a run has its label, and no labelled row is left out
+    runs = _label_runs(rl, 0, 10)
+    covered = {r: lab for a, b, lab in runs for r in range(a, b)}
+    assert covered == {r: int(rl[r]) for r in range(10) if rl[r] != 0}
