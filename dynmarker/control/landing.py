@@ -270,9 +270,15 @@ class LandingController:
         w = saturated(w, cfg.gains.w_max_radps)
         v_max = cfg.gains.v_max_mps
         if self.state == LandingState.TRACK:
+            # The paper's law, capped by the whole norm. Above the climb ceiling the climb
+            # is dropped after the cap, as before: a far WhyCon's depth reads short, and
+            # the cap on that phantom climb keeps the lateral command gentle there (capped
+            # after the drop, at full gain on a 6 px ring, seed 30 from 10 m tilted 11 deg
+            # instead of 6 and locked onto the beacon 1.5 s later).
+            v = saturated(v, v_max)
             if height >= cfg.climb_ceiling_m or cfg.hover_height_m >= cfg.climb_ceiling_m:
                 v = self._no_climb(v, T)
-            return self._output(saturated(v, v_max), w, "tracking at hover height", height, lateral)
+            return self._output(v, w, "tracking at hover height", height, lateral)
         # DESCEND: replace PBVS's motion along the marker normal by the descent speed.
         # n_cam: marker z (into the screen) in the camera frame: towards the marker.
         # The lateral part is capped on its own: PBVS's normal part is the way back up

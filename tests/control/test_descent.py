@@ -146,4 +146,3 @@ def test_final_approach_goes_on_down_where_the_uncertainty_factor_would_hold():
     out = c.step(0.2, _pose(0.6, 0.15, 13.0, 0.05))
     assert out.reason == "holding height: estimate too uncertain"
     assert abs(_vz_down(out)) < 1e-9
-

@@ -152,13 +152,3 @@ def test_the_descent_centres_at_full_gain_far_below_the_hover_height():
     out = ctrl.step(0.1, PoseInput(inv_T(_camera((1.5, 0.0, -2.0))), 0.1))
     assert out.reason.startswith("off-centre")
     assert np.linalg.norm(out.twist.v_cam_mps) == pytest.approx(1.0, abs=1e-9)
-
-
-def test_tracking_high_up_drops_the_climb_before_the_cap():
-    # Above the climb ceiling: PBVS's climb (to a hover height above) is dropped, and the
-    # lateral part keeps its full size (0.2 m/s for 0.2 m), not 1/16 of it.
-    ctrl = LandingController(_cfg(hover_height_m=20.0))
-    out = ctrl.step(0.0, PoseInput(inv_T(_camera((0.2, 0.0, -6.0))), 0.0))
-    assert out.state == LandingState.TRACK
-    v = out.twist.v_cam_mps
-    assert v[0] == pytest.approx(-0.2, abs=1e-9) and abs(v[2]) < 1e-9
