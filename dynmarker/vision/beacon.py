@@ -266,8 +266,11 @@ class BeaconDetector:
         # light, per (aligned) pixel. Cheap, and it leaves few candidates.
         s_dark = np.zeros((h, w), np.float32)
         s_light = np.zeros((h, w), np.float32)
-        n_dark = np.zeros((h, w), np.float32)
-        n_light = np.zeros((h, w), np.float32)
+        # The counts as differences along x (+1 where a run's overlap starts, -1 past
+        # its end), summed once below: small integers, exact in float32 in any order,
+        # so the same counts as adding 1 to every pixel of every run.
+        dn_dark = np.zeros((h, w + 1), np.float32)
+        dn_light = np.zeros((h, w + 1), np.float32)
         geo = []
         for f in frames:
             dx, dy, xs, ys = self._overlap(f, cur)
@@ -280,9 +283,12 @@ class BeaconDetector:
             # added as one slice (the same sums as row by row, much cheaper than
             # gathering and scattering the rows by index).
             for r0, r1, sign in _label_runs(rl, ys.start, ys.stop):
-                acc, cnt = (s_dark, n_dark) if sign == 1 else (s_light, n_light)
+                acc, dcnt = (s_dark, dn_dark) if sign == 1 else (s_light, dn_light)
                 acc[r0 + dy : r1 + dy, xd] += f.gray[r0:r1, xs]
-                cnt[r0 + dy : r1 + dy, xd] += 1.0
+                dcnt[r0 + dy : r1 + dy, xd.start] += 1.0
+                dcnt[r0 + dy : r1 + dy, xd.stop] -= 1.0
+        n_dark = np.cumsum(dn_dark, axis=1, dtype=np.float32)[:, :w]
+        n_light = np.cumsum(dn_light, axis=1, dtype=np.float32)[:, :w]
         enough = (n_dark >= cfg.min_frames_per_state) & (n_light >= cfg.min_frames_per_state)
         with np.errstate(invalid="ignore", divide="ignore"):
             diff = np.where(enough, s_light / n_light - s_dark / n_dark, 0.0)
