@@ -261,6 +261,29 @@ class WhyConDetector:
       fifth of its radius, it gave wrong fixes at 6-8 m (acquisition rate at
       6 m 0.92 with 20 wrong fixes, against 1.0 and none without).
     * ``small_below_px``: rings under this need twice ``min_contrast``.
+    * ``fit_fixed_ratio``, ``fit_glare`` (off by default; the blur prior
+      1.0 +- 0.6 px goes with them): measured with all three on, the smallest
+      ring kept at >= 95 % under the realistic degradation goes from > 12 px
+      to 11 px, but on the paper rig's camera at 4 m (8.6 px, JPEG 50, thin
+      quiet zone) the tracked fit gave 46 wrong fixes in 20 acquisitions
+      against 19 (acquisition rate 0.85 against 0.80).
+    * ``fit_fixed_ratio``: the model fit holds the inner/outer ratio at each
+      model's (one fit per model, the smallest residual wins) instead of
+      fitting it: with it free, a thin blurred band's width trades against its
+      black and both ellipses move (8 px rings over JPEG 50: range -5..-7 %).
+    * ``fit_glare``: the model fit may add a Gaussian glare spot (kept only
+      when it explains much more): a spot on the band moved the fitted
+      outline by 15-25 % of the size at 8-10 px (the realistic degradation).
+    * ``fit_sigma_px`` / ``fit_sigma_sd_px``: the blur prior of the first fit
+      of a track (later fits start from the last one's blur). The realistic
+      degradation's blur fits at 1.1-1.3 px; a prior of 0.8 +- 0.25 pulled it
+      down and the black up.
+    * ``fit_reach``: the pixels fitted lie within this times the guessed
+      outer ellipse. With ``fit_refine`` on the laptop (a quiet zone of a
+      fifth of the radius) 1.2 lets its bezel pull the outline out (refined
+      fixes 6-10 % short at 7 m) and 1.1 does not, but 1.1 doubles the error
+      of refined 10 px rings on a wide quiet zone (0.5 -> 1.3 %); 1.05 leaves
+      too little surround to fit.
 
     The result (``dynmarker.vision.results.Detection``, family "whycon"):
     ``T_cam_marker`` / ``T_cam_marker_alt`` for the two normals,
@@ -315,6 +338,11 @@ class WhyConDetector:
         fit_below_px: float = 16.0,
         fit_refine: bool = False,
         small_below_px: float = 16.0,
+        fit_fixed_ratio: bool = False,
+        fit_glare: bool = False,
+        fit_sigma_px: float = 0.8,
+        fit_sigma_sd_px: float = 0.25,
+        fit_reach: float = 1.2,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -368,6 +396,11 @@ class WhyConDetector:
         self.fit_below_px = float(fit_below_px)
         self.fit_refine = bool(fit_refine)
         self.small_below_px = float(small_below_px)
+        self.fit_fixed_ratio = bool(fit_fixed_ratio)
+        self.fit_glare = bool(fit_glare)
+        self.fit_sigma_px = float(fit_sigma_px)
+        self.fit_sigma_sd_px = float(fit_sigma_sd_px)
+        self.fit_reach = float(fit_reach)
         self._img: np.ndarray | None = None
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
@@ -479,7 +512,7 @@ class WhyConDetector:
                     and f.outer_px < self.fit_below_px
                     and not (f.occluded or f.fitted)
                 ):
-                    f = self._fit_small(img, f)
+                    f = self._fit_small(img, f, ratios)
                     if f is None:
                         continue
                 d = self._make_detection(f, models, ids, ratios, t_capture_s)
@@ -961,11 +994,7 @@ class WhyConDetector:
             Co_px = conic_from_ellipse(ctr_o, (ao * ko, bo * ko), ang_o)
             Ci_px = conic_from_ellipse(ctr_i, (ai * ki, bi * ki), ang_i)
             ao, bo = ao * ko, bo * ko
-        # To normalised coordinates: x_px = K x_n, so C_n = K^T C_px K.
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
+        Co, Ci = self._conics_normalised(Co_px, Ci_px)
         if scale == 1:
             bbox = (bx + ox, by + oy, bx + bw + ox, by + bh + oy)
         else:
@@ -1150,17 +1179,7 @@ class WhyConDetector:
         rms = math.sqrt(float(res @ res) / res.size)
         if rms > self.max_fit_rms_px + 0.01 * 2 * a_max:
             return self._reject("occ_fit_rms")
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
-        ext = max(ao, bo) + 1.0
-        bbox = (
-            int(math.floor(ctr_o[0] - ext)),
-            int(math.floor(ctr_o[1] - ext)),
-            int(math.ceil(ctr_o[0] + ext)),
-            int(math.ceil(ctr_o[1] + ext)),
-        )
+        Co, Ci, bbox = self._to_camera(Co_px, Ci_px, ctr_o, max(ao, bo))
         return _Found(
             bbox,
             Co,
@@ -1181,7 +1200,38 @@ class WhyConDetector:
             inner_points_px=self._undistort(pi + (x0, y0)) if cold else None,
         )
 
-    def _fit_small(self, img: np.ndarray, f: _Found) -> _Found | None:
+    def _conics_normalised(
+        self, Co_px: np.ndarray, Ci_px: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The outer and inner conics (3, 3) from undistorted pixels to normalised camera
+        coordinates (x_px = K x_n, so C_n = K^T C_px K), each scaled to unit Frobenius norm."""
+        Co = self._K.T @ Co_px @ self._K
+        Ci = self._K.T @ Ci_px @ self._K
+        Co /= frobenius_norm(Co)
+        Ci /= frobenius_norm(Ci)
+        return Co, Ci
+
+    def _to_camera(
+        self,
+        Co_px: np.ndarray,
+        Ci_px: np.ndarray,
+        center_px: tuple[float, float],
+        semi_major_px: float,
+    ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]]:
+        """Both conics in normalised coordinates and the tracking bounding box
+        (x0, y0, x1, y1, pixels) of a ring found from ellipses rather than a component:
+        the outer ellipse's circumscribed square grown by one pixel."""
+        Co, Ci = self._conics_normalised(Co_px, Ci_px)
+        ext = semi_major_px + 1.0
+        bbox = (
+            int(math.floor(center_px[0] - ext)),
+            int(math.floor(center_px[1] - ext)),
+            int(math.ceil(center_px[0] + ext)),
+            int(math.ceil(center_px[1] + ext)),
+        )
+        return Co, Ci, bbox
+
+    def _fit_small(self, img: np.ndarray, f: _Found, ratios: list[float]) -> _Found | None:
         """A small ring's ellipses from the blurred two-ellipse model (``whycon_fit``).
 
         The edge points' ellipses seed the fit; its result replaces them (the
@@ -1194,7 +1244,7 @@ class WhyConDetector:
         x0, y0, x1, y1 = f.bbox
         centre = (0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1))  # distorted frame pixels
         return self._fitted_found(
-            img, f, centre, f.outer_semi_axes_px, f.outer_angle_rad, f.inner_scale, None
+            img, f, centre, f.outer_semi_axes_px, f.outer_angle_rad, f.inner_scale, None, ratios
         )
 
     def _fit_tracked(self, img: np.ndarray, ratios: list[float]) -> _Found | None:
@@ -1208,7 +1258,38 @@ class WhyConDetector:
         last = self._last_found
         assert last is not None
         centre, axes, ang, rho = self._tracked_prior()
-        return self._fitted_found(img, last, centre, axes, ang, rho, ratios)
+        return self._fitted_found(img, last, centre, axes, ang, rho, ratios, ratios)
+
+    def _fit_ring_models(
+        self,
+        L: np.ndarray,
+        centre: tuple[float, float],
+        axes: tuple[float, float],
+        ang: float,
+        rho: float,
+        sigma_prior: tuple[float, float],
+        black_prior: tuple[float, float] | None,
+        model_ratios: list[float],
+    ) -> whycon_fit.RingFit | None:
+        """The model fit: with ``fit_fixed_ratio``, one fit per model ratio (rho held),
+        the one with the smallest residual; otherwise one fit with rho free."""
+        kw = {
+            "sigma_prior": sigma_prior,
+            "black_prior": black_prior,
+            "glare": self.fit_glare,
+            "reach": self.fit_reach,
+        }
+        if not self.fit_fixed_ratio:
+            return whycon_fit.fit_ring(L, centre, axes, ang, rho, **kw)
+        fits = []
+        for r in sorted({round(v, 6) for v in model_ratios if 0.15 <= v <= 0.92}):
+            fr = whycon_fit.fit_ring(L, centre, axes, ang, r, inner_scale_fixed=r, **kw)
+            if fr is not None:
+                fits.append(fr)
+        if not fits:
+            return None
+        fits.sort(key=lambda fr: fr.rms_rel)
+        return fits[0]
 
     def _fitted_found(
         self,
@@ -1219,9 +1300,11 @@ class WhyConDetector:
         ang: float,
         rho: float,
         ratios: list[float] | None,
+        model_ratios: list[float],
     ) -> _Found | None:
         """Fit the ring model near ``centre`` (distorted frame px) and check it; the result
-        is ``f`` with the fitted ellipses (``ratios`` given: the stricter tracked checks)."""
+        is ``f`` with the fitted ellipses (``ratios`` given: the stricter tracked checks;
+        ``model_ratios``: the models' ratios, for ``fit_fixed_ratio``)."""
         cx, cy = centre
         a, b = axes
         r = int(math.ceil(1.5 * a + 2))
@@ -1232,16 +1315,19 @@ class WhyConDetector:
             return None
         L = self._lin[img[wy0:wy1, wx0:wx1]]
         last = self._last_found
-        sig_mu = 0.8 if last is None or last.fit_sigma_px is None else last.fit_sigma_px
+        sig_mu = (
+            self.fit_sigma_px if last is None or last.fit_sigma_px is None else last.fit_sigma_px
+        )
         prior_black = None if last is None or last.fit_black is None else (last.fit_black, 0.08)
-        fit = whycon_fit.fit_ring(
+        fit = self._fit_ring_models(
             L,
             (cx - wx0, cy - wy0),
             (a, b),
             ang,
             rho,
-            sigma_prior=(sig_mu, 0.25),
-            black_prior=prior_black,
+            (sig_mu, self.fit_sigma_sd_px),
+            prior_black,
+            model_ratios,
         )
         if fit is None:
             return self._reject("fit_small")
@@ -1259,17 +1345,7 @@ class WhyConDetector:
             Ci_px, _, (ai, bi), _, _ = self._fit_ellipse(und[32:])
         except ValueError:
             return self._reject("fit_small")
-        Co = self._K.T @ Co_px @ self._K
-        Ci = self._K.T @ Ci_px @ self._K
-        Co /= frobenius_norm(Co)
-        Ci /= frobenius_norm(Ci)
-        ext = max(ao, bo) + 1.0
-        bbox = (
-            int(math.floor(ctr_o[0] - ext)),
-            int(math.floor(ctr_o[1] - ext)),
-            int(math.ceil(ctr_o[0] + ext)),
-            int(math.ceil(ctr_o[1] + ext)),
-        )
+        Co, Ci, bbox = self._to_camera(Co_px, Ci_px, ctr_o, max(ao, bo))
         grey = self._enc(fit.black) + self.threshold_position * contrast
         return replace(
             f,
