@@ -313,6 +313,9 @@ class StationPipeline:
             "height_inconsistent": self.n_beacon_height_inconsistent,
             "floor_hold_steps": self.pilot.n_beacon_floor_holds,
             "fixes_gated": self.pilot.n_beacon_fixes_gated,
+            # The capture-time correction the beacon's code fit settled on: the error of
+            # the station's latency belief while nothing else could confirm it.
+            "time_offset_ms": round(1000.0 * self.beacon.detector.time_offset_s, 1),
             "height_reports": h.n_samples,
             "height_reports_invalid": h.n_invalid,
         }

@@ -69,6 +69,19 @@ class BeaconDetectorConfig:
     max_shift_change_px: float = 12.0
     #: Consecutive agreeing evaluations needed before a fix is given.
     min_consistent: int = 4
+    #: Capture-time offset search. The station's frame times carry its video-latency
+    #: belief, and while only the beacon is shown no marker change confirms that
+    #: belief: it may stay the prior, tens of ms off. Rows within ``timing_error_s``
+    #: of a chip boundary are labelled, so an error beyond that mislabels them and the
+    #: code fit fails for seconds at a time. With no fix for ``offset_dwell``
+    #: evaluations of a full window, the detector tries the next offset of
+    #: 0, -step, +step, -2 step, ... up to ±``offset_search_s``, and keeps the one that
+    #: gives fixes (re-searching after ``offset_relock`` evaluations without one).
+    #: 0 turns the search off.
+    offset_search_s: float = 0.075
+    offset_step_s: float = 0.025
+    offset_dwell: int = 8
+    offset_relock: int = 30
     #: The weakened detector (tests, false-fix counter): plain frame differencing,
     #: no code check, no consistency. Never use it to fly.
     check_code: bool = True
@@ -128,6 +141,15 @@ class BeaconDetector:
         self.last_response = 0.0
         self.n_candidates = 0
         self.n_alignment_failures = 0
+        self._offsets_s = _offset_schedule(self.config.offset_search_s, self.config.offset_step_s)
+        self._offset_i = 0
+        self._evals_without_fix = 0
+        self._offset_locked = False
+
+    @property
+    def time_offset_s(self) -> float:
+        """The capture-time correction in use, s (added to every frame's capture time)."""
+        return self._offsets_s[self._offset_i]
 
     def reset(self) -> None:
         self._frames.clear()
@@ -187,7 +209,8 @@ class BeaconDetector:
     def _row_labels(self, f: _Frame, h: int) -> np.ndarray:
         """Expected state per row of frame ``f``: +1 dark, -1 light, 0 unknown, (h,).
         Cached on the frame (the caller must not modify the array)."""
-        key = (h, self.timing)
+        offset_s = self.time_offset_s
+        key = (h, self.timing, offset_s)
         if f.labels is not None and f.labels_key == key:
             return f.labels
         if f.t_presented_s is None:
@@ -195,7 +218,7 @@ class BeaconDetector:
         else:
             tm = self.timing
             rows = (np.arange(h) + 0.5) / h - 0.5
-            t_row = f.t_capture_s - f.t_presented_s + tm.readout_s * rows
+            t_row = f.t_capture_s + offset_s - f.t_presented_s + tm.readout_s * rows
             half = tm.exposure_max_s / 2.0
             labels = chip_label(
                 f.code, f.chip_s, t_row - half, t_row + half, tm.timing_error_s, tm.refresh_s
@@ -242,7 +265,29 @@ class BeaconDetector:
         if t_presented_s is None:
             self._streak = []
             return None
-        return self._evaluate()
+        fix = self._evaluate()
+        self._search_offset(fix is not None)
+        return fix
+
+    def _search_offset(self, found: bool) -> None:
+        """Keep the capture-time offset that gives fixes; step on when none come."""
+        if found:
+            self._offset_locked = True
+            self._evals_without_fix = 0
+            return
+        if len(self._offsets_s) == 1:
+            return
+        frames = [f for f in self._frames if f.t_presented_s is not None]
+        # Only a full window tests a hypothesis: a shorter one fails for want of frames.
+        if frames[-1].t_capture_s - frames[0].t_capture_s < 0.8 * self.config.window_s:
+            return
+        self._evals_without_fix += 1
+        limit = self.config.offset_relock if self._offset_locked else self.config.offset_dwell
+        if self._evals_without_fix >= limit:
+            self._offset_i = (self._offset_i + 1) % len(self._offsets_s)
+            self._evals_without_fix = 0
+            self._offset_locked = False
+            self._streak = []
 
     def _overlap(self, f: _Frame, cur: _Frame):
         """Integer shift (dx, dy) taking frame ``f``'s pixels into the newest frame's
@@ -390,6 +435,18 @@ class BeaconDetector:
             t_stat=t_stat,
             n_frames=n_frames,
         )
+
+
+def _offset_schedule(search_s: float, step_s: float) -> list[float]:
+    """0, -step, +step, -2 step, +2 step, ... within ±search_s (s)."""
+    if search_s < 0 or step_s <= 0:
+        raise ValueError("offset_search_s must be >= 0 and offset_step_s > 0")
+    out = [0.0]
+    k = 1
+    while k * step_s <= search_s + 1e-12:
+        out += [-k * step_s, k * step_s]
+        k += 1
+    return out
 
 
 def _label_runs(labels: np.ndarray, start: int, stop: int) -> list[tuple[int, int, int]]:

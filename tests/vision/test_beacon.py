@@ -100,3 +100,42 @@ def test_label_runs_are_the_rows_of_each_nonzero_label():
     runs = _label_runs(rl, 0, 10)
     covered = {r: lab for a, b, lab in runs for r in range(a, b)}
     assert covered == {r: int(rl[r]) for r in range(10) if rl[r] != 0}
+
+
+def _fixes_with_biased_schedule(default_rig, bias_s: float, search_s: float, t_end_s: float):
+    """Fixes over a hover at 10 m when the station's beacon times are ``bias_s`` late."""
+    sc, camera, screen, fut = default_rig
+    rig = CameraRig(camera, screen, screen_pose(), sc.image, seed=1)
+    history = DisplayHistory(screen)
+    history.add(0.0, 1, fut.spec)
+    flight = acq._Flight(np.array([0.5, 0.0, 10.0]), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
+    det = BeaconDetector(
+        camera,
+        BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s),
+        BeaconDetectorConfig(offset_search_s=search_s),
+    )
+    fixes, t = 0, 0.02
+    while t < t_end_s:
+        exp = rig.expose(flight.T_world_cam(t), history, t)
+        fixes += det.detect(exp.image, exp.t_mid_s, bias_s, fut.spec.code, 0.125) is not None
+        t += 1 / 30
+    return fixes, det.time_offset_s
+
+
+def test_a_latency_belief_45_ms_off_is_found_by_the_offset_search(default_rig):
+    """Frame times 45 ms early against the beacon's schedule (an unconfirmed latency
+    prior): without the search the code fit fails throughout; with it the detector
+    steps to an offset of the right sign and gives fixes."""
+    assert _fixes_with_biased_schedule(default_rig, 0.045, 0.0, 3.0) == (0, 0.0)
+    fixes, offset_s = _fixes_with_biased_schedule(default_rig, 0.045, 0.075, 3.0)
+    assert fixes >= 20
+    assert offset_s in (pytest.approx(0.025), pytest.approx(0.05))
+
+
+def test_offset_schedule_alternates_outwards_and_rejects_bad_steps():
+    from dynmarker.vision.beacon import _offset_schedule
+
+    assert _offset_schedule(0.05, 0.025) == pytest.approx([0.0, -0.025, 0.025, -0.05, 0.05])
+    assert _offset_schedule(0.0, 0.025) == [0.0]
+    with pytest.raises(ValueError, match="offset_step_s"):
+        _offset_schedule(0.05, 0.0)
