@@ -28,16 +28,21 @@ def test_beacon_gives_a_correct_bearing_at_10_m(default_rig):
     assert all(r["wrong"] == 0 and r["t_s"] <= 1.0 for r in results)
 
 
-def test_fix_has_bearing_angles(default_rig):
+def _hover(default_rig, p_world_m, config: BeaconDetectorConfig | None = None):
+    """A still hover at ``p_world_m`` over the beacon (seed 1): rig, history, flight, detector."""
     sc, camera, screen, fut = default_rig
     rig = CameraRig(camera, screen, screen_pose(), sc.image, seed=1)
     history = DisplayHistory(screen)
     history.add(0.0, 1, fut.spec)
+    flight = acq._Flight(np.array(p_world_m, float), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
+    timing = BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s)
+    return rig, history, flight, BeaconDetector(camera, timing, config)
+
+
+def test_fix_has_bearing_angles(default_rig):
+    fut = default_rig[3]
     # Hover 8 m up, 1 m east of the screen: the screen is left of the image centre.
-    flight = acq._Flight(np.array([1.0, 0.0, 8.0]), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
-    det = BeaconDetector(
-        camera, BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s)
-    )
+    rig, history, flight, det = _hover(default_rig, [1.0, 0.0, 8.0])
     fix = None
     t_end = 0.02
     while fix is None and t_end < 1.2:
@@ -104,16 +109,9 @@ def test_label_runs_are_the_rows_of_each_nonzero_label():
 
 def _fixes_with_biased_schedule(default_rig, bias_s: float, search_s: float, t_end_s: float):
     """Fixes over a hover at 10 m when the station's beacon times are ``bias_s`` late."""
-    sc, camera, screen, fut = default_rig
-    rig = CameraRig(camera, screen, screen_pose(), sc.image, seed=1)
-    history = DisplayHistory(screen)
-    history.add(0.0, 1, fut.spec)
-    flight = acq._Flight(np.array([0.5, 0.0, 10.0]), np.zeros(3), 0.0, 0.0, 0.5, 0.0)
-    det = BeaconDetector(
-        camera,
-        BeaconTiming(sc.image.sensor.readout_s, sc.image.sensor.exposure_max_s),
-        BeaconDetectorConfig(offset_search_s=search_s),
-    )
+    fut = default_rig[3]
+    config = BeaconDetectorConfig(offset_search_s=search_s)
+    rig, history, flight, det = _hover(default_rig, [0.5, 0.0, 10.0], config)
     fixes, t = 0, 0.02
     while t < t_end_s:
         exp = rig.expose(flight.T_world_cam(t), history, t)
