@@ -115,8 +115,9 @@ class _Frame:
     t_presented_s: float | None
     code: str | None
     chip_s: float | None
-    #: ``_row_labels`` of this frame, computed once: they depend on the frame's own
-    #: times and the detector's timing only, and every evaluation in the window asks.
+    #: ``_row_labels`` of this frame, computed once per capture-time offset: they
+    #: depend on the frame's own times, the detector's timing and that offset only,
+    #: and every evaluation in the window asks.
     labels: np.ndarray | None = None
     labels_key: tuple | None = None
 
@@ -277,9 +278,10 @@ class BeaconDetector:
             return
         if len(self._offsets_s) == 1:
             return
-        frames = [f for f in self._frames if f.t_presented_s is not None]
         # Only a full window tests a hypothesis: a shorter one fails for want of frames.
-        if frames[-1].t_capture_s - frames[0].t_capture_s < 0.8 * self.config.window_s:
+        # The newest frame has the beacon on screen (the caller evaluated it).
+        first = next(f for f in self._frames if f.t_presented_s is not None)
+        if self._frames[-1].t_capture_s - first.t_capture_s < 0.8 * self.config.window_s:
             return
         self._evals_without_fix += 1
         limit = self.config.offset_relock if self._offset_locked else self.config.offset_dwell
