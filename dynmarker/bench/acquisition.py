@@ -144,7 +144,10 @@ class _FamilyUnderTest:
             self.spec = ctl.largest_board_specs()[0]
         else:
             raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
-        self.model = self.spec.model_3d()
+        # As the station builds it: a ring's model carries the display area around it.
+        self.model = (
+            self.spec.model_3d(screen.size_mm) if family == "whycon" else self.spec.model_3d()
+        )
         self.beacon_config: BeaconDetectorConfig | None = None
         self.whycon_options: dict | None = None
         self.new_detector()

@@ -81,12 +81,19 @@ class WhyCon(_Spec):
         d = self.outer_diameter_mm + 2 * self.quiet_zone_mm()
         return (d, d)
 
-    def model_3d(self) -> WhyConModel:
+    def model_3d(self, screen_size_mm: tuple[float, float] | None = None) -> WhyConModel:
+        """The ring's model; ``screen_size_mm`` (the display area it is drawn on, all
+        white around it) adds that area as the model's ``surround_marker_m``."""
         cx, cy = self.center_offset_mm
+        surround = None
+        if screen_size_mm is not None:
+            w_m, h_m = (float(v) / 1000.0 for v in screen_size_mm)
+            surround = (-w_m / 2, -h_m / 2, w_m / 2, h_m / 2)
         return WhyConModel(
             outer_diameter_m=self.outer_diameter_mm / 1000.0,
             inner_diameter_m=self.inner_diameter_mm / 1000.0,
             center_marker_m=np.array([cx / 1000.0, cy / 1000.0, 0.0]),
+            surround_marker_m=surround,
         )
 
 
@@ -252,10 +259,27 @@ class WhyConModel:
     outer_diameter_m: float
     inner_diameter_m: float
     center_marker_m: np.ndarray  # shape (3,)
+    #: The white area around the ring (the screen's display area), (x0, y0, x1, y1) in
+    #: the marker frame, or None when unknown. Seen from far, its edge blurs into the
+    #: band; the detector's model fit uses it to keep the ring's size unbiased.
+    surround_marker_m: tuple[float, float, float, float] | None = None
 
     @property
     def diameter_ratio(self) -> float:
         return self.inner_diameter_m / self.outer_diameter_m
+
+    def surround_in_radii(self) -> tuple[float, float, float, float] | None:
+        """``surround_marker_m`` from the ring's centre, in units of its outer radius; None
+        when unknown or when it does not hold the ring."""
+        if self.surround_marker_m is None:
+            return None
+        r = self.outer_diameter_m / 2
+        cx, cy = float(self.center_marker_m[0]), float(self.center_marker_m[1])
+        x0, y0, x1, y1 = self.surround_marker_m
+        out = ((x0 - cx) / r, (y0 - cy) / r, (x1 - cx) / r, (y1 - cy) / r)
+        if not (out[0] < -1.0 < 1.0 < out[2] and out[1] < -1.0 < 1.0 < out[3]):
+            return None
+        return out
 
 
 @dataclass(frozen=True)

@@ -268,7 +268,7 @@ class StationPipeline:
         # link allows descent, and how to fly.
         self.planner = MarkerPlanner(camera, screen, self.config)
         self.controller = self.planner.controller
-        self.pairing = ConfigPairing(camera, self.config, self.controller.banks)
+        self.pairing = ConfigPairing(camera, self.config, self.controller.banks, screen.size_mm)
         self.timeline = self.pairing.timeline
         self.link_state = DisplayLinkState(self.config.hold_unconfirmed)
         self.pilot = LandingPilot(
@@ -594,10 +594,14 @@ class MarkerPlanner:
 class ConfigPairing:
     """Which config a frame shows (the a(t) timeline, id banks) and the detection with its model."""
 
-    def __init__(self, camera, config: PipelineConfig, banks) -> None:
+    def __init__(
+        self, camera, config: PipelineConfig, banks, screen_size_mm: tuple | None = None
+    ) -> None:
         self.camera = camera
         self.config = config
         self.banks = banks
+        #: The display area the markers are drawn on (a WhyCon model's surround).
+        self.screen_size_mm = screen_size_mm
         margin = (
             timeline_margin_s(
                 config.capture_time_error_s, config.clock_sync_error_s, config.panel_response_s
@@ -739,7 +743,9 @@ class ConfigPairing:
         hit = self._models.get(config_id)
         if hit is not None and hit[0] is spec:
             return hit[1]
-        model = spec.model_3d()
+        # A ring is drawn on the white display area: its model carries that area,
+        # whose edge the far-range fit must model (``WhyConModel.surround_marker_m``).
+        model = spec.model_3d(self.screen_size_mm) if isinstance(spec, WhyCon) else spec.model_3d()
         self._models[config_id] = (spec, model)
         if len(self._models) > 8:  # only the last few configs are ever searched for
             del self._models[next(iter(self._models))]

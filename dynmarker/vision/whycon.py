@@ -38,6 +38,10 @@ Our own implementation on numpy/OpenCV of the method of Krajník et al.
    screen); when nothing is found, the last threshold that worked and then a
    fixed search sequence (``search_thresholds``: spreading out from 40 % in
    linear light) are tried, a few per frame, carrying on in the next frame.
+6. **Tiny rings by their hole** (``whycon_holes``): when no threshold finds
+   a ring, rings of 5-12 px are looked for by a ring filter and fitted with
+   the blurred-ring model, the screen's edge and bezel modelled too
+   (``whycon_fit``); a fix needs two sightings.
 
 **Which normal is primary.** Both are returned (``T_cam_marker`` and
 ``T_cam_marker_alt``). The primary is chosen, in this order, by
@@ -90,9 +94,13 @@ from dynmarker.geometry.circle_pose import (
     sampson_distances,
 )
 from dynmarker.markers.specs import WhyConModel
-from dynmarker.vision import whycon_fit, whycon_tilt
+from dynmarker.vision import whycon_fit, whycon_holes, whycon_tilt
 from dynmarker.vision import whycon_robust as robust
 from dynmarker.vision.results import Detection
+
+#: The hole path's largest ring: from ~11 px a ring's band stays apart from the bezel
+#: at some threshold and segmentation finds it (default rig: acquired out to 6 m, 10.5 px).
+HOLE_MAX_OUTER_PX = 12.0
 
 
 def search_thresholds(gamma: float = 2.2) -> list[int]:
@@ -186,6 +194,7 @@ class _Found:
     # Every inner edge point (M, 2), undistorted pixels (rings from ``small_below_px``
     # and cold robust fits): the inner-support tests of a steep view (``whycon_tilt``).
     inner_points_px: np.ndarray | None = None
+    from_hole: bool = False  # seeded by its hole alone (``whycon_holes``): needs a second sighting
 
 
 class WhyConDetector:
@@ -254,12 +263,19 @@ class WhyConDetector:
       last ring under this outer diameter, the blurred two-ellipse model
       (``whycon_fit``) is fitted from it alone. 0 disables.
     * ``fit_refine``: rings under ``fit_below_px`` found by segmentation get
-      their ellipses from that model too. Off by default: on the synthetic
-      camera it makes 10 px rings accurate (realistic degradation: the
-      smallest size kept at >= 95 % goes from 12 to 11 px, clean 8 px), but on
-      the default rig's laptop screen, whose ring leaves a quiet zone of a
-      fifth of its radius, it gave wrong fixes at 6-8 m (acquisition rate at
-      6 m 0.92 with 20 wrong fixes, against 1.0 and none without).
+      their ellipses from that model too. ``None`` (the default): when a
+      model carries its surround (``WhyConModel.surround_marker_m``, the
+      screen's display area; the station's models do). Without the surround
+      modelled, the laptop's ring (a quiet zone of a fifth of its radius)
+      read 15 % too large at 7 px, its bezel taken for band (acquisition at
+      6 m 0.92 with 20 wrong fixes); with it, within 5 % in 100 % of frames.
+    * ``hole_seeds_per_frame``: in a whole-frame search that found nothing at
+      its first thresholds, how many tiny rings (5 to ``HOLE_MAX_OUTER_PX``)
+      found by their hole (``whycon_holes``) get the model fit. Such a ring's
+      fix is given only on its second sighting, at the same place and size
+      within 0.25 s (one look at a ring-like speck of texture is not a fix).
+      0 disables. The ring filter costs ~10-20 ms a cold frame, each fit
+      ~45 ms.
     * ``small_below_px``: rings under this need twice ``min_contrast``.
     * ``fit_fixed_ratio``, ``fit_glare`` (off by default; the blur prior
       1.0 +- 0.6 px goes with them): measured with all three on, the smallest
@@ -336,13 +352,14 @@ class WhyConDetector:
         cold_recut_tries: int = 2,
         track_coast_frames: int = 3,
         fit_below_px: float = 16.0,
-        fit_refine: bool = False,
+        fit_refine: bool | None = None,
         small_below_px: float = 16.0,
         fit_fixed_ratio: bool = False,
         fit_glare: bool = False,
         fit_sigma_px: float = 0.8,
         fit_sigma_sd_px: float = 0.25,
         fit_reach: float = 1.2,
+        hole_seeds_per_frame: int = 2,
     ) -> None:
         if thresholds_per_frame < 1:
             raise ValueError(f"thresholds_per_frame must be >= 1, got {thresholds_per_frame}")
@@ -394,14 +411,20 @@ class WhyConDetector:
         self._support_of: _Found | None = None
         self.track_coast_frames = int(track_coast_frames)
         self.fit_below_px = float(fit_below_px)
-        self.fit_refine = bool(fit_refine)
+        self.fit_refine = None if fit_refine is None else bool(fit_refine)
         self.small_below_px = float(small_below_px)
         self.fit_fixed_ratio = bool(fit_fixed_ratio)
         self.fit_glare = bool(fit_glare)
         self.fit_sigma_px = float(fit_sigma_px)
         self.fit_sigma_sd_px = float(fit_sigma_sd_px)
         self.fit_reach = float(fit_reach)
+        if hole_seeds_per_frame < 0:
+            raise ValueError(f"hole_seeds_per_frame must be >= 0, got {hole_seeds_per_frame}")
+        self.hole_seeds_per_frame = int(hole_seeds_per_frame)
+        #: A hole-seeded ring waiting for its second sighting: (centre px, outer px, t s).
+        self._hole_pending: tuple[tuple[float, float], float, float] | None = None
         self._img: np.ndarray | None = None
+        self._fit_models: list[tuple[float, tuple | None]] = []
         self._robust_budget = 0
         # Grey value -> linear light: edges are located half-way in linear light,
         # where blur leaves them in place (half-way in grey values would not be).
@@ -427,6 +450,7 @@ class WhyConDetector:
         self._misses = 0
         self._prev_normal: np.ndarray | None = None
         self._prev_t_s: float | None = None
+        self._hole_pending = None
 
     @property
     def threshold(self) -> int:
@@ -496,6 +520,12 @@ class WhyConDetector:
         self._n_accepted = 0
         # Plain floats: a handful of models, compared a few times per frame.
         ratios = [float(m.diameter_ratio) for m in models.values()]
+        # Each model's white surround (the screen's display area), for the model fit.
+        self._fit_models = [
+            (float(m.diameter_ratio), m.surround_in_radii()) for m in models.values()
+        ]
+        has_surround = any(sur is not None for _, sur in self._fit_models)
+        refine = has_surround if self.fit_refine is None else self.fit_refine
         ids = list(models)
         dets: list[tuple[Detection, _Found]] = []
         n_unnamed = 0
@@ -507,16 +537,14 @@ class WhyConDetector:
             for f in gen:
                 if any(_same_ring(f, g) for _, g in dets):
                     continue
-                if (
-                    self.fit_refine
-                    and f.outer_px < self.fit_below_px
-                    and not (f.occluded or f.fitted)
-                ):
+                if refine and f.outer_px < self.fit_below_px and not (f.occluded or f.fitted):
                     f = self._fit_small(img, f, ratios)
                     if f is None:
                         continue
                 d = self._make_detection(f, models, ids, ratios, t_capture_s)
                 if d is None:
+                    continue
+                if f.from_hole and not self._hole_confirmed(f, t_capture_s):
                     continue
                 dets.append((d, f))
                 self._n_accepted += 1
@@ -655,6 +683,9 @@ class WhyConDetector:
                 yield f
             if self._n_accepted:
                 return
+        yield from self._iter_holes(img, ratios)
+        if self._n_accepted:
+            return
         tried = set(order)
         tries = len(order)
         seq = self._thresholds
@@ -672,6 +703,65 @@ class WhyConDetector:
             if self._n_accepted:
                 return
             self._threshold = t
+
+    def _iter_holes(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
+        """Tiny rings by their hole (``whycon_holes``), fitted with the ring model: where
+        the band joins the bezel or ground beyond a screen's edge, no dark component
+        is a ring at any threshold, but the hole is still enclosed."""
+        if self.hole_seeds_per_frame == 0:
+            return
+        seeds = whycon_holes.hole_seeds(
+            img,
+            ratios,
+            max_outer_px=min(self.fit_below_px, self.small_below_px, HOLE_MAX_OUTER_PX),
+            min_outer_px=self.min_outer_px,
+            min_contrast=self.min_contrast,
+            max_seeds=self.hole_seeds_per_frame,
+        )
+        thr = self._threshold
+        k_mid = float(np.median(ratios))
+        for sd in seeds:
+            self.rejections["hole_seed"] += 1
+            r = sd.outer_radius_px
+            cx, cy = sd.center_px
+            x0, y0 = int(math.floor(cx - r)), int(math.floor(cy - r))
+            x1, y1 = int(math.ceil(cx + r)) + 1, int(math.ceil(cy + r)) + 1
+            template = _Found(
+                bbox=(x0, y0, x1, y1),
+                C_outer=np.eye(3),
+                C_inner=np.eye(3),
+                fit_rms_px=0.0,
+                threshold_next=thr,
+                threshold_used=thr,
+                n_outer_points=0,
+                outer_px=2.0 * r,
+                outer_semi_axes_px=(r, r),
+                outer_center_px=(cx, cy),
+                saturated=bool(img[int(round(cy)), int(round(cx))] >= 255),
+                inner_scale=k_mid,
+                contrast_grey=sd.contrast_grey,
+                from_hole=True,
+            )
+            # ``ratios`` given: the tracked checks (twice the contrast, a model's ratio).
+            f = self._fitted_found(img, template, (cx, cy), (r, r), 0.0, k_mid, ratios, ratios)
+            if f is not None:
+                yield f
+
+    def _hole_confirmed(self, f: _Found, t_capture_s: float) -> bool:
+        """Whether a hole-seeded ring was also seen, at about that place and size, in a
+        frame just before (the hole path's own guard against a ring-like speck of
+        texture: one look is not a fix). Records this sighting otherwise."""
+        c = f.outer_center_px
+        prev = self._hole_pending
+        self._hole_pending = (c, f.outer_px, float(t_capture_s))
+        if prev is None:
+            return False
+        (pcx, pcy), p_px, p_t = prev
+        if not 0.0 < t_capture_s - p_t <= 0.25:
+            return False
+        if math.hypot(c[0] - pcx, c[1] - pcy) > 3.0 + 0.5 * f.outer_px:
+            return False
+        return abs(math.log(f.outer_px / max(p_px, 1e-9))) <= 0.2
 
     def _iter_frame_at(self, img: np.ndarray, thr: int, ratios: list[float]) -> Iterator[_Found]:
         """The whole frame at one threshold: half resolution first, then full."""
@@ -1271,14 +1361,30 @@ class WhyConDetector:
         black_prior: tuple[float, float] | None,
         model_ratios: list[float],
     ) -> whycon_fit.RingFit | None:
-        """The model fit: with ``fit_fixed_ratio``, one fit per model ratio (rho held),
-        the one with the smallest residual; otherwise one fit with rho free."""
+        """The model fit: with ``fit_fixed_ratio`` or a model's surround known, one fit
+        per model (rho held at its ratio, its surround modelled), the one with the
+        smallest residual; otherwise one fit with rho free."""
         kw = {
             "sigma_prior": sigma_prior,
             "black_prior": black_prior,
             "glare": self.fit_glare,
             "reach": self.fit_reach,
         }
+        with_surround = [(r, sur) for r, sur in self._fit_models if sur is not None]
+        if with_surround:
+            # With the surround modelled the ratio is held too: free, a thin band's
+            # width trades against its black (measured at 7 px on the default rig:
+            # 97 % of range errors within 5 % free, 100 % held).
+            fits = []
+            for r, sur in with_surround:
+                if not 0.15 <= r <= 0.92:
+                    continue
+                fr = whycon_fit.fit_ring(
+                    L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
+                )
+                if fr is not None:
+                    fits.append(fr)
+            return min(fits, key=lambda fr: fr.rms_rel) if fits else None
         if not self.fit_fixed_ratio:
             return whycon_fit.fit_ring(L, centre, axes, ang, rho, **kw)
         fits = []

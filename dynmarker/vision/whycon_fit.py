@@ -44,6 +44,9 @@ from scipy.special import ndtr
 _N_PARAMS = 10
 #: The residual RMS of a real ring (linear light; noise, JPEG), to weight the priors.
 _TYPICAL_RMS = 0.08
+#: Least-squares tolerances: 1e-4 of the cost and of the parameters is ~0.01 px on a
+#: 10 px ring, far below its noise, and takes a third of the iterations of 1e-8.
+FIT_TOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,9 @@ class RingFit:
         )
 
 
-def _model(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _model(
+    p: np.ndarray, x: np.ndarray, y: np.ndarray, surround: tuple | None = None
+) -> np.ndarray:
     cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = p[:_N_PARAMS]
     dx, dy = x - cx, y - cy
     mx = m11 * dx + m12 * dy
@@ -90,11 +95,61 @@ def _model(p: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     s2 = 0.5 * sig * sig
     d_o = (1.0 - r) * g - s2 / g0
     d_i = (rho - r) * g - s2 / max(rho * g0, 1e-6)
-    out = w_out + (black - w_out) * ndtr(d_o / sig) + (w_in - black) * ndtr(d_i / sig)
-    if p.size > _N_PARAMS:  # a glare spot: amplitude, centre, sigma (``_with_glare``)
-        ga, gx, gy, gs = p[_N_PARAMS:]
+    out = (black - w_out) * ndtr(d_o / sig) + (w_in - black) * ndtr(d_i / sig)
+    k = _N_PARAMS
+    if surround is None:
+        out = out + w_out
+    else:  # the white rectangle around the ring, and what lies beyond it
+        theta, beyond = p[k], p[k + 1]
+        k += 2
+        inside = _rectangle(surround, theta, m11, m12, m22, dx, dy, sig)
+        out = out + beyond + (w_out - beyond) * inside
+    if p.size > k:  # a glare spot: amplitude, centre, sigma (``_with_glare``)
+        ga, gx, gy, gs = p[k : k + 4]
         out = out + ga * np.exp(-((x - gx) ** 2 + (y - gy) ** 2) / (2.0 * gs * gs))
     return out
+
+
+def _rectangle(
+    surround: tuple, theta: float, m11: float, m12: float, m22: float, dx, dy, sig: float
+) -> np.ndarray:
+    """The blurred indicator of the white rectangle around the ring at offsets (dx, dy).
+
+    ``surround`` (x0, y0, x1, y1): the rectangle in the ring's plane, in units of
+    the outer radius, from the ring's centre. The ring's ellipse fixes the
+    plane's affine image up to an in-plane turn, ``theta``; the blur is taken
+    as round in the plane (the ring's mean radius scales it), which is close
+    for the near-frontal views that tiny rings come from.
+    """
+    ev, evec = np.linalg.eigh(np.array([[m11, m12], [m12, m22]]))
+    half = evec @ np.diag(np.sqrt(np.maximum(ev, 1e-12))) @ evec.T  # M^(1/2): image -> plane
+    c, s = math.cos(theta), math.sin(theta)
+    a11, a12 = c * half[0, 0] + s * half[1, 0], c * half[0, 1] + s * half[1, 1]
+    a21, a22 = -s * half[0, 0] + c * half[1, 0], -s * half[0, 1] + c * half[1, 1]
+    px, py = a11 * dx + a12 * dy, a21 * dx + a22 * dy
+    sp = sig * math.sqrt(math.sqrt(max(ev[0] * ev[1], 1e-24)))  # px -> plane units
+    x0, y0, x1, y1 = surround
+    along_x = ndtr((x1 - px) / sp) - ndtr((x0 - px) / sp)
+    return along_x * (ndtr((y1 - py) / sp) - ndtr((y0 - py) / sp))
+
+
+def _surround_angle(x, y, z, center0, a0, surround) -> float:
+    """A first in-plane turn of the rectangle: its short side's direction is where the
+    surround is darkest (the bezel or ground beyond the nearest edge)."""
+    dx, dy = x - center0[0], y - center0[1]
+    r = np.hypot(dx, dy) / a0
+    x0, y0, x1, y1 = surround
+    near = min(-x0, -y0, x1, y1)
+    sel = (r > 1.05) & (r < near + 0.8)
+    if sel.sum() < 4:
+        return 0.0
+    wgt = np.maximum(z[sel].max() - z[sel], 0.0)
+    phi = np.arctan2(dy[sel], dx[sel])
+    # The dark mass's axis (angle doubled: both ends of the short side count alike).
+    dark_axis = 0.5 * math.atan2(float(wgt @ np.sin(2 * phi)), float(wgt @ np.cos(2 * phi)))
+    # The plane's short extent is along its y if the rectangle is wider than tall.
+    short_is_y = (x1 - x0) >= (y1 - y0)
+    return dark_axis - (math.pi / 2 if short_is_y else 0.0)
 
 
 def fit_ring(
@@ -112,6 +167,7 @@ def fit_ring(
     inner_scale_fixed: float | None = None,
     glare: bool = False,
     glare_gain: float = 0.8,
+    surround: tuple[float, float, float, float] | None = None,
 ) -> RingFit | None:
     """Fit the model to ``L`` (h, w) linear light, from a first guess of the outer ellipse.
 
@@ -129,6 +185,15 @@ def fit_ring(
     (a greyer black and a wider band look alike), and with rho free that
     trade moves both ellipses: the outer out, the inner in. With rho known,
     the band's width is tied to the outline and only the black is left free.
+
+    ``surround``: the white area the ring is drawn on (the screen's display
+    area), (x0, y0, x1, y1) in the ring's plane in units of its outer radius,
+    from its centre. When the area's edge is within a pixel or two of the
+    ring (the largest ring a screen holds, seen from far away), the bezel or
+    ground beyond it blurs into the band, and a model whose surround is all
+    white reads the ring too large (measured: -15 % range at 7 px on the
+    default rig). With it, the area's edge, its in-plane turn and the level
+    beyond are modelled too, and the window reaches past the nearest edge.
     """
     L = np.asarray(L, dtype=np.float64)
     if L.ndim != 2:
@@ -143,6 +208,12 @@ def fit_ring(
     M0 = R @ np.diag([1 / a0**2, 1 / b0**2]) @ R.T
     dx, dy = xx - center0[0], yy - center0[1]
     q0 = M0[0, 0] * dx * dx + 2 * M0[0, 1] * dx * dy + M0[1, 1] * dy * dy
+    if surround is not None:
+        x0s, y0s, x1s, y1s = (float(v) for v in surround)
+        if not (x0s < -1.0 < 1.0 < x1s and y0s < -1.0 < 1.0 < y1s):
+            raise ValueError(f"surround must hold the ring (-1..1 both ways), got {surround}")
+        # Past the nearest edge by about two blur widths, so the level beyond is seen.
+        reach = max(reach, min(-x0s, -y0s, x1s, y1s) + 2.5 * sigma0_px / math.sqrt(a0 * b0))
     use = q0 < reach * reach
     x, y, z = xx[use], yy[use], L[use]
     if z.size < 3 * _N_PARAMS:
@@ -187,8 +258,16 @@ def fit_ring(
     w_prior = math.sqrt(0.1 * z.size) * _TYPICAL_RMS
     for i, (mu, _) in priors:
         p0[i] = min(max(mu, lo[i] + 1e-9), hi[i] - 1e-9)
+    if surround is not None:
+        th0 = _surround_angle(x, y, z, center0, math.sqrt(a0 * b0), surround)
+        beyond0 = float(np.percentile(z[q0[use] > 1.1**2], 10)) if (q0[use] > 1.1**2).any() else 0.0
+        p0 = np.concatenate([p0, [th0, min(max(beyond0, 1e-6), 1.5 - 1e-6)]])
+        lo = np.concatenate([lo, [th0 - math.pi, 0.0]])
+        hi = np.concatenate([hi, [th0 + math.pi, 1.5]])
+        free = np.concatenate([free, [True, True]])
+    n_ring = p0.size
 
-    sol = _solve(p0, lo, hi, free, priors, w_prior, x, y, z, max_nfev)
+    sol = _solve(p0, lo, hi, free, priors, w_prior, x, y, z, max_nfev, surround)
     if sol is None:
         return None
     p, res, nfev = sol
@@ -203,10 +282,10 @@ def fit_ring(
         if pg is not None:
             p0g, log, hig = pg
             freeg = np.concatenate([free, np.ones(4, bool)])
-            solg = _solve(p0g, log, hig, freeg, priors, w_prior, x, y, z, max_nfev)
+            solg = _solve(p0g, log, hig, freeg, priors, w_prior, x, y, z, max_nfev, surround)
             if solg is not None and _rms(solg[1]) < glare_gain * _rms(res):
                 p, res, nfev = solg[0], solg[1], nfev + solg[2]
-                glare_amp = float(p[10])
+                glare_amp = float(p[n_ring])
     cx, cy, m11, m12, m22, rho, black, w_in, w_out, sig = (float(v) for v in p[:_N_PARAMS])
     M = np.array([[m11, m12], [m12, m22]])
     ev, evec = np.linalg.eigh(M)
@@ -247,6 +326,7 @@ def _solve(
     y: np.ndarray,
     z: np.ndarray,
     max_nfev: int,
+    surround: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """Least squares over the ``free`` parameters: (all parameters, pixel residuals, nfev)."""
 
@@ -259,7 +339,7 @@ def _solve(
 
     def residuals(q: np.ndarray) -> np.ndarray:
         p = full(q)
-        res = _model(p, x, y) - z
+        res = _model(p, x, y, surround) - z
         if not priors:
             return res
         extra = [w_prior * (p[i] - mu) / sd for i, (mu, sd) in priors]
@@ -273,6 +353,8 @@ def _solve(
             method="trf",
             x_scale="jac",
             max_nfev=max_nfev,
+            ftol=FIT_TOL,
+            xtol=FIT_TOL,
         )
     except (ValueError, np.linalg.LinAlgError):
         return None
