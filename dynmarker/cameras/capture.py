@@ -144,6 +144,7 @@ class CameraReader:
         self._error: CameraError | None = None
         self._stop = threading.Event()
         self._last_arrival_s: float | None = None
+        self._started_s: float | None = None  # when the reader thread started
         self.frames_read = 0
         self.frames_dropped = 0
         self.frames_delivered = 0
@@ -168,8 +169,15 @@ class CameraReader:
     def latency_s(self) -> float:
         return self._latency_s
 
-    def start(self) -> None:
-        """Open the source (raises CameraOpenError) and start the reader thread."""
+    def open(self) -> None:
+        """Open the source (raises CameraOpenError); no frame is read until ``start``.
+
+        Separate from ``start`` so a run can fail on a bad camera before it sends
+        anything, yet begin a video file's playback only once it is ready for it.
+        Opening twice is a no-op.
+        """
+        if self._cap is not None:
+            return
         src = self.source
         if src.kind == "gstreamer":
             cap = cv2.VideoCapture(src.target, cv2.CAP_GSTREAMER)
@@ -203,6 +211,12 @@ class CameraReader:
             int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
         )
         self._cap = cap
+
+    def start(self) -> None:
+        """Open the source if it is not open yet, and start the reader thread (once)."""
+        self.open()
+        if self._thread is not None:
+            return
         self._stop.clear()
         self._started_s = self._clock()
         self._thread = threading.Thread(target=self._run, name="camera-reader", daemon=True)
@@ -226,6 +240,8 @@ class CameraReader:
         Returns None when a file ended (or on ``timeout_s`` with nothing new);
         raises CameraStoppedError when a live source failed or stalled.
         """
+        if self._started_s is None:
+            raise RuntimeError("CameraReader.read() before start()")
         deadline = None if timeout_s is None else self._clock() + timeout_s
         with self._cond:
             while True:

@@ -105,6 +105,10 @@ class ReplayCamera:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def open(self) -> None:
+        """Check that there are frames (raises CameraOpenError); ``start`` is the same."""
+        self.start()
+
     def start(self) -> None:
         if not self.run.frames:
             raise CameraOpenError(f"recorded run {self.folder} has no frames")

@@ -336,6 +336,17 @@ class StationPipeline:
                 self._pending_shows.append(cmd)
         return self._take_shows()
 
+    def load_detectors(self) -> None:
+        """Build the detectors now rather than on the first frame that needs one.
+
+        Their first use imports OpenCV's ArUco and SciPy's optimiser code, about a
+        second of CPU (several under load): spent on the first frame, it stalls a
+        real-time host's loop while the camera's frames are dropped, and the first
+        pose is that stale. A host calls this before its camera starts. Nothing the
+        pipeline decides changes: the detectors are the ones the first frame builds.
+        """
+        self.pairing.load_detectors()
+
     def on_show_sent(self, cmd: MarkerCommand, seq: int, t0_s: float) -> None:
         """The host sent ``cmd`` as show ``seq`` at ``t0_s``: a(t) learns of it now."""
         self.pairing.commanded(cmd, t0_s)
@@ -789,19 +800,32 @@ class ConfigPairing:
             det = self._detect_whycon(image, whycon, t_capture_s)
         return det
 
-    def _detect_whycon(self, image, models, t_capture_s):
+    def load_detectors(self) -> None:
+        """Build both detectors now (see ``StationPipeline.load_detectors``)."""
+        self._whycon_detector()
+        self._aruco_detector()
+
+    # Built on first use: a host that never calls load_detectors (the fast simulator,
+    # tests) pays the imports only for the family it meets.
+    def _whycon_detector(self):
         if self._whycon is None:
             from dynmarker.vision.whycon import WhyConDetector
 
             self._whycon = WhyConDetector(self.camera)
-        return self._whycon.detect(image, models, t_capture_s)
+        return self._whycon
 
-    def _detect_aruco(self, image, models, t_capture_s):
+    def _aruco_detector(self):
         if self._aruco is None:
             from dynmarker.vision.aruco import ArucoBoardDetector
 
             self._aruco = ArucoBoardDetector(self.camera)
-        return self._aruco.detect(image, models, t_capture_s)
+        return self._aruco
+
+    def _detect_whycon(self, image, models, t_capture_s):
+        return self._whycon_detector().detect(image, models, t_capture_s)
+
+    def _detect_aruco(self, image, models, t_capture_s):
+        return self._aruco_detector().detect(image, models, t_capture_s)
 
 
 class DisplayLinkState:

@@ -462,6 +462,47 @@ def _wait_for_autopilot(vehicle, args) -> None:
     print(f"autopilot heard after {waited_s:.2f} s", file=sys.stderr)
 
 
+#: How long the first marker may take to appear before the operator is told we wait.
+FIRST_MARKER_QUIET_S = 2.0
+
+
+def _wait_for_first_marker(display, config_id: int, args) -> None:
+    """A web display: block until the first marker is on screen, before the first frame.
+
+    Until then no frame can be paired (the screen may still be blank), and a
+    video file would play on unseen: its frames are what the run is for.
+    A display that never shows it (a hidden page, a screen that is off) is an
+    error after ``--display-timeout-s``; one that refuses it is an error at once.
+    """
+    from dynmarker.station.run_web import ShowRefusedError
+
+    wait = getattr(display, "wait_until_shown", None)
+    if wait is None:  # static or replayed: on screen already, or applied by frame
+        return
+    timeout_s = args.display_timeout_s
+    try:
+        try:
+            wait(config_id, min(FIRST_MARKER_QUIET_S, timeout_s))
+        except TimeoutError:
+            if timeout_s <= FIRST_MARKER_QUIET_S:
+                raise
+            print(
+                f"waiting up to {timeout_s:g} s for the display to show the first marker"
+                " (is its screen on and the page in front?)",
+                file=sys.stderr,
+            )
+            wait(config_id, timeout_s - FIRST_MARKER_QUIET_S)
+    except TimeoutError:
+        raise RunError(
+            f"the display connected but did not show the first marker (config {config_id})"
+            f" within {timeout_s:g} s; is its screen on and the display page in front?"
+        ) from None
+    except ShowRefusedError as exc:
+        raise RunError(
+            f"the display refused the first marker (config {config_id}): {exc}"
+        ) from None
+
+
 def pipeline_T_body_cam(mount: lt.CameraMount) -> np.ndarray:
     """The mount in the pipeline's body FLU frame, (4, 4)."""
     T = np.eye(4)
@@ -764,6 +805,7 @@ def run_station(args) -> RunSummary:
                 },
             )
             summary.record_dir = str(record_dir)
+        pipeline.load_detectors()  # not on the first frame, while the camera's frames drop
     except BaseException:
         display.close()
         raise
@@ -803,7 +845,11 @@ def run_station(args) -> RunSummary:
 
     try:
         try:
-            cam.start()
+            cam.open()  # a camera that cannot open is an error before anything is sent
+            if cam.source.live:
+                # Drained from now on (newest frame wins): the first frame read is fresh,
+                # not one a device or stream buffered while we waited for the display.
+                cam.start()
         except CameraOpenError as exc:
             raise RunError(str(exc), EXIT_CAMERA) from None
         try:
@@ -818,7 +864,11 @@ def run_station(args) -> RunSummary:
                 t_start_s = float(starts[0]["t_s"])
         if recorder:
             recorder.display_event({"kind": "start", "t_s": t_start_s})
-        send_shows(pipeline.start(t_start_s), -1, t_start_s)
+        first_shows = pipeline.start(t_start_s)
+        send_shows(first_shows, -1, t_start_s)
+        if first_shows:
+            _wait_for_first_marker(display, first_shows[-1].config_id, args)
+        cam.start()  # a video file plays from here: its first frames can show the marker
         index = 0
         command_latency_s: list[float] = []
         while True:

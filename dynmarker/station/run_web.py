@@ -25,10 +25,14 @@ from collections import deque
 from dataclasses import dataclass
 
 from dynmarker.markers.screen import ScreenGeometry
-from dynmarker.protocol.events import DisplayConnected, ShowDisplayed
+from dynmarker.protocol.events import DisplayConnected, ShowDisplayed, ShowRejected
 from dynmarker.transports.access import check_bind, make_token
 from dynmarker.transports.display_hub import DisplayDisconnected, DisplayHub
 from dynmarker.transports.server import display_ws_url, make_app, start_server
+
+
+class ShowRefusedError(RuntimeError):
+    """The display answered a show with an error (e.g. the marker does not fit its screen)."""
 
 
 @dataclass
@@ -79,7 +83,8 @@ class WebDisplay:
         self._thread: threading.Thread | None = None
         self._runner = None
         self._events: deque = deque(maxlen=10_000)
-        self._events_lock = threading.Lock()
+        # Guards _events; notified at each event, for wait_until_shown.
+        self._events_lock = threading.Condition()
         self._pump_task = None
         self.n_disconnects = 0
 
@@ -168,6 +173,7 @@ class WebDisplay:
                 )
             with self._events_lock:
                 self._events.append(ev)
+                self._events_lock.notify_all()
 
     def _call(self, fn, *args, timeout_s: float = 5.0):
         async def run():
@@ -183,6 +189,27 @@ class WebDisplay:
         info = fut.result(timeout_s + 5.0)
         self.screen = info.screen
         return info.screen
+
+    def wait_until_shown(self, config_id: int, timeout_s: float) -> ShowDisplayed:
+        """Block until the controlling display reports ``config_id`` on screen; its event.
+
+        The event stays queued for ``poll_events``: the run loop applies it at its
+        first frame, like any other, so a replay applies it there too. Raises
+        ShowRefusedError if the display refused the show, TimeoutError if nothing
+        came within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._events_lock:
+            while True:
+                for ev in self._events:
+                    if isinstance(ev, ShowDisplayed) and ev.config_id == config_id:
+                        return ev
+                    if isinstance(ev, ShowRejected) and ev.config_id == config_id:
+                        raise ShowRefusedError(f"{ev.code}: {ev.message}")
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise TimeoutError(f"config {config_id} not displayed within {timeout_s:g} s")
+                self._events_lock.wait(remaining)
 
     def close(self) -> None:
         if self._loop is None:
