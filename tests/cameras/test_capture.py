@@ -95,6 +95,32 @@ def test_paced_file_plays_like_a_camera(video_file):
     assert time.monotonic() - t0 >= 23 / 30.0 * 0.95
 
 
+def test_an_opened_file_plays_only_from_start(video_file):
+    # ``run`` opens the camera first (a bad one fails before anything is sent) and plays
+    # a file once the display shows the marker: opening must not start the clock.
+    path, frames = video_file
+    cam = CameraReader(str(path), drop_frames=False)
+    try:
+        cam.open()
+        assert cam.size_px == (W, H) and cam.fps == pytest.approx(30.0)
+        with pytest.raises(RuntimeError, match="before start"):
+            cam.read(timeout_s=0.1)
+        time.sleep(0.3)  # nine frame periods: a file playing since open() would be far on
+        t_start = time.monotonic()
+        cam.start()
+        cam.start()  # once: a second start neither restarts nor doubles the reader
+        got = []
+        while (f := cam.read(timeout_s=5.0)) is not None:
+            got.append(f)
+    finally:
+        cam.close()
+    assert [f.index for f in got] == list(range(len(frames)))
+    # Frame k arrives (k + 1) periods after start, paced from start, not from open.
+    for f in got:
+        assert f.t_arrival_s >= t_start + (f.index + 1) / 30.0 * 0.95
+    np.testing.assert_array_equal(got[0].image, frames[0])
+
+
 def test_slow_consumer_gets_the_newest_frame(video_file):
     path, frames = video_file
     with CameraReader(str(path), pace=True) as cam:

@@ -133,3 +133,37 @@ def test_desired_pose_centres_the_body_not_the_lens():
     # The camera is mounted 4 cm forward (image x = body x): the marker appears 4 cm to the
     # left of the image centre when the body is centred, and 6 cm further away.
     assert T_des[:3, 3] == pytest.approx([-0.04, 0.0, 1.06])
+
+
+def test_detectors_loaded_up_front_decide_exactly_what_lazy_ones_do():
+    # ``run`` builds the detectors before its camera starts (their imports take a
+    # second); the frames must come out as they would with detectors built on first use.
+    lazy, cmd = started(PipelineConfig(id_banks=True))
+    eager, _ = started(PipelineConfig(id_banks=True))
+    eager.load_detectors()
+    assert eager.pairing._whycon is not None and eager.pairing._aruco is not None
+    assert lazy.pairing._whycon is None and lazy.pairing._aruco is None
+    for p in (lazy, eager):
+        p.on_display_event(displayed(cmd, 0, 0.0, tb=0.05))
+    img, _ = frame(cmd.displayed_spec, 0.1, 0.0, 1.0)
+    t, board, n_poses = 0.1, None, 0
+    while t < 3.0:
+        a = lazy.process_frame(img, t_capture_s=t, now_s=t + 0.12)
+        b = eager.process_frame(img, t_capture_s=t, now_s=t + 0.12)
+        assert (a.T_cam_marker is None) == (b.T_cam_marker is None)
+        if a.T_cam_marker is not None:
+            np.testing.assert_array_equal(a.T_cam_marker, b.T_cam_marker)
+            n_poses += 1
+        np.testing.assert_array_equal(a.v_body_mps, b.v_body_mps)
+        assert [c.config_id for c in a.shows] == [c.config_id for c in b.shows]
+        assert [c.displayed_spec for c in a.shows] == [c.displayed_spec for c in b.shows]
+        t += 1 / 30
+        if a.shows and board is None:  # the close marker: both switch to the board
+            board = a.shows[0]
+            for p in (lazy, eager):
+                p.on_show_sent(board, 1, t)
+                p.on_display_event(displayed(board, 1, t, tb=t + 0.03))
+            img, _ = frame(board.displayed_spec, 0.1, 0.0, 1.0, yaw_rad=0.3)
+            t += 0.1
+    assert board is not None and board.model_spec.kind == "aruco_board"
+    assert n_poses > 30 and a.family == b.family == "aruco_board"
