@@ -355,7 +355,12 @@ class MarkerBench:
         self.family = family
         self.camera = camera
         self.marker_size_m = float(marker_size_m)
-        self.models = {self.TRUE_ID: spec.model_3d(), self.WRONG_ID: distractor.model_3d()}
+        # As the station builds them: a ring's model carries the screen around it.
+        size = screen.size_mm if family == "whycon" else None
+        self.models = {
+            self.TRUE_ID: spec.model_3d(size) if size else spec.model_3d(),
+            self.WRONG_ID: distractor.model_3d(size) if size else distractor.model_3d(),
+        }
         self.framebuffer = render_fb(spec, screen)
         if render is None:
             from dynmarker.sim.synthetic_camera import SyntheticCamera

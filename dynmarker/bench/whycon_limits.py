@@ -68,7 +68,11 @@ class _Rig:
     ) -> None:
         self.camera = preset(camera_name)
         self.sc = SyntheticCamera(self.camera, SCREEN, ground_texture_seed=ground_seed)
-        self.models = {TRUE_ID: SPEC.model_3d(), WRONG_ID: OTHER.model_3d()}
+        # As the station builds them: the ring's model carries the screen around it.
+        self.models = {
+            TRUE_ID: SPEC.model_3d(SCREEN.size_mm),
+            WRONG_ID: OTHER.model_3d(SCREEN.size_mm),
+        }
         self.fb = render(SPEC, SCREEN)
         # ``options``: WhyCon detector keyword options, to measure a variant.
         self.det = WhyConDetector(self.camera, **(options or {}))
