@@ -1370,21 +1370,35 @@ class WhyConDetector:
             "glare": self.fit_glare,
             "reach": self.fit_reach,
         }
-        with_surround = [(r, sur) for r, sur in self._fit_models if sur is not None]
+        with_surround = [
+            (r, sur) for r, sur in self._fit_models if sur is not None and 0.15 <= r <= 0.92
+        ]
         if with_surround:
             # With the surround modelled the ratio is held too: free, a thin band's
             # width trades against its black (measured at 7 px on the default rig:
             # 97 % of range errors within 5 % free, 100 % held).
-            fits = []
-            for r, sur in with_surround:
-                if not 0.15 <= r <= 0.92:
-                    continue
-                fr = whycon_fit.fit_ring(
+            if len({round(r, 6) for r, _ in with_surround}) == 1:
+                r, sur = with_surround[0]
+                return whycon_fit.fit_ring(
                     L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
                 )
+            # Several ratios: which model is shown is the measured ratio's to say (the
+            # usual tolerances, None when two are near), never the held fit's residual,
+            # which named the wrong model in 2 of 4570 paired poses from 10 m. The
+            # outline is the held fit's at the nearest model's ratio.
+            frees = []
+            for sur in dict.fromkeys(sur for _, sur in with_surround):  # one per ring size
+                fr = whycon_fit.fit_ring(L, centre, axes, ang, rho, surround=sur, **kw)
                 if fr is not None:
-                    fits.append(fr)
-            return min(fits, key=lambda fr: fr.rms_rel) if fits else None
+                    frees.append(fr)
+            if not frees:
+                return None
+            free = min(frees, key=lambda fr: fr.rms_rel)
+            r, sur = min(with_surround, key=lambda rs: abs(rs[0] - free.inner_scale))
+            held = whycon_fit.fit_ring(
+                L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
+            )
+            return None if held is None else replace(held, inner_scale=free.inner_scale)
         if not self.fit_fixed_ratio:
             return whycon_fit.fit_ring(L, centre, axes, ang, rho, **kw)
         fits = []
