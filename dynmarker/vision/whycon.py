@@ -98,6 +98,12 @@ from dynmarker.vision import whycon_fit, whycon_holes, whycon_tilt
 from dynmarker.vision import whycon_robust as robust
 from dynmarker.vision.results import Detection
 
+#: How much better (residual RMS) the best held-ratio fit must explain a small ring than
+#: a rival ratio's to name its model (``_fit_ring_models``).
+HELD_NAME_MARGIN = 1.04
+#: A held-ratio fit's black (linear light) at or below this is at the fit's bound (-0.05):
+#: that ratio needs negative light to explain the band.
+BLACK_FLOOR = -0.03
 #: The hole path's largest ring: from ~11 px a ring's band stays apart from the bezel
 #: at some threshold and segmentation finds it (default rig: acquired out to 6 m, 10.5 px).
 HOLE_MAX_OUTER_PX = 12.0
@@ -1357,7 +1363,7 @@ class WhyConDetector:
         axes: tuple[float, float],
         ang: float,
         rho: float,
-        sigma_prior: tuple[float, float],
+        sigma_prior: tuple[float, float] | None,
         black_prior: tuple[float, float] | None,
         model_ratios: list[float],
     ) -> whycon_fit.RingFit | None:
@@ -1382,23 +1388,32 @@ class WhyConDetector:
                 return whycon_fit.fit_ring(
                     L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
                 )
-            # Several ratios: which model is shown is the measured ratio's to say (the
-            # usual tolerances, None when two are near), never the held fit's residual,
-            # which named the wrong model in 2 of 4570 paired poses from 10 m. The
-            # outline is the held fit's at the nearest model's ratio.
-            frees = []
-            for sur in dict.fromkeys(sur for _, sur in with_surround):  # one per ring size
-                fr = whycon_fit.fit_ring(L, centre, axes, ang, rho, surround=sur, **kw)
+            # Several ratios (the id banks alternate 0.45 and 0.60): the held fit that
+            # explains the pixels best names the model, but only by a margin. On 7-9 px
+            # rings of 0.45 the right ratio's residual was the smaller in 106 of 108
+            # fits, by 15 % at the median and 1-7 % at the 5th percentile; a free
+            # ratio is no judge there (0.45 reads 0.54: nearer 0.60). Short of the
+            # margin the ratio is set between the two, which ``_make_detection``
+            # names no model (config None): no pose is paired with a guess.
+            held = []
+            for r, sur in with_surround:
+                fr = whycon_fit.fit_ring(
+                    L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
+                )
                 if fr is not None:
-                    frees.append(fr)
-            if not frees:
+                    held.append((fr, r))
+            # A ratio that explains the band only with a black below zero (the fit's
+            # bound) is not the one shown: a wider band needs no negative light.
+            # (The 0.60 fits of 0.45 rings sat at that bound in every frame looked at.)
+            held = [(fr, r) for fr, r in held if fr.black > BLACK_FLOOR]
+            if not held:
                 return None
-            free = min(frees, key=lambda fr: fr.rms_rel)
-            r, sur = min(with_surround, key=lambda rs: abs(rs[0] - free.inner_scale))
-            held = whycon_fit.fit_ring(
-                L, centre, axes, ang, r, inner_scale_fixed=r, surround=sur, **kw
-            )
-            return None if held is None else replace(held, inner_scale=free.inner_scale)
+            held.sort(key=lambda h: h[0].rms_rel)
+            best, r_best = held[0]
+            rivals = [(fr, r) for fr, r in held[1:] if abs(r - r_best) > 1e-6]
+            if rivals and rivals[0][0].rms_rel < HELD_NAME_MARGIN * best.rms_rel:
+                return replace(best, inner_scale=0.5 * (r_best + rivals[0][1]))
+            return best
         if not self.fit_fixed_ratio:
             return whycon_fit.fit_ring(L, centre, axes, ang, rho, **kw)
         fits = []
@@ -1439,13 +1454,22 @@ class WhyConDetector:
             self.fit_sigma_px if last is None or last.fit_sigma_px is None else last.fit_sigma_px
         )
         prior_black = None if last is None or last.fit_black is None else (last.fit_black, 0.08)
+        sigma_prior: tuple[float, float] | None = (sig_mu, self.fit_sigma_sd_px)
+        if (last is None or last.fit_sigma_px is None) and any(
+            sur is not None for _, sur in self._fit_models
+        ):
+            # A first fit with the surround modelled and the ratio held needs no blur
+            # prior to stay a ring, and the prior's 0.8 px (the realistic camera's
+            # blur fits at 1.1-1.3) doubled the residual of 8 px rings and let the
+            # wrong ratio fit better (2 of 3 first fixes named 0.60 for 0.45).
+            sigma_prior = None
         fit = self._fit_ring_models(
             L,
             (cx - wx0, cy - wy0),
             (a, b),
             ang,
             rho,
-            (sig_mu, self.fit_sigma_sd_px),
+            sigma_prior,
             prior_black,
             model_ratios,
         )

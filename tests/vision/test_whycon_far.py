@@ -169,3 +169,25 @@ def test_the_stations_whycon_models_carry_its_screen():
 def test_detector_refuses_a_negative_hole_budget():
     with pytest.raises(ValueError, match="hole_seeds_per_frame"):
         WhyConDetector(preset("640x480"), hole_seeds_per_frame=-1)
+
+
+def test_with_two_ratios_in_play_a_small_ring_never_names_the_other_model():
+    """The id banks' two ratios (0.45, 0.60) on an 8 px ring: the held-ratio fits name
+    the model only by a margin, and never a ratio that needs a black below zero; the
+    first fit takes no blur prior. Named right or not at all."""
+    named = {1: 0, 2: 0, None: 0}
+    for seed in (551, 552, 553):
+        frames, fut, camera = _frames(seed, 16, distance_m=8.0)
+        spec = fut.spec
+        other = WhyCon(
+            outer_diameter_mm=spec.outer_diameter_mm,
+            inner_diameter_mm=round(0.6 * spec.outer_diameter_mm, 3),
+        )
+        models = {1: fut.model, 2: other.model_3d(acq._setup("default", "whycon")[2].size_mm)}
+        det = WhyConDetector(camera)
+        for img, t, _ in frames:
+            d = det.detect(img, models, t)
+            if d is not None and d.extra.get("fitted"):
+                named[d.config_id] += 1
+    assert named[2] == 0
+    assert named[1] >= 20
