@@ -180,21 +180,26 @@ def test_web_display_with_a_real_headless_agent_then_replay(rig, tmp_path):
     assert r["replay_compared"] == summary["frames"] and r["replay_mismatches"] == []
 
 
+def _web_run_args(rig, display_timeout_s: float) -> list[str]:
+    """``dynmarker-station run`` on the rig's video with the web display (the default)."""
+    return [
+        str(BIN / "dynmarker-station"),
+        "run",
+        "--camera",
+        str(rig["video"]),
+        "--calibration",
+        str(rig["cal"]),
+        "--port",
+        "0",
+        "--no-qr",
+        "--display-timeout-s",
+        str(display_timeout_s),
+    ]
+
+
 def test_no_display_connecting_is_a_clear_error(rig):
     done = subprocess.run(
-        [
-            str(BIN / "dynmarker-station"),
-            "run",
-            "--camera",
-            str(rig["video"]),
-            "--calibration",
-            str(rig["cal"]),
-            "--port",
-            "0",
-            "--no-qr",
-            "--display-timeout-s",
-            "0.5",
-        ],
+        _web_run_args(rig, 0.5),
         capture_output=True,
         text=True,
         timeout=60,
@@ -231,21 +236,7 @@ def test_a_display_that_never_shows_the_first_marker_is_a_clear_error(rig, tmp_p
     rec = tmp_path / "rec"
     timeout_s = 3.0
     station = subprocess.Popen(
-        [
-            str(BIN / "dynmarker-station"),
-            "run",
-            "--camera",
-            str(rig["video"]),
-            "--calibration",
-            str(rig["cal"]),
-            "--port",
-            "0",
-            "--no-qr",
-            "--display-timeout-s",
-            str(timeout_s),
-            "--record",
-            str(rec),
-        ],
+        [*_web_run_args(rig, timeout_s), "--record", str(rec)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
