@@ -755,15 +755,19 @@ class WhyConDetector:
 
     def _hole_confirmed(self, f: _Found, t_capture_s: float) -> bool:
         """Whether a hole-seeded ring was also seen, at about that place and size, in a
-        frame just before (the hole path's own guard against a ring-like speck of
-        texture: one look is not a fix). Records this sighting otherwise."""
+        frame within 0.25 s (the hole path's own guard against a ring-like speck of
+        texture: one look is not a fix). Records this sighting. Either order: the
+        station's resight (``StationPipeline.resight``) searches the frames before a
+        first fix with a copy of this state, newest first, and must find the earlier
+        sighting too, or the latency measured from the change is a frame late
+        (measured: +53 ms, and from 10 m a beacon that then gave no fix)."""
         c = f.outer_center_px
         prev = self._hole_pending
         self._hole_pending = (c, f.outer_px, float(t_capture_s))
         if prev is None:
             return False
         (pcx, pcy), p_px, p_t = prev
-        if not 0.0 < t_capture_s - p_t <= 0.25:
+        if not 0.0 < abs(t_capture_s - p_t) <= 0.25:
             return False
         if math.hypot(c[0] - pcx, c[1] - pcy) > 3.0 + 0.5 * f.outer_px:
             return False

@@ -145,6 +145,11 @@ def test_a_hole_seeded_ring_gives_a_fix_only_on_its_second_sighting():
         # The same frame twice with a reset between: one look again, no fix.
         det.reset()
         assert det.detect(b, models, tb) is None
+        # The frame before, seen after it (the station's resight searches backwards
+        # with this state): the earlier sighting confirms too, so the change's first
+        # frame is found and the latency is not measured a frame late.
+        back = det.detect(a, models, ta)
+        assert back is not None and back.extra["fitted"]
         return
     pytest.fail("no frame pair in which the hole path saw the ring")
 
