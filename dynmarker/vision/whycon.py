@@ -104,6 +104,9 @@ HELD_NAME_MARGIN = 1.04
 #: A held-ratio fit's black (linear light) at or below this is at the fit's bound (-0.05):
 #: that ratio needs negative light to explain the band.
 BLACK_FLOOR = -0.03
+#: Below this outer diameter a ring fitted from the tracked prior alone must also pass
+#: the hole path's ray test (``_fit_tracked``).
+TRACKED_RAYS_BELOW_PX = 8.0
 #: The hole path's largest ring: from ~11 px a ring's band stays apart from the bezel
 #: at some threshold and segmentation finds it (default rig: acquired out to 6 m, 10.5 px).
 HOLE_MAX_OUTER_PX = 12.0
@@ -1358,7 +1361,24 @@ class WhyConDetector:
         last = self._last_found
         assert last is not None
         centre, axes, ang, rho = self._tracked_prior()
-        return self._fitted_found(img, last, centre, axes, ang, rho, ratios, ratios)
+        f = self._fitted_found(img, last, centre, axes, ang, rho, ratios, ratios)
+        if f is None or f.outer_px >= TRACKED_RAYS_BELOW_PX:
+            return f
+        # A tiny ring fitted from the prior alone must also pass the hole path's ray
+        # test at its centre: the model explained a beacon's rolling-shutter edge as a
+        # 5 px ring (10 m landings: 2 wrong-model poses in 4606 paired). Only below
+        # 8 px: from there a streaked or noisy broken ring is kept by the fit alone
+        # (tests/vision/test_whycon_fit.py), and the rays would drop it.
+        x0, y0, x1, y1 = f.bbox
+        seen = whycon_holes.ring_at(
+            img,
+            (0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1)),
+            ratios,
+            max_outer_px=min(self.fit_below_px, self.small_below_px, HOLE_MAX_OUTER_PX) + 2.0,
+            min_outer_px=self.min_outer_px - 1.0,
+            min_contrast=self.min_contrast,
+        )
+        return f if seen is not None else self._reject("fit_tracked_rays")
 
     def _fit_ring_models(
         self,

@@ -82,59 +82,23 @@ def hole_seeds(
     if xs.size > max_peaks:
         top = np.argpartition(-resp[ys, xs], max_peaks)[:max_peaks]
         ys, xs = ys[top], xs[top]
-    r_max = 0.5 * max_outer_px + 1.5
-    radii = np.arange(0.5, r_max + 1e-9, 0.5)
-    ang = np.linspace(0.0, 2 * math.pi, _N_DIRECTIONS, endpoint=False)
-    ux, uy = np.cos(ang), np.sin(ang)
     seeds: list[HoleSeed] = []
     for px, py in zip(xs, ys, strict=True):
         cx, cy = _peak_centre(img_f, int(px), int(py))
-        if cx - r_max < 0 or cy - r_max < 0 or cx + r_max > W - 1 or cy + r_max > H - 1:
-            continue
-        # Grey along each direction (bilinear), shape (directions, radii).
-        mx = (cx + np.outer(ux, radii)).astype(np.float32)
-        my = (cy + np.outer(uy, radii)).astype(np.float32)
-        prof = cv2.remap(img_f, mx, my, cv2.INTER_LINEAR)
-        peak = float(cv2.getRectSubPix(img_f, (1, 1), (cx, cy))[0, 0])
-        peak = max(peak, float(prof[:, 0].max()))
-        k_band = _first_minima(prof, peak - min_contrast)
-        if k_band is None:  # some direction has no band darker than the hole by the contrast
-            continue
-        band = prof[np.arange(_N_DIRECTIONS), k_band]
-        contrast = peak - float(band.max())  # the weakest direction's band
-        r_band = radii[k_band]
-        mean_r = float(r_band.mean())
-        if mean_r <= 0.5:  # the darkest grey at the centre: no hole
-            continue
-        spread = float(r_band.std()) / mean_r
-        if spread > 0.35:
-            continue
-        # The band's middle lies at (1 + k) / 2 of the outer radius.
-        r_out = 2.0 * mean_r / (1.0 + 0.5 * (k_lo + k_hi))
-        if not 0.5 * min_outer_px <= r_out <= 0.5 * max_outer_px:
-            continue
-        # Beyond the band, the screen's white: as bright as the hole (but for where the
-        # bezel comes close). Specks of texture are mostly ringed by more texture.
-        k_out = min(int(round((1.3 * r_out + 0.5) / 0.5)) - 1, radii.size - 1)
-        white_around = float(np.mean(prof[:, k_out] >= peak - 0.5 * contrast))
-        if white_around < MIN_WHITE_AROUND:
-            continue
-        seeds.append(HoleSeed((cx, cy), r_out, contrast, spread, white_around))
+        sd = _seed_at(img_f, cx, cy, k_lo, k_hi, max_outer_px, min_outer_px, min_contrast, 1.0)
+        if sd is not None:
+            seeds.append(sd)
     seeds.sort(key=lambda s: -s.contrast_grey * (1.0 - s.roundness) * (0.25 + s.white_around))
     return seeds[:max_seeds]
 
 
-def _first_minima(prof: np.ndarray, darker_than: float) -> np.ndarray | None:
-    """Per direction (row), the first local minimum of the profile below ``darker_than``:
-    the band (the darkest point further out may be the bezel or the ground beyond the
-    screen, not the ring). None when a direction has none."""
-    n_dir, n_r = prof.shape
+def _first_minima(prof: np.ndarray, darker_than: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per direction (row), the first local minimum of the profile below ``darker_than``
+    (the band; the darkest point further out may be the bezel or the ground beyond the
+    screen, not the ring), and whether the direction has one."""
     nxt = np.concatenate([prof[:, 1:], prof[:, -1:]], axis=1)
     is_min = (prof <= nxt) & (prof < darker_than)
-    has = is_min.any(axis=1)
-    if not has.all():
-        return None
-    return np.argmax(is_min, axis=1)
+    return np.argmax(is_min, axis=1), is_min.any(axis=1)
 
 
 def _ring_filter(img_f: np.ndarray, r_o: float, k: float) -> np.ndarray:
@@ -163,3 +127,85 @@ def _peak_centre(img_f: np.ndarray, x: int, y: int) -> tuple[float, float]:
         return float(x), float(y)
     yy, xx = np.mgrid[0 : p.shape[0], 0 : p.shape[1]]
     return float(x0 + (w * xx).sum() / w.sum()), float(y0 + (w * yy).sum() / w.sum())
+
+
+def ring_at(
+    img: np.ndarray,
+    center_px: tuple[float, float],
+    ratios: list[float],
+    *,
+    max_outer_px: float,
+    min_outer_px: float,
+    min_contrast: float,
+    min_closed: float = 0.75,
+) -> HoleSeed | None:
+    """The ray test of ``hole_seeds`` at a given centre, the band closing the hole in
+    ``min_closed`` of the directions (a tracked ring may be broken by a streak or a
+    leg): a ring's hole, band and white beyond there, or None. For a ring fitted from a
+    prior alone (the tracked fit): a model fit can explain other edges (a beacon's
+    dark-to-bright boundary under rolling shutter was read as a 5 px ring), but a
+    straight edge darkens only the directions on its one side."""
+    if not ratios:
+        return None
+    return _seed_at(
+        img.astype(np.float32),
+        float(center_px[0]),
+        float(center_px[1]),
+        min(ratios),
+        max(ratios),
+        max_outer_px,
+        min_outer_px,
+        min_contrast,
+        min_closed,
+    )
+
+
+def _seed_at(
+    img_f: np.ndarray,
+    cx: float,
+    cy: float,
+    k_lo: float,
+    k_hi: float,
+    max_outer_px: float,
+    min_outer_px: float,
+    min_contrast: float,
+    min_closed: float,
+) -> HoleSeed | None:
+    """The rays from (cx, cy): a seed when a band closes the hole in ``min_closed`` of
+    the directions at about one radius, with the screen's white beyond it in enough."""
+    H, W = img_f.shape
+    r_max = 0.5 * max_outer_px + 1.5
+    if cx - r_max < 0 or cy - r_max < 0 or cx + r_max > W - 1 or cy + r_max > H - 1:
+        return None
+    radii = np.arange(0.5, r_max + 1e-9, 0.5)
+    ang = np.linspace(0.0, 2 * math.pi, _N_DIRECTIONS, endpoint=False)
+    # Grey along each direction (bilinear), shape (directions, radii).
+    mx = (cx + np.outer(np.cos(ang), radii)).astype(np.float32)
+    my = (cy + np.outer(np.sin(ang), radii)).astype(np.float32)
+    prof = cv2.remap(img_f, mx, my, cv2.INTER_LINEAR)
+    peak = float(cv2.getRectSubPix(img_f, (1, 1), (cx, cy))[0, 0])
+    peak = max(peak, float(prof[:, 0].max()))
+    k_band, closed = _first_minima(prof, peak - min_contrast)
+    # Directions with no band darker than the hole by the contrast: the ring is open there.
+    if closed.mean() < min_closed - 1e-9:
+        return None
+    band = prof[np.flatnonzero(closed), k_band[closed]]
+    contrast = peak - float(band.max())  # the weakest closed direction's band
+    r_band = radii[k_band[closed]]
+    mean_r = float(r_band.mean())
+    if mean_r <= 0.5:  # the darkest grey at the centre: no hole
+        return None
+    spread = float(r_band.std()) / mean_r
+    if spread > 0.35:
+        return None
+    # The band's middle lies at (1 + k) / 2 of the outer radius.
+    r_out = 2.0 * mean_r / (1.0 + 0.5 * (k_lo + k_hi))
+    if not 0.5 * min_outer_px <= r_out <= 0.5 * max_outer_px:
+        return None
+    # Beyond the band, the screen's white: as bright as the hole (but for where the
+    # bezel comes close). Specks of texture are mostly ringed by more texture.
+    k_out = min(int(round((1.3 * r_out + 0.5) / 0.5)) - 1, radii.size - 1)
+    white_around = float(np.mean(prof[:, k_out] >= peak - 0.5 * contrast))
+    if white_around < MIN_WHITE_AROUND:
+        return None
+    return HoleSeed((cx, cy), r_out, contrast, spread, white_around)

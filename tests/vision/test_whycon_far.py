@@ -25,7 +25,7 @@ from dynmarker.sim.world import CameraRig, DisplayHistory
 from dynmarker.station.pipeline import PipelineConfig, StationPipeline
 from dynmarker.station.run import pipeline_T_body_cam
 from dynmarker.vehicles.landing_target import CameraMount
-from dynmarker.vision import whycon_fit
+from dynmarker.vision import whycon_fit, whycon_holes
 from dynmarker.vision.whycon import WhyConDetector
 
 DISTANCE_M = 9.0
@@ -196,3 +196,34 @@ def test_with_two_ratios_in_play_a_small_ring_never_names_the_other_model():
                 named[d.config_id] += 1
     assert named[2] == 0
     assert named[1] >= 20
+
+
+def test_a_straight_edge_where_a_tracked_tiny_ring_was_is_not_kept():
+    """A beacon's dark-to-bright boundary (rolling shutter) over a tracked 7 px ring's
+    place gives no ring; the ray test that guards the tracked fit below 8 px passes the
+    ring and refuses the edge. (This drawn edge is already refused before the ray
+    test; the one the landing met, in seed 13 from 10 m, was not.)"""
+    frames, fut, camera = _frames(561, 12)
+    det = WhyConDetector(camera)
+    models = {1: fut.model}
+    tracked = seen_in = None
+    for img, t, _ in frames[:-1]:
+        d = det.detect(img, models, t)
+        if d is not None:
+            tracked, seen_in = d, img
+            break
+    assert tracked is not None and tracked.outer_diameter_px < 8.0
+    img, t, _ = frames[-1]
+    u, v = (int(round(c)) for c in tracked.extra["center_px"])
+    edge = img.copy()
+    patch = edge[v - 12 : v + 13, u - 20 : u + 21]
+    white, black = int(np.percentile(patch, 95)), int(np.percentile(patch, 5))
+    patch[:] = white
+    patch[: 12 + 1, :] = black  # the upper half dark: a straight edge through the centre
+    assert det.detect(edge, models, t) is None
+    # The ray test itself: the ring at its centre passes, the edge there does not.
+    kw = {"max_outer_px": 12.0, "min_outer_px": 4.0, "min_contrast": 20.0}
+    ratios = [fut.model.diameter_ratio]
+    c = tracked.extra["center_px"]
+    assert whycon_holes.ring_at(seen_in, c, ratios, **kw) is not None
+    assert whycon_holes.ring_at(edge, c, ratios, **kw) is None
