@@ -258,6 +258,11 @@ class VehicleWorld:
             },
             "mavlink_received": dict(self.link.received),
             "mavlink_sent": dict(self.link.sent),
+            "rangefinder": {
+                "readings": self.rangefinder.n_sent,
+                "out_of_range": self.rangefinder.n_out_of_range,
+                "out_of_range_aloft": self.rangefinder.n_out_of_range_aloft,
+            },
             "timesync_rtt_ms_median": (
                 round(float(np.median(self.link.timesync_rtt_ms)), 2)
                 if self.link.timesync_rtt_ms

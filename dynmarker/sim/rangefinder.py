@@ -87,6 +87,10 @@ class Rangefinder:
         self._period_s = 1.0 / p.rate_hz
         self._next_s: float | None = None
         self.n_sent = 0
+        # Readings outside [min, max] (the station must count them invalid), and those
+        # of them sent with the true range well inside it (a sensor fault, or noise).
+        self.n_out_of_range = 0
+        self.n_out_of_range_aloft = 0
 
     def _true_range_m(self, vehicle) -> float:
         b = vehicle.body
@@ -125,4 +129,8 @@ class Rangefinder:
             cm = hi_cm + 1  # the usual "no return" reading: above the range
         cm = max(cm, 0)
         self.n_sent += 1
+        if not lo_cm <= cm <= hi_cm:
+            self.n_out_of_range += 1
+            if 2.0 * p.min_m <= self._true_range_m(vehicle) <= 0.9 * p.max_m:
+                self.n_out_of_range_aloft += 1
         return cm, lo_cm, hi_cm

@@ -276,6 +276,7 @@ def run_hil(
                 "display_presented",
                 "max_tilt_deg",
                 "precland",
+                "rangefinder",
             )
         },
         "problems": problems,

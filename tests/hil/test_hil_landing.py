@@ -60,8 +60,12 @@ def test_px4_precision_landing_through_the_run_path(tmp_path):
     # The vehicle's rangefinder (DISTANCE_SENSOR, 20 Hz) reached the station's tracker.
     assert sent["DISTANCE_SENSOR"] > 100
     # (The vehicle sends from its boot, before the station listens, and after it ends.)
-    b = st["beacon"]
-    assert b["height_reports"] > 100 and b["height_reports_invalid"] < 0.1 * b["height_reports"]
+    # The station counts invalid exactly the readings outside the sensor's range: on the
+    # ground after touchdown (how many depends on how soon the station ends), none aloft.
+    b, rf = st["beacon"], s["world"]["rangefinder"]
+    assert rf["readings"] == sent["DISTANCE_SENSOR"] and rf["out_of_range_aloft"] == 0
+    assert b["height_reports"] - b["height_reports_invalid"] > 100
+    assert 0 < b["height_reports_invalid"] <= rf["out_of_range"]
     assert (out / "summary.json").exists() and (out / "calibration.yaml").exists()
 
 
