@@ -63,28 +63,8 @@ def rig(tmp_path_factory):
 def test_web_display_with_a_real_headless_agent_then_replay(rig, tmp_path):
     rec = tmp_path / "rec"
     station = subprocess.Popen(
-        [
-            str(BIN / "dynmarker-station"),
-            "run",
-            "--camera",
-            str(rig["video"]),
-            "--calibration",
-            str(rig["cal"]),
-            "--display",
-            "web",
-            "--port",
-            "0",
-            "--no-qr",
-            "--display-timeout-s",
-            "30",
-            "--vehicle",
-            "sim",
-            "--control",
-            "velocity",
-            "--record",
-            str(rec),
-            "--json",
-        ],
+        [*_web_run_args(rig, 30), "--display", "web", "--vehicle", "sim"]
+        + ["--control", "velocity", "--record", str(rec), "--json"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

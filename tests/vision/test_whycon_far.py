@@ -227,3 +227,43 @@ def test_a_straight_edge_where_a_tracked_tiny_ring_was_is_not_kept():
     c = tracked.extra["center_px"]
     assert whycon_holes.ring_at(seen_in, c, ratios, **kw) is not None
     assert whycon_holes.ring_at(edge, c, ratios, **kw) is None
+
+
+def _open_band(img: np.ndarray, centre_px, outer_px: float, share: float) -> np.ndarray:
+    """``img`` with the ring's band painted over with the screen's white across
+    ``share`` of its circle (a glare patch or a leg over a third of a tiny ring)."""
+    cx, cy = centre_px
+    r = outer_px / 2
+    white = int(np.percentile(img[int(cy) - 8 : int(cy) + 9, int(cx) - 8 : int(cx) + 9], 97))
+    yy, xx = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
+    rr = np.hypot(yy - cy, xx - cx)
+    sector = np.abs(np.arctan2(yy - cy, xx - cx)) < math.pi * share
+    out = img.copy()
+    out[(rr > 0.3 * r) & (rr < r + 1.5) & sector] = white
+    return out
+
+
+@pytest.mark.parametrize("seed", [562, 563])
+def test_the_ray_test_refuses_a_tracked_tiny_ring_the_fit_alone_keeps(seed, monkeypatch):
+    """The counter ``fit_tracked_rays`` fires: a tracked 7 px ring, its band open over a
+    third of its circle in the next frame, is explained by the model fit from the prior
+    (kept with the ray test off) and refused by the rays (not 9 of 12 closed)."""
+    from dynmarker.vision import whycon as whycon_mod
+
+    def tracked_then_opened():
+        frames, fut, camera = _frames(seed, 12)
+        det = WhyConDetector(camera)
+        models = {1: fut.model}
+        k = 0
+        while (d := det.detect(frames[k][0], models, frames[k][1])) is None and k < 10:
+            k += 1
+        assert d is not None and d.outer_diameter_px < 8.0
+        img, t, _ = frames[k + 1]
+        opened = _open_band(img, d.extra["center_px"], d.outer_diameter_px, 0.34)
+        return det, det.detect(opened, models, t)
+
+    det, out = tracked_then_opened()
+    assert out is None and det.rejections["fit_tracked_rays"] == 1
+    monkeypatch.setattr(whycon_mod, "TRACKED_RAYS_BELOW_PX", 0.0)
+    det, out = tracked_then_opened()
+    assert out is not None and out.extra.get("fitted") and det.rejections["fit_tracked_rays"] == 0
