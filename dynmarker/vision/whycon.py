@@ -713,6 +713,12 @@ class WhyConDetector:
                 return
             self._threshold = t
 
+    @property
+    def _hole_max_outer_px(self) -> float:
+        """The largest ring the hole path seeds: one the model fit takes, and no larger
+        than segmentation misses."""
+        return min(self.fit_below_px, self.small_below_px, HOLE_MAX_OUTER_PX)
+
     def _iter_holes(self, img: np.ndarray, ratios: list[float]) -> Iterator[_Found]:
         """Tiny rings by their hole (``whycon_holes``), fitted with the ring model: where
         the band joins the bezel or ground beyond a screen's edge, no dark component
@@ -722,7 +728,7 @@ class WhyConDetector:
         seeds = whycon_holes.hole_seeds(
             img,
             ratios,
-            max_outer_px=min(self.fit_below_px, self.small_below_px, HOLE_MAX_OUTER_PX),
+            max_outer_px=self._hole_max_outer_px,
             min_outer_px=self.min_outer_px,
             min_contrast=self.min_contrast,
             max_seeds=self.hole_seeds_per_frame,
@@ -1374,7 +1380,7 @@ class WhyConDetector:
             img,
             (0.5 * (x0 + x1 - 1), 0.5 * (y0 + y1 - 1)),
             ratios,
-            max_outer_px=min(self.fit_below_px, self.small_below_px, HOLE_MAX_OUTER_PX) + 2.0,
+            max_outer_px=self._hole_max_outer_px + 2.0,
             min_outer_px=self.min_outer_px - 1.0,
             min_contrast=self.min_contrast,
         )
