@@ -128,3 +128,24 @@ def test_the_station_gets_the_reading_in_its_own_time():
     deliver(att, DistanceSensorMessage(1, 100, 10, 4000, ORIENTATION_DOWN, 0.0), 0.0)
     s = range_sample(DistanceSensorMessage(2500, 731, 10, 4000, ORIENTATION_DOWN, 3.0))
     assert (s.t_autopilot_s, s.range_m, s.min_m, s.max_m) == (2.5, 7.31, 0.1, 40.0)
+
+
+def test_out_of_range_readings_are_counted_and_aloft_only_when_the_truth_is_in_range():
+    """The HIL test's check of the station's invalid count: readings on the ground and
+    beyond the range are out of range; aloft is counted only for a reading out of range
+    while the true range was well inside it (here a faulty sensor reading 100 times)."""
+    quiet = {"noise_m": 0.0, "noise_frac": 0.0, "scale_bias_std": 0.0, "lag_s": 0.0}
+    rf = Rangefinder(RangefinderParams(max_m=20.0, **quiet), seed=0)
+
+    def read_at(z_m: float) -> int:
+        v = _vehicle(z_m)
+        rf.step(0.005, v)  # no lag: the sensor reads this height
+        return rf.reading_cm(v)[0]
+
+    assert read_at(0.0) == 0  # on the ground: below min_distance
+    assert read_at(30.0) == 2001  # above the range: no return
+    assert read_at(3.0) == 300  # a good reading
+    assert (rf.n_sent, rf.n_out_of_range, rf.n_out_of_range_aloft) == (3, 2, 0)
+    faulty = Rangefinder(RangefinderParams(scale=100.0, **quiet), seed=0)
+    assert faulty.reading_cm(_vehicle(3.0))[0] == 4001
+    assert (faulty.n_out_of_range, faulty.n_out_of_range_aloft) == (1, 1)
