@@ -105,8 +105,10 @@ HELD_NAME_MARGIN = 1.04
 #: that ratio needs negative light to explain the band.
 BLACK_FLOOR = -0.03
 #: Below this outer diameter a ring fitted from the tracked prior alone must also pass
-#: the hole path's ray test (``_fit_tracked``).
-TRACKED_RAYS_BELOW_PX = 8.0
+#: the hole path's ray test (``_fit_tracked``). Under 8 px, not at it: a held-ratio fit
+#: reads a blurred 8 px ring 2-6 % small, and at 8.0 the rays dropped one such ring in
+#: ten on the realistic camera; the edge the rays are there for fitted as 5 px.
+TRACKED_RAYS_BELOW_PX = 7.5
 #: The hole path's largest ring: from ~11 px a ring's band stays apart from the bezel
 #: at some threshold and segmentation finds it (default rig: acquired out to 6 m, 10.5 px).
 HOLE_MAX_OUTER_PX = 12.0
@@ -1373,7 +1375,7 @@ class WhyConDetector:
         # A tiny ring fitted from the prior alone must also pass the hole path's ray
         # test at its centre: the model explained a beacon's rolling-shutter edge as a
         # 5 px ring (10 m landings: 2 wrong-model poses in 4606 paired). Only below
-        # 8 px: from there a streaked or noisy broken ring is kept by the fit alone
+        # 7.5 px: from there a streaked or noisy broken ring is kept by the fit alone
         # (tests/vision/test_whycon_fit.py), and the rays would drop it.
         x0, y0, x1, y1 = f.bbox
         seen = whycon_holes.ring_at(
